@@ -1,0 +1,160 @@
+"""The method interface: a method is one small class with a name, capability flags, options with
+defaults and ``solve(formulation, options, warm_start=None) -> MethodResult``.
+
+A method returns forces and a status; it never scores itself (the runner does, from the forces).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, ClassVar
+
+import numpy as np
+
+from problems import Formulation
+
+
+class Status(StrEnum):
+    """Outcome of one solve, shared by every method (and by the runner's fault handling)."""
+
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    ITERATION_LIMIT = "iteration_limit"
+    TIME_LIMIT = "time_limit"
+    BUDGET_EXHAUSTED = "budget_exhausted"
+    NUMERICAL_ERROR = "numerical_error"
+    ERROR = "error"
+
+
+class Cone(StrEnum):
+    PYRAMID = "pyramid"  # the m-face linearization of the formulation
+    EXACT = "exact"  # the true second-order friction cone
+
+
+class Objective(StrEnum):
+    L2 = "l2"  # min ||f||^2
+    SUM_NORMAL = "sum_normal"  # min sum_i fn_i
+    MAX_NORMAL = "max_normal"  # min max_i fn_i
+
+
+class OptionError(ValueError):
+    """An unknown option or a value of the wrong type; the message is one line."""
+
+
+@dataclass(frozen=True, eq=False)
+class MethodResult:
+    """What a solve returns. ``forces`` are stacked contact-frame forces (3n) or None."""
+
+    status: Status
+    forces: np.ndarray | None = None
+    iterations: int = 0
+    message: str = ""
+    warm_state: Any = None  # opaque; passed back as ``warm_start`` on the next, related solve
+    info: dict[str, Any] = field(default_factory=dict)  # method-specific extras (never scores)
+
+    @classmethod
+    def failure(cls, status: Status, message: str, iterations: int = 0, **info: Any) -> MethodResult:
+        return cls(status, None, iterations, message, None, info)
+
+
+class Method:
+    """Base class of every method. Subclasses set the class attributes and implement ``solve``."""
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    family: ClassVar[str]  # e.g. "dual-first-order", "active-set", "lp", "socp", "qp"
+    cone: ClassVar[Cone]
+    objective: ClassVar[Objective] = Objective.L2
+    options: ClassVar[Mapping[str, Any]] = {}
+    requires: ClassVar[tuple[str, ...]] = ()  # importable modules the method needs
+    supports_warm_start: ClassVar[bool] = False
+
+    @classmethod
+    def available(cls) -> bool:
+        return all(importlib.util.find_spec(mod) is not None for mod in cls.requires)
+
+    @classmethod
+    def resolve_options(cls, given: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Defaults overridden by ``given``; strings (from the CLI) are parsed to the default's type."""
+        resolved = dict(cls.options)
+        for key, value in (given or {}).items():
+            if key not in cls.options:
+                known = ", ".join(sorted(cls.options)) or "none"
+                raise OptionError(f"method {cls.name!r} has no option {key!r} (options: {known})")
+            resolved[key] = _coerce(cls.name, key, value, cls.options[key])
+        cls.check_options(resolved)
+        return resolved
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        """Reject out-of-range option values with an :class:`OptionError` (override as needed)."""
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        """One-time work before any timed solve (e.g. a JIT compile); never inside a timing."""
+
+    def solve(
+        self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None
+    ) -> MethodResult:
+        raise NotImplementedError
+
+
+def _coerce(method: str, key: str, value: Any, default: Any) -> Any:
+    where = f"option {key!r} of method {method!r}"
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if text in {"1", "true", "yes", "on"}:
+            return True
+        if text in {"0", "false", "no", "off"}:
+            return False
+        raise OptionError(f"{where} must be true or false, got {value!r}")
+    if isinstance(default, int):
+        try:
+            out = int(value) if not isinstance(value, float) or value.is_integer() else None
+        except (TypeError, ValueError):
+            out = None
+        if out is None or isinstance(value, bool):
+            raise OptionError(f"{where} must be an integer, got {value!r}")
+        return out
+    if isinstance(default, float):
+        try:
+            out = float(value)
+        except (TypeError, ValueError):
+            raise OptionError(f"{where} must be a number, got {value!r}") from None
+        if not np.isfinite(out) or isinstance(value, bool):
+            raise OptionError(f"{where} must be a finite number, got {value!r}")
+        return out
+    if isinstance(default, str):
+        return str(value)
+    return value
+
+
+# The accuracy knob shared by every method: one tolerance mapped to each solver's own parameters.
+ACCURACY = {"low": 1e-3, "mid": 1e-6, "high": 1e-9}
+
+
+def check_positive(options: Mapping[str, Any], *keys: str) -> None:
+    """Reject non-positive numeric options with a one-line OptionError."""
+    for key in keys:
+        if options[key] <= 0:
+            raise OptionError(f"option {key!r} must be > 0, got {options[key]!r}")
+
+
+def unbalanceable(formulation: Formulation) -> MethodResult | None:
+    """The shared early answer when no force at all balances the wrench (w outside range(G))."""
+    if formulation.equilibrium_feasible:
+        return None
+    return MethodResult.failure(
+        Status.INFEASIBLE,
+        f"the wrench lies outside range(G) (rank {formulation.rank}): no forces balance it "
+        f"(least-squares residual {formulation.range_residual:.3g})",
+    )
+
+
+def check_choice(options: Mapping[str, Any], key: str, choices: tuple[str, ...]) -> None:
+    if options[key] not in choices:
+        raise OptionError(f"option {key!r} must be one of {', '.join(choices)}, got {options[key]!r}")

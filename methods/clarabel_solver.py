@@ -1,0 +1,143 @@
+"""Clarabel through its own API: ``socp-clarabel`` (exact cones) and ``qp-clarabel`` (pyramid QP).
+
+At ``accuracy=high`` these are graspbench's references. Both default to the null-space form, which
+has no equality rows, so a rank-deficient G (a pinch) poses no degenerate equalities; ``form=full``
+solves in f with the 6 equalities G f = -w.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from problems import Formulation
+
+from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+
+FORMS = ("reduced", "full")
+
+
+def clarabel_settings(accuracy: str, max_iter: int) -> Any:
+    import clarabel
+
+    tol = ACCURACY[accuracy]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_iter = max_iter
+    settings.tol_gap_abs = tol
+    settings.tol_gap_rel = tol
+    settings.tol_feas = tol
+    settings.tol_ktratio = min(1e-6, tol)
+    settings.tol_infeas_abs = min(1e-8, tol)
+    settings.tol_infeas_rel = min(1e-8, tol)
+    return settings
+
+
+def clarabel_status(solution: Any) -> tuple[Status, str]:
+    import clarabel
+
+    code = solution.status
+    table = {
+        clarabel.SolverStatus.Solved: Status.OPTIMAL,
+        clarabel.SolverStatus.PrimalInfeasible: Status.INFEASIBLE,
+        clarabel.SolverStatus.AlmostPrimalInfeasible: Status.INFEASIBLE,
+        clarabel.SolverStatus.MaxIterations: Status.ITERATION_LIMIT,
+        clarabel.SolverStatus.MaxTime: Status.TIME_LIMIT,
+    }
+    return table.get(code, Status.NUMERICAL_ERROR), f"clarabel: {code}"
+
+
+def clarabel_solve(
+    formulation: Formulation,
+    objective_dim: int,
+    constraint: np.ndarray,
+    rhs: np.ndarray,
+    cones: list[Any],
+    options: Mapping[str, Any],
+    to_forces: Any,
+) -> MethodResult:
+    """min ||x||^2 s.t. constraint x + s = rhs, s in cones; forces from x by ``to_forces``."""
+    import clarabel
+
+    p = sp.identity(objective_dim, format="csc") * 2.0
+    q = np.zeros(objective_dim)
+    solver = clarabel.DefaultSolver(
+        p, q, sp.csc_matrix(constraint), np.asarray(rhs, float), cones, clarabel_settings(options["accuracy"], options["max_iter"])
+    )
+    solution = solver.solve()
+    status, message = clarabel_status(solution)
+    iterations = int(solution.iterations)
+    if status is not Status.OPTIMAL:
+        return MethodResult.failure(status, message, iterations)
+    return MethodResult(status, to_forces(np.array(solution.x)), iterations, message)
+
+
+class _ClarabelMethod(Method):
+    family = "interior-point"
+    requires = ("clarabel",)
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_choice(options, "form", FORMS)
+        check_positive(options, "max_iter")
+
+
+class SocpClarabel(_ClarabelMethod):
+    name = "socp-clarabel"
+    description = "Exact friction cones, min ||f||^2, Clarabel's own API (the exact-cone reference)"
+    cone = Cone.EXACT
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        import clarabel
+
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        n = formulation.n_contacts
+        # s_i = diag(mu_i, 1, 1) f_i must lie in the 3-d second-order cone.
+        scale = np.ones(3 * n)
+        scale[0::3] = formulation.mu
+        socs = [clarabel.SecondOrderConeT(3) for _ in range(n)]
+        if options["form"] == "full":
+            g = formulation.grasp_matrix
+            a = np.vstack([g, -np.diag(scale)])
+            rhs = np.concatenate([-formulation.wrench, np.zeros(3 * n)])
+            return clarabel_solve(formulation, 3 * n, a, rhs, [clarabel.ZeroConeT(6), *socs], options, lambda x: x)
+        basis = formulation.null_space.basis
+        a = -(scale[:, None] * basis)
+        rhs = scale * formulation.particular
+        return clarabel_solve(formulation, basis.shape[1], a, rhs, socs, options, formulation.forces_from_reduced)
+
+
+class QpClarabel(_ClarabelMethod):
+    name = "qp-clarabel"
+    description = "The pyramid QP through Clarabel's own API (the pyramid reference)"
+    cone = Cone.PYRAMID
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        import clarabel
+
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        rows = formulation.face_matrix.shape[0]
+        if options["form"] == "full":
+            a = np.vstack([formulation.grasp_matrix, formulation.face_matrix])
+            rhs = np.concatenate([-formulation.wrench, np.zeros(rows)])
+            cones = [clarabel.ZeroConeT(6), clarabel.NonnegativeConeT(rows)]
+            return clarabel_solve(formulation, formulation.n_vars, a, rhs, cones, options, lambda x: x)
+        cones = [clarabel.NonnegativeConeT(rows)]
+        return clarabel_solve(
+            formulation,
+            formulation.null_dim,
+            formulation.reduced_matrix,
+            -formulation.reduced_offset,
+            cones,
+            options,
+            formulation.forces_from_reduced,
+        )

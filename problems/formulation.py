@@ -1,0 +1,125 @@
+"""Formulations of one (problem, m, pyramid), built once as plain data.
+
+- Full QP in f:        min ||f||^2   s.t.  G f = -w,  F f <= 0          (3n vars, 6 eq, n*m ineq)
+- Null-space reduction: f = f_p + N h, f_p = -pinv(G) w, N orthonormal basis of null(G);
+                        min ||h||^2   s.t.  R h + b <= 0,  R = F N,  b = F f_p
+- Dual of the reduction: max lam^T S lam + b^T lam, lam >= 0, S = -R R^T / 4; h = -R^T lam / 2
+- Exact-cone SOCP:      min ||f||^2   s.t.  G f = -w,  ||ft_i|| <= mu_i fn_i
+
+One SVD of G gives its rank, the pseudo-inverse applied to w and the null space. The wrench is
+balanceable only when it lies in range(G) (``equilibrium_feasible``); otherwise every method must
+answer ``infeasible``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .model import GraspProblem
+from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_matrix
+
+# Singular values below RANK_RTOL * max(shape) * s_max count as zero.
+RANK_RTOL = float(np.finfo(float).eps)
+# A wrench whose least-squares residual exceeds this (relative) is outside range(G).
+RANGE_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class NullSpace:
+    """The SVD-based decomposition of G shared by every formulation of one grasp."""
+
+    rank: int
+    basis: np.ndarray  # N, 3n x (3n - rank), orthonormal columns
+    range_basis: np.ndarray  # V_r, 3n x rank
+    left_basis: np.ndarray  # U_r, 6 x rank
+    singular_values: np.ndarray  # the rank nonzero ones
+
+    @classmethod
+    def of(cls, grasp_matrix: np.ndarray) -> NullSpace:
+        u, s, vt = np.linalg.svd(grasp_matrix, full_matrices=True)
+        tol = RANK_RTOL * max(grasp_matrix.shape) * (s[0] if s.size else 0.0)
+        rank = int(np.sum(s > tol))
+        return cls(rank, vt[rank:].T.copy(), vt[:rank].T.copy(), u[:, :rank].copy(), s[:rank].copy())
+
+    def particular_solution(self, wrench: np.ndarray) -> np.ndarray:
+        """f_p = -pinv(G) w, via the SVD: -V_r diag(1/s) U_r^T w."""
+        return -self.range_basis @ ((self.left_basis.T @ wrench) / self.singular_values)
+
+
+@dataclass(frozen=True, eq=False)
+class Formulation:
+    """Every view of one problem at one pyramid; arrays are read-only, derived views are cached."""
+
+    problem: GraspProblem
+    faces: int
+    pyramid: PyramidKind
+    grasp_matrix: np.ndarray  # G, 6 x 3n
+    wrench: np.ndarray  # w
+    mu: np.ndarray  # n
+    face_matrix: np.ndarray  # F, n*m x 3n (block diagonal)
+    null_space: NullSpace
+    particular: np.ndarray  # f_p
+    reduced_matrix: np.ndarray  # R = F N
+    reduced_offset: np.ndarray  # b = F f_p
+    range_residual: float  # ||G f_p + w|| / max(1, ||w||)
+
+    @property
+    def n_contacts(self) -> int:
+        return len(self.mu)
+
+    @property
+    def n_vars(self) -> int:
+        return 3 * self.n_contacts
+
+    @property
+    def null_dim(self) -> int:
+        return self.null_space.basis.shape[1]
+
+    @property
+    def rank(self) -> int:
+        return self.null_space.rank
+
+    @property
+    def equilibrium_feasible(self) -> bool:
+        """Whether some f (ignoring friction) balances w, i.e. w lies in range(G)."""
+        return self.range_residual <= RANGE_TOLERANCE
+
+    @cached_property
+    def dual_hessian(self) -> np.ndarray:
+        """S = -R R^T / 4 (n*m x n*m); built only for methods that want it explicitly."""
+        r = self.reduced_matrix
+        s = -(r @ r.T) / 4.0
+        s.setflags(write=False)
+        return s
+
+    def forces_from_reduced(self, h: np.ndarray) -> np.ndarray:
+        """f = f_p + N h."""
+        return self.particular + self.null_space.basis @ h
+
+    def forces_from_dual(self, lam: np.ndarray) -> np.ndarray:
+        """The primal forces of a dual point: h = -R^T lam / 2, f = f_p + N h."""
+        return self.forces_from_reduced(-(self.reduced_matrix.T @ lam) / 2.0)
+
+
+def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer") -> Formulation:
+    """Build every view of ``problem`` with an m-face pyramid of the given kind."""
+    faces = check_faces(faces)
+    kind = check_pyramid(pyramid)
+    g = problem.grasp.grasp_matrix
+    w = problem.wrench
+    mu = problem.grasp.mu
+    null_space = NullSpace.of(g)
+    f_p = null_space.particular_solution(w)
+    face_matrix = pyramid_matrix(faces, mu, kind)
+    reduced = face_matrix @ null_space.basis
+    offset = face_matrix @ f_p
+    residual = float(np.linalg.norm(g @ f_p + w) / max(1.0, float(np.linalg.norm(w))))
+    for arr in (f_p, face_matrix, reduced, offset):
+        arr.setflags(write=False)
+    return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)
+
+
+__all__ = ["Formulation", "NullSpace", "PyramidKind", "build_formulation"]

@@ -1,0 +1,1 @@
+"""Reports from result tables (pandas). Never imports ``runners`` or ``methods``."""

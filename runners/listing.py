@@ -1,0 +1,48 @@
+"""``graspbench list methods [--json]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from methods import all_methods, plugin_errors
+
+
+def method_rows() -> list[dict[str, Any]]:
+    return [
+        {
+            "name": name,
+            "cone": str(cls.cone),
+            "objective": str(cls.objective),
+            "family": cls.family,
+            "available": cls.available(),
+            "warm_start": cls.supports_warm_start,
+            "options": dict(cls.options),
+            "description": cls.description,
+        }
+        for name, cls in all_methods().items()
+    ]
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("list", help="list methods")
+    p.add_argument("what", choices=["methods"], help="what to list")
+    p.add_argument("--json", action="store_true", help="a JSON list")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = method_rows()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        width = max(len(r["name"]) for r in rows)
+        print(f"{'method':<{width}}  cone     objective   family            avail  description")
+        for r in rows:
+            avail = "yes" if r["available"] else "no"
+            print(f"{r['name']:<{width}}  {r['cone']:<8} {r['objective']:<11} {r['family']:<17} {avail:<6} {r['description']}")
+    for line in plugin_errors:
+        print(f"warning: {line}", file=sys.stderr)
+    return 0

@@ -1,0 +1,115 @@
+"""``graspbench solve FILE... --method NAME``: solve problem files with one method, print forces."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from methods import Method, MethodResult, Status, get_method
+from problems import Formulation, GraspProblem, build_formulation, check_faces, check_pyramid, load_problem
+
+from .options import parse_key_values
+from .scoring import relative_gap, score
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("solve", help="solve grasp problem files with one method and print the forces")
+    p.add_argument("files", nargs="+", metavar="FILE", help="problem files (JSON)")
+    p.add_argument("--method", required=True, help="method name (see 'graspbench list methods')")
+    p.add_argument("--faces", type=int, default=12, help="pyramid face count m (default 12)")
+    p.add_argument("--pyramid", default="outer", help="outer (circumscribed, default) or inner (inscribed)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="a method option (repeatable)")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.set_defaults(handler=run)
+
+
+def run_method(method: Method, formulation: Formulation, options: dict[str, Any]) -> tuple[MethodResult, float]:
+    """One solve, timed; a method that raises is reported as status ``error``, not a traceback."""
+    start = time.perf_counter_ns()
+    try:
+        result = method.solve(formulation, options)
+    except Exception as err:  # a method bug must not look like bad input
+        result = MethodResult.failure(Status.ERROR, f"{type(err).__name__}: {err}")
+    return result, (time.perf_counter_ns() - start) * 1e-9
+
+
+def reference_objective(formulation: Formulation, exact: bool) -> float | None:
+    name = "socp-clarabel" if exact else "qp-clarabel"
+    cls = get_method(name)
+    result = cls().solve(formulation, cls.resolve_options())
+    return float(np.linalg.norm(result.forces)) if result.status is Status.OPTIMAL else None
+
+
+def solve_record(problem: GraspProblem, method: Method, faces: int, pyramid: str, options: dict[str, Any]) -> dict:
+    formulation = build_formulation(problem, faces, pyramid)
+    result, seconds = run_method(method, formulation, options)
+    record: dict[str, Any] = {
+        "problem": problem.name,
+        "method": method.name,
+        "faces": faces,
+        "pyramid": pyramid,
+        "status": str(result.status),
+        "message": result.message,
+        "objective": None,
+        "forces": None,
+        "iterations": result.iterations,
+        "solve_time_s": seconds,
+        "metrics": None,
+    }
+    if result.forces is not None:
+        metrics = score(formulation, result.forces).as_dict()
+        metrics["pyramid_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=False))
+        metrics["cone_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=True))
+        record["objective"] = metrics["objective"]
+        record["forces"] = np.asarray(result.forces).reshape(-1, 3).tolist()
+        record["metrics"] = metrics
+    return record
+
+
+def format_record(record: dict) -> str:
+    lines = [
+        f"{record['problem']}: {record['method']}, m={record['faces']} {record['pyramid']} pyramid: "
+        f"{record['status']} in {record['iterations']} iterations, {record['solve_time_s'] * 1e6:.0f} us"
+    ]
+    if record["message"]:
+        lines.append(f"  {record['message']}")
+    if record["forces"] is not None:
+        m = record["metrics"]
+        lines.append(f"  ||f|| = {record['objective']:.6g}")
+        lines.append("  contact        fn         ft1         ft2")
+        for i, (fn, t1, t2) in enumerate(record["forces"], 1):
+            lines.append(f"  {i:>7} {fn:>11.5f} {t1:>11.5f} {t2:>11.5f}")
+
+        def gap(v: float | None) -> str:
+            return "n/a" if v is None else f"{v:+.3e}"
+
+        lines.append(
+            f"  equilibrium residual {m['equilibrium_residual']:.2e}, cone violation {m['cone_violation']:.2e}, "
+            f"pyramid violation {m['pyramid_violation']:.2e}"
+        )
+        lines.append(f"  gap to pyramid optimum {gap(m['pyramid_gap'])}, to exact-cone optimum {gap(m['cone_gap'])}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    method_cls = get_method(args.method)
+    faces = check_faces(args.faces)
+    pyramid = str(check_pyramid(args.pyramid))
+    options = method_cls.resolve_options(parse_key_values(args.option))
+    if not method_cls.available():
+        from .cli import UsageError
+
+        raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
+    problems = [load_problem(path) for path in args.files]  # validate every file before solving any
+    method = method_cls()
+    method.prepare(options)
+    failed = False
+    for problem in problems:
+        record = solve_record(problem, method, faces, pyramid, options)
+        failed |= record["status"] == Status.ERROR
+        print(json.dumps(record) if args.json else format_record(record), flush=True)
+    return 1 if failed else 0
