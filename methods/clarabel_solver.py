@@ -64,9 +64,8 @@ def clarabel_solve(
 
     p = sp.identity(objective_dim, format="csc") * 2.0
     q = np.zeros(objective_dim)
-    solver = clarabel.DefaultSolver(
-        p, q, sp.csc_matrix(constraint), np.asarray(rhs, float), cones, clarabel_settings(options["accuracy"], options["max_iter"])
-    )
+    settings = clarabel_settings(options["accuracy"], options["max_iter"])
+    solver = clarabel.DefaultSolver(p, q, sp.csc_matrix(constraint), np.asarray(rhs, float), cones, settings)
     solution = solver.solve()
     status, message = clarabel_status(solution)
     iterations = int(solution.iterations)

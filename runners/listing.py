@@ -42,7 +42,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{'method':<{width}}  cone     objective   family            avail  description")
         for r in rows:
             avail = "yes" if r["available"] else "no"
-            print(f"{r['name']:<{width}}  {r['cone']:<8} {r['objective']:<11} {r['family']:<17} {avail:<6} {r['description']}")
+            print(
+                f"{r['name']:<{width}}  {r['cone']:<8} {r['objective']:<11} {r['family']:<17} {avail:<6} "
+                f"{r['description']}"
+            )
     for line in plugin_errors:
         print(f"warning: {line}", file=sys.stderr)
     return 0

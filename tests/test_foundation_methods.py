@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from methods import Status, get_method
-from problems import Contact, Grasp, GraspProblem, build_formulation
+from problems import Grasp, GraspProblem, build_formulation
 from problems.paper import paper_example
 from runners.scoring import score
 
@@ -24,7 +24,10 @@ def norm(result):
 
 @pytest.mark.parametrize(
     ("example", "steps", "objective", "paper_forces"),
-    [(1, facts.STEPS_1, facts.OBJECTIVE_1, facts.PAPER_FORCES_1), (2, facts.STEPS_2, facts.OBJECTIVE_2, facts.PAPER_FORCES_2)],
+    [
+        (1, facts.STEPS_1, facts.OBJECTIVE_1, facts.PAPER_FORCES_1),
+        (2, facts.STEPS_2, facts.OBJECTIVE_2, facts.PAPER_FORCES_2),
+    ],
 )
 def test_paper_examples_reproduce(example, steps, objective, paper_forces):
     f = build_formulation(paper_example(example), facts.FACES, "outer")
@@ -109,7 +112,7 @@ def test_paper_dual_reports_divergence_of_the_fixed_step():
     """At m = 64 the step 0.7 exceeds 2/L on a generic grasp: a numerical_error, never optimal."""
     f = build_formulation(sphere_problem(2, n=5, mu=0.6), 64)
     lip = np.linalg.norm(f.reduced_matrix, 2) ** 2 / 2
-    assert 0.7 > 2 / lip
+    assert 2 / lip < 0.7
     result = solve("paper-dual", f)
     assert result.status is Status.NUMERICAL_ERROR
     assert "exceeds 2/L" in result.message
