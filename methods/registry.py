@@ -15,6 +15,7 @@ ENTRY_POINT_GROUP = "graspbench.methods"
 NOT_METHOD_MODULES = {"base", "registry"}
 
 _registry: dict[str, type[Method]] = {}
+_loaded = False
 plugin_errors: list[str] = []  # one line per plugin that could not be loaded
 
 
@@ -25,6 +26,11 @@ class UnknownMethodError(KeyError):
 
 def register(method: type[Method]) -> type[Method]:
     """Register a method class (usable as a decorator); a name may be registered once."""
+    _load()
+    return _add(method)
+
+
+def _add(method: type[Method]) -> type[Method]:
     if not (isinstance(method, type) and issubclass(method, Method)) or not getattr(method, "name", ""):
         raise TypeError(f"{method!r} is not a Method subclass with a name")
     existing = _registry.get(method.name)
@@ -55,13 +61,15 @@ def builtin_methods() -> list[type[Method]]:
 
 
 def _load() -> dict[str, type[Method]]:
-    if _registry:
+    global _loaded
+    if _loaded:
         return _registry
+    _loaded = True
     for method in builtin_methods():
-        register(method)
+        _add(method)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:
-            register(ep.load())
+            _add(ep.load())
         except Exception as err:  # a broken plugin must not take the suite down
             plugin_errors.append(f"plugin {ep.name!r} ({ep.value}): {type(err).__name__}: {err}")
     return _registry
@@ -81,5 +89,7 @@ def get_method(name: str) -> type[Method]:
 
 def reload_plugins() -> None:
     """Forget the registry so the next lookup rediscovers entry points (for tests)."""
+    global _loaded
     _registry.clear()
     plugin_errors.clear()
+    _loaded = False

@@ -10,9 +10,9 @@ from collections.abc import Sequence
 from methods import OptionError, UnknownMethodError
 from problems import ProblemError
 
-from . import listing, reproduce, solve_cmd
+from . import check_method, listing, reproduce, solve_cmd
 
-COMMANDS = (solve_cmd, listing, reproduce)
+COMMANDS = (solve_cmd, listing, reproduce, check_method)
 EXIT_BAD_INPUT = 2
 
 

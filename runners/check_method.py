@@ -1,0 +1,218 @@
+"""``graspbench check-method NAME``: a conformance battery for any method, built-in or plugin.
+
+Checks: agreement with the references on fixed grasps at several m and both pyramids; never
+``optimal`` on a grasp that cannot hold its wrench; a rank-deficient G; warm start gives the same
+answer; inputs are not mutated; two cold solves agree exactly. The references are ``qp-clarabel``
+(pyramid) and ``socp-clarabel`` (exact cone) at high accuracy; scoring is ``runners.scoring``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from methods import ACCURACY, Cone, Method, MethodResult, Objective, Status, get_method
+from problems import Contact, Formulation, Grasp, GraspProblem, build_formulation
+from problems.paper import paper_example
+
+from .options import parse_key_values
+from .scoring import score
+from .solve_cmd import run_method
+
+HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
+FEASIBILITY_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    check: str
+    passed: bool
+    detail: str
+
+
+def battery_grasps() -> list[GraspProblem]:
+    """Fixed grasps: the paper's two examples and a four-finger grasp of a unit sphere."""
+    s = np.sqrt(0.5)
+    contacts = [
+        Contact.create([s, 0.0, s], [-s, 0.0, -s], 0.6, None, "a"),
+        Contact.create([-s, 0.0, s], [s, 0.0, -s], 0.6, None, "b"),
+        Contact.create([0.0, s, -s], [0.0, -s, s], 0.6, None, "c"),
+        Contact.create([0.0, -s, -s], [0.0, s, s], 0.6, None, "d"),
+    ]
+    sphere = GraspProblem.create(Grasp.from_contacts(contacts), [0.1, -0.2, -1.0, 0.05, 0.0, 0.02], "sphere-4")
+    return [paper_example(1), paper_example(2), sphere]
+
+
+def pinch_grasp() -> GraspProblem:
+    contacts = [
+        Contact.create([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 0.5, None, "left"),
+        Contact.create([-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.5, None, "right"),
+    ]
+    return GraspProblem.create(Grasp.from_contacts(contacts), [0.0, 0.1, -0.5, 0.0, 0.05, 0.0], "pinch")
+
+
+def cannot_hold_grasp() -> GraspProblem:
+    """Three fingers pushing up on a plate that is pushed up further: no force balances it."""
+    contacts = [
+        Contact.create([np.cos(a), np.sin(a), 0.0], [0.0, 0.0, 1.0], 0.5, None, f"c{i}")
+        for i, a in enumerate((0.0, 2.1, 4.2))
+    ]
+    return GraspProblem.create(Grasp.from_contacts(contacts), [0.0, 0.0, 1.0, 0.0, 0.0, 0.0], "cannot-hold")
+
+
+def default_rtol(options: dict[str, Any]) -> float:
+    """Relative objective tolerance: from the method's accuracy preset when it has one."""
+    accuracy = options.get("accuracy")
+    if accuracy in ACCURACY:
+        return max(1e-6, 100.0 * ACCURACY[accuracy])
+    return 1e-6
+
+
+def objective_value(kind: Objective, forces: np.ndarray) -> float:
+    fn = np.asarray(forces).reshape(-1, 3)[:, 0]
+    if kind is Objective.SUM_NORMAL:
+        return float(fn.sum())
+    if kind is Objective.MAX_NORMAL:
+        return float(fn.max())
+    return float(np.linalg.norm(forces))
+
+
+def reference(formulation: Formulation, cone: Cone) -> MethodResult:
+    name = "socp-clarabel" if cone is Cone.EXACT else "qp-clarabel"
+    cls = get_method(name)
+    return cls().solve(formulation, cls.resolve_options())
+
+
+def agreement(method_cls: type[Method], method: Method, options: dict[str, Any], f: Formulation, rtol: float) -> str:
+    """'' when the method's answer agrees with the reference on ``f``, else why not."""
+    result, _ = run_method(method, f, options)
+    ref = reference(f, method_cls.cone)
+    label = f"{f.problem.name} m={f.faces} {f.pyramid}"
+    if result.status is not Status.OPTIMAL or result.forces is None:
+        return f"{label}: status {result.status} ({result.message})"
+    metrics = score(f, result.forces)
+    violation = metrics.cone_violation if method_cls.cone is Cone.EXACT else metrics.pyramid_violation
+    tolerance = max(FEASIBILITY_TOLERANCE, rtol)
+    if metrics.equilibrium_residual > tolerance or violation > tolerance:
+        return f"{label}: infeasible forces (equilibrium {metrics.equilibrium_residual:.2e}, cone {violation:.2e})"
+    ours = objective_value(method_cls.objective, result.forces)
+    best = objective_value(method_cls.objective, ref.forces)
+    if method_cls.objective is Objective.L2:
+        if abs(ours - best) > rtol * max(best, 1e-12):
+            return f"{label}: ||f|| = {ours:.10g}, reference {best:.10g} (rtol {rtol:g})"
+    elif ours > best * (1 + rtol) + rtol:  # an LP objective: no worse than the L2 optimum's
+        return f"{label}: {method_cls.objective} = {ours:.10g} above the L2 optimum's {best:.10g}"
+    return ""
+
+
+def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> Iterator[tuple[str, Callable[[], str]]]:
+    method = method_cls()
+    faces_grid = (4, 8, 12)
+    pyramids = ("outer",) if method_cls.cone is Cone.EXACT else ("outer", "inner")
+
+    def agrees() -> str:
+        problems = [build_formulation(p, m, pyr) for p in battery_grasps() for m in faces_grid for pyr in pyramids]
+        failures = [msg for f in problems if (msg := agreement(method_cls, method, options, f, rtol))]
+        return "; ".join(failures[:3]) + (f" (+{len(failures) - 3} more)" if len(failures) > 3 else "")
+
+    def infeasible() -> str:
+        for m in faces_grid:
+            result, _ = run_method(method, build_formulation(cannot_hold_grasp(), m), options)
+            if result.status not in HONEST_GIVE_UPS:
+                return f"m={m}: status {result.status} on a grasp that cannot hold its wrench ({result.message})"
+        return ""
+
+    def rank_deficient() -> str:
+        f = build_formulation(pinch_grasp(), 8)
+        return agreement(method_cls, method, options, f, rtol) if f.rank == 5 else "pinch grasp is not rank 5"
+
+    def warm() -> str:
+        if not method_cls.supports_warm_start:
+            return ""
+        f = build_formulation(paper_example(2), 8)
+        cold, _ = run_method(method, f, options)
+        if cold.status is not Status.OPTIMAL:
+            return f"cold solve: {cold.status}"
+        again = method.solve(f, options, cold.warm_state)
+        larger = build_formulation(paper_example(2).with_wrench(f.wrench * 1.05), 8)
+        nearby = method.solve(larger, options, cold.warm_state)
+        for label, result, scale in (("same problem", again, 1.0), ("5% larger wrench", nearby, 1.05)):
+            if result.status is not Status.OPTIMAL:
+                return f"warm start on the {label}: {result.status} ({result.message})"
+            expected = objective_value(method_cls.objective, cold.forces) * scale
+            got = objective_value(method_cls.objective, result.forces)
+            if abs(got - expected) > rtol * expected:
+                return f"warm start on the {label}: {got:.10g}, expected {expected:.10g}"
+        return ""
+
+    def no_mutation() -> str:
+        f = build_formulation(battery_grasps()[2], 8)
+        arrays = {k: v.copy() for k, v in vars(f).items() if isinstance(v, np.ndarray)}
+        kept = copy.deepcopy(options)
+        run_method(method, f, options)
+        changed = [k for k, v in arrays.items() if not np.array_equal(v, getattr(f, k))]
+        if options != kept:
+            changed.append("options")
+        return f"changed: {', '.join(changed)}" if changed else ""
+
+    def deterministic() -> str:
+        f = build_formulation(battery_grasps()[1], 8)
+        first, _ = run_method(method, f, options)
+        second, _ = run_method(method, f, options)
+        if first.status != second.status or first.iterations != second.iterations:
+            return f"statuses {first.status}/{second.status}, iterations {first.iterations}/{second.iterations}"
+        if first.forces is not None and not np.allclose(first.forces, second.forces, rtol=0.0, atol=1e-12):
+            return "two cold solves returned different forces"
+        return ""
+
+    yield "agrees with the references (3 grasps, m = 4, 8, 12, " + "/".join(pyramids) + " pyramid)", agrees
+    yield "never optimal on a grasp that cannot hold its wrench", infeasible
+    yield "rank-deficient G (two-finger pinch)", rank_deficient
+    yield "warm start gives the same answer" + ("" if method_cls.supports_warm_start else " (n/a)"), warm
+    yield "does not mutate its inputs", no_mutation
+    yield "deterministic", deterministic
+
+
+def run_battery(method_cls: type[Method], options: dict[str, Any], rtol: float | None = None) -> list[CheckResult]:
+    rtol = default_rtol(options) if rtol is None else rtol
+    method_cls().prepare(options)
+    results = []
+    for check, fn in _checks(method_cls, options, rtol):
+        try:
+            detail = fn()
+        except Exception as err:  # a failing method is a failed check, not a crash of the battery
+            detail = f"raised {type(err).__name__}: {err}"
+        results.append(CheckResult(check, detail == "", detail))
+    return results
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("check-method", help="run the conformance battery on a method")
+    p.add_argument("name", help="method name")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="a method option (repeatable)")
+    p.add_argument("--rtol", type=float, default=None, help="relative objective tolerance (default from accuracy)")
+    p.add_argument("--json", action="store_true", help="a JSON list of checks")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    method_cls = get_method(args.name)
+    options = method_cls.resolve_options(parse_key_values(args.option))
+    if not method_cls.available():
+        from .cli import UsageError
+
+        raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
+    results = run_battery(method_cls, options, args.rtol)
+    if args.json:
+        print(json.dumps([asdict(r) for r in results], indent=2))
+    else:
+        for r in results:
+            print(f"{'PASS' if r.passed else 'FAIL'}  {r.check}" + (f"\n      {r.detail}" if r.detail else ""))
+        print(f"{sum(r.passed for r in results)} passed, {sum(not r.passed for r in results)} failed")
+    return 0 if all(r.passed for r in results) else 1

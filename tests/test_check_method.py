@@ -1,0 +1,19 @@
+"""`graspbench check-method` passes for every shipped method (issue 3, done-when)."""
+
+import pytest
+
+from methods import all_methods
+from runners.check_method import run_battery
+
+# Options under which a method promises the battery's accuracy; the defaults elsewhere.
+BATTERY_OPTIONS = {"paper-dual": {"eps": "1e-10", "alpha": "0.5"}}
+
+
+@pytest.mark.parametrize("name", sorted(all_methods()))
+def test_every_shipped_method_passes_the_battery(name):
+    cls = all_methods()[name]
+    if not cls.available():
+        pytest.skip(f"{name}: solver not installed")
+    options = cls.resolve_options(BATTERY_OPTIONS.get(name, {}))
+    failures = [f"{r.check}: {r.detail}" for r in run_battery(cls, options) if not r.passed]
+    assert not failures, failures

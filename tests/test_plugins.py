@@ -1,0 +1,101 @@
+"""Plugins: the README's example runs as shown, and entry points are discovered (issue 3, section 7)."""
+
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from methods import Status, all_methods, get_method, plugin_errors, register
+from methods.registry import reload_plugins
+from problems import build_formulation
+from problems.paper import paper_example
+from runners.check_method import run_battery
+from runners.cli import main
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_plugin_source() -> str:
+    text = README.read_text(encoding="utf-8")
+    match = re.search(r"<!-- plugin-example -->\s*```python\n(.*?)```", text, re.S)
+    assert match, "README.md has no plugin example block"
+    return match.group(1)
+
+
+@pytest.fixture
+def clean_registry():
+    reload_plugins()
+    yield
+    reload_plugins()
+
+
+def install_plugin(tmp_path: Path, module: str, source: str, entry_points: str) -> None:
+    """A real installed distribution: a module plus a *.dist-info with entry_points.txt on sys.path."""
+    (tmp_path / f"{module}.py").write_text(source, encoding="utf-8")
+    dist = tmp_path / f"{module}-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {module}\nVersion: 0.1\n", encoding="utf-8")
+    (dist / "entry_points.txt").write_text(entry_points, encoding="utf-8")
+    sys.path.insert(0, str(tmp_path))
+
+
+def test_readme_plugin_runs_as_shown(tmp_path, clean_registry, monkeypatch):
+    namespace: dict = {}
+    exec(compile(readme_plugin_source(), "README.md", "exec"), namespace)
+    plugin = namespace["LeastDistanceNNLS"]
+    register(plugin)
+    f = build_formulation(paper_example(1), 12)
+    result = plugin().solve(f, plugin.resolve_options())
+    assert result.status is Status.OPTIMAL
+    ref = get_method("qp-clarabel")
+    expected = np.linalg.norm(ref().solve(f, ref.resolve_options()).forces)
+    assert np.linalg.norm(result.forces) == pytest.approx(expected, rel=1e-7)
+    assert all(r.passed for r in run_battery(plugin, {})), run_battery(plugin, {})
+
+
+def test_entry_point_discovery(tmp_path, clean_registry, capsys, monkeypatch):
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    install_plugin(
+        tmp_path,
+        "gb_demo_plugin",
+        readme_plugin_source(),
+        "[graspbench.methods]\nldp-nnls = gb_demo_plugin:LeastDistanceNNLS\n",
+    )
+    assert "ldp-nnls" in all_methods()
+    assert main(["check-method", "ldp-nnls"]) == 0
+    assert "6 passed, 0 failed" in capsys.readouterr().out
+
+
+def test_a_broken_plugin_is_reported_not_fatal(tmp_path, clean_registry, monkeypatch):
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    install_plugin(
+        tmp_path,
+        "gb_broken_plugin",
+        "raise RuntimeError('boom')\n",
+        "[graspbench.methods]\nbroken = gb_broken_plugin:Nothing\n",
+    )
+    assert "paper-dual" in all_methods()
+    assert any("broken" in line and "boom" in line for line in plugin_errors)
+
+
+def test_a_wrong_method_fails_the_battery(clean_registry):
+    """The battery can fail: a method that returns the particular solution as 'optimal'."""
+    from methods import Cone, Method, MethodResult
+
+    class ParticularOnly(Method):
+        name = "particular-only"
+        description = "returns f_p"
+        family = "test"
+        cone = Cone.PYRAMID
+
+        def solve(self, formulation, options, warm_start=None):
+            return MethodResult(Status.OPTIMAL, formulation.particular.copy(), 0, "")
+
+    results = {r.check: r for r in run_battery(ParticularOnly, {})}
+    failed = [name for name, r in results.items() if not r.passed]
+    assert any(name.startswith("agrees") for name in failed)
+    assert any(name.startswith("never optimal") for name in failed)
+    assert textwrap.shorten(results[failed[0]].detail, 200)
