@@ -80,12 +80,12 @@ def format_report(data: dict[str, Any]) -> str:
         f"Cornella et al. (2006), m = {data['faces']} outer pyramid, mu = {data['mu']}, "
         f"alpha = {data['alpha']}, eps = {data['eps']:g}, lambda0 = 0",
         "",
-        "example  steps (paper)   ||f_c|| (paper)       pyramid optimum  exact-cone optimum",
+        "example  steps (paper)   ||f_c||  (paper)     pyramid optimum  exact-cone optimum",
     ]
     for ex in data["examples"][:2]:
         lines.append(
             f"{ex['example']:>7}  {ex['steps']:>5} ({ex['paper']['steps']:>4})   "
-            f"{ex['objective']:.4f} ({ex['paper']['objective']:.4f})   {ex['pyramid_optimum']:>15.5f}  "
+            f"{ex['objective']:>7.4f} ({ex['paper']['objective']:>7.4f})   {ex['pyramid_optimum']:>15.5f}  "
             f"{ex['exact_optimum']:>18.5f}"
         )
     for ex in data["examples"][:2]:
