@@ -14,7 +14,7 @@ answer ``infeasible``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -41,8 +41,11 @@ class NullSpace:
     def of(cls, grasp_matrix: np.ndarray) -> NullSpace:
         u, s, vt = np.linalg.svd(grasp_matrix, full_matrices=True)
         tol = RANK_RTOL * max(grasp_matrix.shape) * (s[0] if s.size else 0.0)
-        rank = int(np.sum(s > tol))
-        return cls(rank, vt[rank:].T.copy(), vt[:rank].T.copy(), u[:, :rank].copy(), s[:rank].copy())
+        rank = int(np.count_nonzero(s > tol))
+        parts = (vt[rank:].T.copy(), vt[:rank].T.copy(), u[:, :rank].copy(), s[:rank].copy())
+        for arr in parts:
+            arr.setflags(write=False)
+        return cls(rank, *parts)
 
     def particular_solution(self, wrench: np.ndarray) -> np.ndarray:
         """f_p = -pinv(G) w, via the SVD: -V_r diag(1/s) U_r^T w."""
@@ -95,6 +98,36 @@ class Formulation:
         s.setflags(write=False)
         return s
 
+    def with_wrench(self, problem: GraspProblem) -> Formulation:
+        """The formulation of ``problem``, which must have this one's grasp, under its own wrench.
+
+        Along a trajectory G is fixed, so only f_p and b change: two matrix-vector products,
+        no decomposition.
+        """
+        if problem.grasp is not self.problem.grasp and not np.array_equal(
+            problem.grasp.grasp_matrix, self.grasp_matrix
+        ):
+            raise ValueError("with_wrench needs a problem with the same grasp")
+        w = problem.wrench
+        f_p = self.null_space.particular_solution(w)
+        offset = self.face_matrix @ f_p
+        f_p.setflags(write=False)
+        offset.setflags(write=False)
+        return Formulation(
+            problem,
+            self.faces,
+            self.pyramid,
+            self.grasp_matrix,
+            w,
+            self.mu,
+            self.face_matrix,
+            self.null_space,
+            f_p,
+            self.reduced_matrix,
+            offset,
+            _range_residual(self.grasp_matrix, f_p, w),
+        )
+
     def forces_from_reduced(self, h: np.ndarray) -> np.ndarray:
         """f = f_p + N h."""
         return self.particular + self.null_space.basis @ h
@@ -104,6 +137,19 @@ class Formulation:
         return self.forces_from_reduced(-(self.reduced_matrix.T @ lam) / 2.0)
 
 
+def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray) -> float:
+    r = g @ f_p + w
+    return float(np.sqrt(r @ r) / max(1.0, float(np.sqrt(w @ w))))
+
+
+@lru_cache(maxsize=256)
+def _cached_face_matrix(faces: int, mu: tuple[float, ...], kind: PyramidKind) -> np.ndarray:
+    # Sweeps build thousands of formulations with the same (m, mu, pyramid): build F once.
+    face_matrix = pyramid_matrix(faces, np.array(mu), kind)
+    face_matrix.setflags(write=False)
+    return face_matrix
+
+
 def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer") -> Formulation:
     """Build every view of ``problem`` with an m-face pyramid of the given kind."""
     faces = check_faces(faces)
@@ -111,14 +157,14 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer")
     g = problem.grasp.grasp_matrix
     w = problem.wrench
     mu = problem.grasp.mu
+    face_matrix = _cached_face_matrix(faces, tuple(mu.tolist()), kind)
     null_space = NullSpace.of(g)
     f_p = null_space.particular_solution(w)
-    face_matrix = pyramid_matrix(faces, mu, kind)
     reduced = face_matrix @ null_space.basis
     offset = face_matrix @ f_p
-    residual = float(np.linalg.norm(g @ f_p + w) / max(1.0, float(np.linalg.norm(w))))
-    for arr in (f_p, face_matrix, reduced, offset):
+    for arr in (f_p, reduced, offset):
         arr.setflags(write=False)
+    residual = _range_residual(g, f_p, w)
     return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)
 
 

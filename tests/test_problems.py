@@ -188,3 +188,16 @@ def test_nan_and_malformed_json_are_rejected():
         loads_problem("{")
     with pytest.raises(ProblemError, match="exactly one"):
         loads_problem(json.dumps({**GOOD, "grasp_matrix": PRINTED_G.tolist()}))
+
+
+def test_with_wrench_equals_a_fresh_build():
+    """Along a trajectory only f_p and b change; the shortcut must equal a full rebuild."""
+    p = sphere_problem(4, n=4)
+    f = build_formulation(p, 8, "inner")
+    q = p.with_wrench([0.1, -0.3, 0.2, 0.0, 0.05, -0.02])
+    fast, full = f.with_wrench(q), build_formulation(q, 8, "inner")
+    for name in ("particular", "reduced_offset", "reduced_matrix", "face_matrix"):
+        assert np.allclose(getattr(fast, name), getattr(full, name), atol=1e-14)
+    assert fast.problem is q and fast.equilibrium_feasible
+    with pytest.raises(ValueError):
+        f.with_wrench(sphere_problem(5, n=4))
