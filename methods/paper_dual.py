@@ -6,11 +6,17 @@
 The iteration uses R in factored form (O(n m (3n-6)) a step, S never formed). Divergence is detected:
 a dual ray (a Farkas certificate that no forces satisfy the pyramid) gives ``infeasible``; a blow-up
 without one (alpha > 2/L) gives ``numerical_error``, with L = lambda_max(R R^T)/2 in the message.
+
+``backend=numba`` runs the same steps compiled (``methods._kernels.paper_steps``, the same
+arithmetic in loops, returning the same codes to the same driver below); it is compiled in
+``prepare`` and needs the optional extra numba. ``backend=numpy`` never imports numba.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+import importlib.util
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -25,6 +31,17 @@ CERTIFICATE_RADIUS = 1e6
 # ||lam|| beyond this many times the force scale is a blow-up, not progress.
 BLOWUP_FACTOR = 1e12
 CHECK_EVERY = 32
+BACKENDS = ("numpy", "numba")
+
+
+def check_backend(options: Mapping[str, Any], backends: tuple[str, ...] = BACKENDS) -> None:
+    """Reject an unknown backend, and ``numba`` when numba is not installed (an optional extra)."""
+    check_choice(options, "backend", backends)
+    if options["backend"] == "numba" and importlib.util.find_spec("numba") is None:
+        raise OptionError(
+            "option backend=numba needs the optional package numba (pip install 'graspbench[fast]'); "
+            "use backend=numpy"
+        )
 
 
 def dual_lipschitz(formulation: Formulation) -> float:
@@ -111,19 +128,24 @@ class PaperDual(Method):
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
         check_positive(options, "alpha", "eps", "max_iter")
-        check_choice(options, "backend", ("numpy",))
+        check_backend(options)
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        if options["backend"] == "numba":
+            compile_paper_kernel()
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
         if early is not None:
             return early
         alpha, eps, max_iter = float(options["alpha"]), float(options["eps"]), int(options["max_iter"])
-        r, b = formulation.reduced_matrix, formulation.reduced_offset
+        r, b = kernel_arrays(formulation)
         lam = initial_dual(formulation, warm_start)
         blowup = BLOWUP_FACTOR * force_scale(formulation)
+        iterate = paper_iterations if options["backend"] == "numpy" else _compiled_iterations()
         total = 0
         while True:
-            lam, step, steps, code = paper_iterations(r, b, lam, alpha, eps, max_iter - total, blowup)
+            lam, step, steps, code = iterate(r, b, lam, alpha, eps, max_iter - total, blowup)
             total += steps
             if code == 0:
                 forces = formulation.forces_from_dual(lam)
@@ -144,8 +166,47 @@ class PaperDual(Method):
             )
 
 
+@functools.cache
+def _compiled_iterations() -> Callable[..., tuple[np.ndarray, np.ndarray, int, int]]:
+    """``paper_iterations`` compiled: the numba kernel with the same signature and codes."""
+    from ._kernels import paper_steps
+
+    def iterate(
+        r: np.ndarray, b: np.ndarray, lam: np.ndarray, alpha: float, eps: float, max_iter: int, blowup: float
+    ) -> tuple[np.ndarray, np.ndarray, int, int]:
+        return paper_steps(r, b, lam, alpha, eps, max_iter, blowup, CHECK_EVERY)
+
+    return iterate
+
+
+def compile_paper_kernel() -> None:
+    """JIT-compile (or load from numba's cache) the kernel for the array types it will get:
+    read-only C-contiguous R and b (see ``kernel_arrays``), a writable lam."""
+    from ._kernels import paper_steps
+
+    r, b = readonly(np.zeros((2, 1))), readonly(np.zeros(2))
+    paper_steps(r, b, np.zeros(2), 0.5, 1e-3, 2, 1e12, CHECK_EVERY)
+
+
+def readonly(arr: np.ndarray) -> np.ndarray:
+    arr.setflags(write=False)
+    return arr
+
+
+def kernel_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray]:
+    """R and b as the kernels are compiled for them: read-only C-contiguous float64, as a built
+    formulation holds them (copied only if not, so no solve ever triggers a new compile)."""
+
+    def canonical(arr: np.ndarray) -> np.ndarray:
+        if arr.flags.c_contiguous and arr.dtype == np.float64 and not arr.flags.writeable:
+            return arr
+        return readonly(np.array(arr, dtype=np.float64, order="C"))
+
+    return canonical(formulation.reduced_matrix), canonical(formulation.reduced_offset)
+
+
 def _with_iterations(result: MethodResult, iterations: int) -> MethodResult:
     return MethodResult(result.status, result.forces, iterations, result.message, None, result.info)
 
 
-__all__ = ["OptionError", "PaperDual", "dual_lipschitz", "farkas_radius"]
+__all__ = ["OptionError", "PaperDual", "classify_divergence", "dual_lipschitz", "farkas_radius"]

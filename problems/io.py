@@ -12,17 +12,40 @@ A contact's ``mu`` overrides the top-level one; ``tangents`` are optional (see
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
-from .model import Contact, Grasp, GraspProblem, ProblemError
+from .model import Contact, Grasp, GraspProblem, ProblemError, _check_mu
 
 TOP_LEVEL_KEYS = {"name", "mu", "contacts", "grasp_matrix", "wrench", "metadata"}
 CONTACT_KEYS = {"position", "normal", "tangents", "mu"}
+# A problem file is small (a 1000-contact grasp is well under 1 MiB); reading stops beyond this,
+# so a device such as /dev/zero or a huge file cannot exhaust memory.
+MAX_FILE_BYTES = 16 * 2**20
 
 
-def _reject_constant(token: str) -> float:
-    raise ProblemError("json", f"{token} is not a number")
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object that repeats a key is ambiguous (the last value would silently win)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ProblemError(key, "duplicate key in a JSON object")
+        out[key] = value
+    return out
+
+
+def _check_metadata(metadata: Any) -> None:
+    """Metadata is free-form but must survive the round trip: no inf (1e999) anywhere in it."""
+    pending: list[tuple[Any, str]] = [(metadata, "metadata")]
+    while pending:
+        item, where = pending.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            raise ProblemError(where, "must be finite (no NaN or inf)")
+        if isinstance(item, dict):
+            pending.extend((v, f"{where}.{k}") for k, v in item.items())
+        elif isinstance(item, list):
+            pending.extend((v, f"{where}[{i}]") for i, v in enumerate(item))
 
 
 def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
@@ -43,10 +66,13 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
         raise ProblemError("metadata", "must be an object")
+    _check_metadata(metadata)
     if has_contacts:
         raw_contacts = data["contacts"]
         if not isinstance(raw_contacts, list) or not raw_contacts:
             raise ProblemError("contacts", "must be a non-empty list")
+        if isinstance(data.get("mu"), list):
+            raise ProblemError("mu", "must be a number with contacts (give a contact its own mu instead)")
         contacts = []
         for i, raw in enumerate(raw_contacts):
             where = f"contacts[{i}]"
@@ -64,9 +90,11 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
                 mu = data["mu"]
             else:
                 raise ProblemError(f"{where}.mu", "missing (give it per contact or at the top level)")
-            if isinstance(mu, list):
-                raise ProblemError(f"{where}.mu", "must be a number")
+            if "tangents" in raw and raw["tangents"] is None:
+                raise ProblemError(f"{where}.tangents", "must be two vectors (or left out for the default)")
             contacts.append(Contact.create(raw["position"], raw["normal"], mu, raw.get("tangents"), where))
+        if "mu" in data and all("mu" in raw for raw in raw_contacts):
+            _check_mu(data["mu"], "mu")  # unused by every contact, but a bad value is still an error
         grasp = Grasp.from_contacts(contacts)
     else:
         if "mu" not in data:
@@ -100,28 +128,43 @@ def problem_to_dict(problem: GraspProblem) -> dict[str, Any]:
 
 
 def loads_problem(text: str, default_name: str = "problem") -> GraspProblem:
+    """Parse and validate a problem document; raises :class:`ProblemError` naming the field."""
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        # NaN and Infinity parse to floats here so that the field holding one is named when it is rejected.
+        data = json.loads(text, object_pairs_hook=_unique_keys)
+    except ProblemError:
+        raise
     except json.JSONDecodeError as err:
         raise ProblemError("json", f"malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
     except RecursionError:
         raise ProblemError("json", "nested too deeply") from None
+    except ValueError:  # json raises only this besides JSONDecodeError: an integer beyond the digit limit
+        raise ProblemError("json", "a number has too many digits to read") from None
     return problem_from_dict(data, default_name)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as err:
+        raise ProblemError(str(path), f"cannot read file: {err.strerror or err}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ProblemError(str(path), f"file too large (more than {MAX_FILE_BYTES} bytes)")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ProblemError(str(path), f"not UTF-8 text (byte {err.start})") from None
 
 
 def load_problem(path: str | Path) -> GraspProblem:
     """Load a problem file; errors are :class:`ProblemError` prefixed with the file name."""
     path = Path(path)
+    text = _read_text(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ProblemError(str(path), f"cannot read file: {err.strerror or err}") from None
-    except UnicodeDecodeError:
-        raise ProblemError(str(path), "not UTF-8 text") from None
-    try:
-        return loads_problem(text, default_name=path.stem)
+        return loads_problem(text, default_name=path.stem or "problem")
     except ProblemError as err:
-        raise ProblemError(f"{path}: {err.field}", str(err)[len(err.field) + 2 :]) from None
+        raise ProblemError(f"{path}: {err.field}", err.message) from None
 
 
 def dumps_problem(problem: GraspProblem) -> str:

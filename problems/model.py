@@ -17,51 +17,91 @@ import numpy as np
 
 # Frames given in files are accepted when unit and orthogonal to this tolerance.
 FRAME_TOLERANCE = 1e-6
+# Positions, wrench components, grasp-matrix entries and mu must not exceed this magnitude: far
+# below the overflow of the squares and products the formulations and solvers form, so a huge
+# number is a clear error here rather than inf or a false status later. Tiny values are allowed.
+MAX_MAGNITUDE = 1e12
+# A grasp's formulations hold dense (3n)^2 and (n m) x 3n matrices: beyond this, memory blows up.
+MAX_CONTACTS = 1000
+
+
+def one_line(text: str) -> str:
+    """``text`` with newlines and other control characters escaped, so a message stays one line."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in text)
 
 
 class ProblemError(ValueError):
     """Invalid problem data. ``str(err)`` is a one-line message naming the field."""
 
     def __init__(self, field_name: str, message: str) -> None:
-        self.field = field_name
-        super().__init__(f"{field_name}: {message}")
+        self.field = one_line(field_name)
+        super().__init__(f"{self.field}: {one_line(message)}")
+
+    @property
+    def message(self) -> str:
+        """The message without the field name."""
+        return str(self)[len(self.field) + 2 :]
 
 
-def _only_numbers(value: Any) -> bool:
-    """True for numbers and (nested) lists of numbers; strings and booleans are not numbers."""
-    if isinstance(value, np.ndarray):
-        return value.dtype.kind in "iuf"
-    if isinstance(value, (list, tuple)):
-        return all(_only_numbers(v) for v in value)
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+def _only_numbers(value: Any, depth: int) -> bool:
+    """True for numbers and lists of numbers nested at most ``depth`` deep (iterative: hostile
+    documents nest deeply); strings and booleans are not numbers."""
+    pending = [(value, 0)]
+    while pending:
+        item, level = pending.pop()
+        if isinstance(item, np.ndarray):
+            if item.dtype.kind not in "iuf" or level + item.ndim > depth:
+                return False
+        elif isinstance(item, (list, tuple)):
+            if level >= depth:
+                return False
+            pending.extend((v, level + 1) for v in item)
+        elif isinstance(item, (bool, np.bool_)) or not isinstance(item, (int, float, np.integer, np.floating)):
+            return False
+    return True
+
+
+def _check_magnitude(arr: np.ndarray, field_name: str) -> None:
+    if not np.all(np.isfinite(arr)):
+        raise ProblemError(field_name, "must be finite (no NaN or inf)")
+    largest = float(np.max(np.abs(arr), initial=0.0))
+    if largest > MAX_MAGNITUDE:
+        raise ProblemError(
+            field_name, f"magnitude {largest:.3g} is out of range (at most {MAX_MAGNITUDE:g}; rescale the units)"
+        )
 
 
 def _frozen_array(value: Any, shape: tuple[int, ...], field_name: str) -> np.ndarray:
-    if not _only_numbers(value):
-        raise ProblemError(field_name, "expected numbers")
+    expected = "x".join(str(s) for s in shape)
+    if not _only_numbers(value, len(shape)):
+        raise ProblemError(field_name, f"expected numbers of shape {expected}")
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise ProblemError(field_name, "expected numbers") from None
+    except OverflowError:
+        raise ProblemError(field_name, f"a number is out of range (at most {MAX_MAGNITUDE:g})") from None
+    except (TypeError, ValueError):
+        raise ProblemError(field_name, f"expected numbers of shape {expected}") from None
     if arr.shape != shape:
-        expected = "x".join(str(s) for s in shape)
         got = "x".join(str(s) for s in arr.shape) or "a scalar"
         raise ProblemError(field_name, f"expected shape {expected}, got {got}")
-    if not np.all(np.isfinite(arr)):
-        raise ProblemError(field_name, "must be finite (no NaN or inf)")
+    _check_magnitude(arr, field_name)
     arr.setflags(write=False)
     return arr
 
 
 def _check_mu(mu: Any, field_name: str) -> float:
-    if not _only_numbers(mu) or isinstance(mu, (list, tuple, np.ndarray)):
+    if not _only_numbers(mu, 0):
         raise ProblemError(field_name, "friction coefficient must be a number")
     try:
         value = float(mu)
-    except (TypeError, ValueError):
-        raise ProblemError(field_name, "friction coefficient must be a number") from None
-    if not np.isfinite(value) or value <= 0.0:
-        raise ProblemError(field_name, f"friction coefficient must be finite and > 0, got {mu!r}")
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError(field_name, f"friction coefficient is out of range (at most {MAX_MAGNITUDE:g})") from None
+    if not np.isfinite(value) or value <= 0.0 or value > MAX_MAGNITUDE:
+        raise ProblemError(
+            field_name, f"friction coefficient must be finite, > 0 and at most {MAX_MAGNITUDE:g}, got {value:g}"
+        )
     return value
 
 
@@ -108,6 +148,7 @@ class Contact:
         n = _frozen_array(normal, (3,), f"{field_name}.normal")
         if abs(np.linalg.norm(n) - 1.0) > FRAME_TOLERANCE:
             raise ProblemError(f"{field_name}.normal", f"must be a unit vector (norm {np.linalg.norm(n):.6g})")
+        mu_value = _check_mu(mu, f"{field_name}.mu")
         if tangents is None:
             t1, t2 = default_tangents(n)
             t1.setflags(write=False)
@@ -123,7 +164,7 @@ class Contact:
                 )
             t1.setflags(write=False)
             t2.setflags(write=False)
-        return cls(p, n, t1, t2, _check_mu(mu, f"{field_name}.mu"))
+        return cls(p, n, t1, t2, mu_value)
 
     @property
     def frame(self) -> np.ndarray:
@@ -148,6 +189,8 @@ class Grasp:
         contacts = tuple(contacts)
         if not contacts:
             raise ProblemError("contacts", "at least one contact is needed")
+        if len(contacts) > MAX_CONTACTS:
+            raise ProblemError("contacts", f"at most {MAX_CONTACTS} contacts, got {len(contacts)}")
         g = np.hstack([c.grasp_block() for c in contacts])
         g.setflags(write=False)
         mu = np.array([c.mu for c in contacts])
@@ -156,22 +199,27 @@ class Grasp:
 
     @classmethod
     def from_matrix(cls, grasp_matrix: Any, mu: Any) -> Grasp:
-        if not _only_numbers(grasp_matrix):
+        if not _only_numbers(grasp_matrix, 2):
             raise ProblemError("grasp_matrix", "expected a 6 x 3n matrix of numbers")
         try:
             raw = np.array(grasp_matrix, dtype=float)
-        except (TypeError, ValueError, OverflowError):
+        except OverflowError:
+            raise ProblemError("grasp_matrix", f"a number is out of range (at most {MAX_MAGNITUDE:g})") from None
+        except (TypeError, ValueError):
             raise ProblemError("grasp_matrix", "expected 6 rows of 3n numbers (ragged rows?)") from None
         if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] == 0 or raw.shape[1] % 3:
-            raise ProblemError("grasp_matrix", f"expected 6 rows of 3n numbers, got shape {raw.shape}")
+            shape = "x".join(str(s) for s in raw.shape) or "a scalar"
+            raise ProblemError("grasp_matrix", f"expected 6 rows of 3n numbers, got shape {shape}")
+        n = raw.shape[1] // 3
+        if n > MAX_CONTACTS:
+            raise ProblemError("grasp_matrix", f"at most {MAX_CONTACTS} contacts (3n columns), got {n}")
         g = _frozen_array(raw, raw.shape, "grasp_matrix")
-        n = g.shape[1] // 3
-        if np.ndim(mu) == 0:
-            mus = [_check_mu(mu, "mu")] * n
-        else:
-            if not isinstance(mu, (list, tuple, np.ndarray)) or len(mu) != n:
+        if isinstance(mu, (list, tuple, np.ndarray)):
+            if len(mu) != n:
                 raise ProblemError("mu", f"expected {n} friction coefficients, got {len(mu)}")
             mus = [_check_mu(v, f"mu[{i}]") for i, v in enumerate(mu)]
+        else:
+            mus = [_check_mu(mu, "mu")] * n
         mu_arr = np.array(mus)
         mu_arr.setflags(write=False)
         return cls(g, mu_arr, None)

@@ -16,6 +16,8 @@ class PyramidKind(StrEnum):
 
 MIN_FACES = 3
 MAX_FACES = 4096
+# F (n*m x 3n) and R = F N are dense: more entries than this (128 MiB each) is refused, not swapped.
+MAX_FACE_MATRIX_ENTRIES = 2**24
 
 
 def check_faces(faces: int) -> int:
@@ -24,6 +26,17 @@ def check_faces(faces: int) -> int:
     if not MIN_FACES <= faces <= MAX_FACES:
         raise ProblemError("faces", f"the face count must be in [{MIN_FACES}, {MAX_FACES}], got {faces}")
     return int(faces)
+
+
+def check_size(n_contacts: int, faces: int) -> None:
+    """Refuse a face matrix too large for memory (say, 1000 contacts with 4096 faces each)."""
+    entries = n_contacts * faces * 3 * n_contacts
+    if entries > MAX_FACE_MATRIX_ENTRIES:
+        raise ProblemError(
+            "faces",
+            f"{n_contacts} contacts with {faces} faces each need a {n_contacts * faces} x {3 * n_contacts} face "
+            f"matrix, more than {MAX_FACE_MATRIX_ENTRIES} entries; use fewer faces",
+        )
 
 
 def check_pyramid(kind: str) -> PyramidKind:
@@ -49,6 +62,7 @@ def pyramid_faces(faces: int, mu: float, kind: str = "outer") -> np.ndarray:
 def pyramid_matrix(faces: int, mu: np.ndarray, kind: str = "outer") -> np.ndarray:
     """Block-diagonal F (n*m x 3n) stacking every contact's face matrix."""
     n = len(mu)
+    check_size(n, check_faces(faces))
     out = np.zeros((n * faces, 3 * n))
     for i, mu_i in enumerate(mu):
         out[i * faces : (i + 1) * faces, 3 * i : 3 * i + 3] = pyramid_faces(faces, float(mu_i), kind)

@@ -9,10 +9,11 @@ from collections.abc import Sequence
 
 from methods import OptionError, UnknownMethodError
 from problems import ProblemError
+from problems.model import one_line
 
-from . import check_method, listing, reproduce, solve_cmd
+from . import check_method, listing, report_cmd, reproduce, run_cmd, solve_cmd
 
-COMMANDS = (solve_cmd, listing, reproduce, check_method)
+COMMANDS = (solve_cmd, listing, reproduce, check_method, report_cmd, run_cmd)
 EXIT_BAD_INPUT = 2
 
 
@@ -38,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return int(args.handler(args) or 0)
     except (UsageError, ProblemError, OptionError, UnknownMethodError) as err:
-        print(f"graspbench: error: {err}", file=sys.stderr)
+        print(f"graspbench: error: {one_line(str(err))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("graspbench: interrupted", file=sys.stderr)

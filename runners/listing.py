@@ -1,4 +1,4 @@
-"""``graspbench list methods [--json]``."""
+"""``graspbench list methods|families [--json]``."""
 
 from __future__ import annotations
 
@@ -27,13 +27,31 @@ def method_rows() -> list[dict[str, Any]]:
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("list", help="list methods")
-    p.add_argument("what", choices=["methods"], help="what to list")
+    p = sub.add_parser("list", help="list methods or problem families")
+    p.add_argument("what", choices=["methods", "families"], help="what to list")
     p.add_argument("--json", action="store_true", help="a JSON list")
     p.set_defaults(handler=run)
 
 
+def list_families(as_json: bool) -> int:
+    from problems.families import describe_families
+
+    rows = describe_families()
+    if as_json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for r in rows:
+        n = r["n"] if isinstance(r["n"], int) else f"{r['n'][0]}..{r['n'][1]}"
+        kind = ", trajectory" if r["trajectory"] else ""
+        print(f"{r['name']}  (n {n}, mu {r['mu']}{kind}): {r['description']}")
+        for key, p in r["parameters"].items():
+            print(f"    {key} = {p['default']!r}: {p['meaning']}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.what == "families":
+        return list_families(args.json)
     rows = method_rows()
     if args.json:
         print(json.dumps(rows, indent=2))

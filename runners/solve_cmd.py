@@ -10,7 +10,15 @@ from typing import Any
 import numpy as np
 
 from methods import Method, MethodResult, Status, get_method
-from problems import Formulation, GraspProblem, build_formulation, check_faces, check_pyramid, load_problem
+from problems import (
+    Formulation,
+    GraspProblem,
+    ProblemError,
+    build_formulation,
+    check_faces,
+    check_pyramid,
+    load_problem,
+)
 
 from .options import parse_key_values
 from .scoring import relative_gap, score
@@ -38,14 +46,41 @@ def run_method(method: Method, formulation: Formulation, options: dict[str, Any]
 
 
 def reference_objective(formulation: Formulation, exact: bool) -> float | None:
+    """The reference optimum for the gaps; None where the reference is missing or fails."""
     name = "socp-clarabel" if exact else "qp-clarabel"
-    cls = get_method(name)
-    result = cls().solve(formulation, cls.resolve_options())
+    try:
+        cls = get_method(name)
+        result = cls().solve(formulation, cls.resolve_options())
+    except Exception:  # a gap is extra information: never let it take the result down
+        return None
     return float(np.linalg.norm(result.forces)) if result.status is Status.OPTIMAL else None
 
 
-def solve_record(problem: GraspProblem, method: Method, faces: int, pyramid: str, options: dict[str, Any]) -> dict:
-    formulation = build_formulation(problem, faces, pyramid)
+def file_formulation(path: str, problem: GraspProblem, faces: int, pyramid: str) -> Formulation:
+    """Build a file's formulation; every failure is a one-line error naming the file and field."""
+    try:
+        formulation = build_formulation(problem, faces, pyramid)
+    except ProblemError as err:
+        raise ProblemError(f"{path}: {err.field}", err.message) from None
+    except np.linalg.LinAlgError as err:
+        raise ProblemError(f"{path}: grasp", f"the grasp matrix cannot be decomposed ({err})") from None
+    arrays = (formulation.particular, formulation.reduced_matrix, formulation.reduced_offset)
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise ProblemError(f"{path}: wrench", "the formulation overflows (rescale the units)")
+    return formulation
+
+
+def solve_record(
+    problem: GraspProblem,
+    method: Method,
+    faces: int,
+    pyramid: str,
+    options: dict[str, Any],
+    formulation: Formulation | None = None,
+) -> dict:
+    """One result record; ``formulation`` (of this problem, m and pyramid) is built when not given."""
+    if formulation is None:
+        formulation = build_formulation(problem, faces, pyramid)
     result, seconds = run_method(method, formulation, options)
     record: dict[str, Any] = {
         "problem": problem.name,
@@ -104,12 +139,16 @@ def run(args: argparse.Namespace) -> int:
         from .cli import UsageError
 
         raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
-    problems = [load_problem(path) for path in args.files]  # validate every file before solving any
+    # Validate every file and build every formulation before solving any: on bad input nothing is printed.
+    problems = [load_problem(path) for path in args.files]
+    formulations = [
+        file_formulation(path, problem, faces, pyramid) for path, problem in zip(args.files, problems, strict=True)
+    ]
     method = method_cls()
     method.prepare(options)
     failed = False
-    for problem in problems:
-        record = solve_record(problem, method, faces, pyramid, options)
+    for problem, formulation in zip(problems, formulations, strict=True):
+        record = solve_record(problem, method, faces, pyramid, options, formulation)
         failed |= record["status"] == Status.ERROR
         print(json.dumps(record) if args.json else format_record(record), flush=True)
     return 1 if failed else 0

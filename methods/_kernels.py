@@ -1,0 +1,739 @@
+"""Compiled kernels of the dual methods (numba, ``cache=True``); a helper module, not a method.
+
+Importing this module imports numba when it is installed; every method imports it lazily (inside
+``prepare``/``solve``), so ``paper-dual --option backend=numpy`` never imports numba. Without numba
+the decorator is the identity and the kernels run as plain Python (slow, but the same code).
+
+Every kernel works on the reduced problem min ||h||^2 s.t. R h + b <= 0 and its dual
+max q(lam) = -||R^T lam||^2 / 4 + b.lam, lam >= 0, with h = -R^T lam / 2. The dual gradient is
+g = b - R (R^T lam) / 2 = R h + b: the pyramid constraint values of the recovered forces.
+
+Kernels return small integer codes that the Python drivers interpret (one description of each
+method's logic; the codes are listed per kernel).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+try:
+    from numba import njit
+
+    HAVE_NUMBA = True
+except ImportError:  # numba is the optional extra "fast"
+    HAVE_NUMBA = False
+
+    def njit(*args: Any, **kwargs: Any) -> Any:
+        """The identity decorator, for running the kernels as Python without numba."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda func: func
+
+
+def interpreted(kernel: Callable) -> Callable:
+    """The plain-Python version of a kernel (the numpy fallback), whether or not numba is here."""
+    return getattr(kernel, "py_func", kernel)
+
+
+# Kernel return codes shared by the first-order kernels (and, for 0-3, the paper's kernel).
+CONVERGED = 0
+CAPPED = 1
+BLOWUP = 2
+RAY = 3  # a direction that may be a Farkas ray; the driver certifies it
+STALLED = 4  # no ascent direction left before the stopping rule held (rounding)
+
+# Dual active-set codes.
+AS_OPTIMAL = 0
+AS_CAPPED = 1
+AS_INFEASIBLE = 2
+AS_NUMERICAL = 3
+MAX_REFINEMENTS = 8  # re-entries of the main loop after the exact recomputation
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's fixed-step iteration (the same arithmetic as paper_dual.paper_iterations, in loops).
+
+
+@njit(cache=True, nogil=True)
+def paper_steps(
+    r: np.ndarray,
+    b: np.ndarray,
+    lam0: np.ndarray,
+    alpha: float,
+    eps: float,
+    max_iter: int,
+    blowup: float,
+    check_every: int,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Steps 2-3 of the paper from ``lam0``; codes as ``paper_iterations``: 0 converged (||dlam|| <
+    eps), 1 iteration cap, 2 blow-up, 3 a nonnegative gaining step that may be a dual ray."""
+    rows, dim = r.shape
+    lam = lam0.copy()
+    new = np.empty(rows)
+    step = np.zeros(rows)
+    u = np.empty(dim)
+    for t in range(1, max_iter + 1):
+        for j in range(dim):
+            u[j] = 0.0
+        for i in range(rows):
+            li = lam[i]
+            if li != 0.0:  # lam is sparse near the optimum: skip the zero rows of R^T lam
+                for j in range(dim):
+                    u[j] += r[i, j] * li
+        delta2 = 0.0
+        gain = 0.0
+        nonnegative = True
+        for i in range(rows):
+            ru = 0.0
+            for j in range(dim):
+                ru += r[i, j] * u[j]
+            grad = b[i] - ru * 0.5
+            value = lam[i] + alpha * grad
+            if value < 0.0:
+                value = 0.0
+            s = value - lam[i]
+            step[i] = s
+            new[i] = value
+            delta2 += s * s
+            gain += b[i] * s
+            if s < 0.0:
+                nonnegative = False
+        lam, new = new, lam
+        delta = np.sqrt(delta2)
+        if delta < eps:
+            return lam, step, t, 0
+        if not delta <= blowup:  # also catches NaN
+            return lam, step, t, 2
+        if t % check_every == 0 and gain > 0.0 and nonnegative:
+            return lam, step, t, 3
+    return lam, step, max_iter, 1
+
+
+# ---------------------------------------------------------------------------------------------
+# First-order dual methods. Written with array operations so that the same function runs in numba
+# and, interpreted, as the numpy fallback.
+
+
+@njit(cache=True, nogil=True)
+def dual_stop(lam: np.ndarray, g: np.ndarray, u: np.ndarray, tol_viol: float, tol_gap: float, fp2: float) -> bool:
+    """The physical stopping rule: the forces of h = -u/2 (u = R^T lam) violate no pyramid face by
+    more than tol_viol (max(R h + b) = max g), and the duality gap ||h||^2 - q(lam) = -lam.g is at
+    most tol_gap * max(1, ||f||^2), ||f||^2 = ||f_p||^2 + ||h||^2. Equilibrium holds by construction."""
+    violation = np.max(g)
+    gap = -np.dot(lam, g)
+    norm_f2 = fp2 + np.dot(u, u) * 0.25
+    return violation <= tol_viol and gap <= tol_gap * max(1.0, norm_f2)
+
+
+@njit(cache=True, nogil=True)
+def ray_radius(r: np.ndarray, b: np.ndarray, direction: np.ndarray) -> float:
+    """Farkas radius of v = max(direction, 0): b.v / ||R^T v|| (0 when b.v <= 0). No feasible h is
+    shorter; the driver certifies with ``paper_dual.farkas_radius``."""
+    v = np.maximum(direction, 0.0)
+    bv = np.dot(b, v)
+    if not bv > 0.0:
+        return 0.0
+    rv = np.sqrt(np.sum((r.T @ v) ** 2))
+    if rv == 0.0:
+        return np.inf
+    return bv / rv
+
+
+@njit(cache=True, nogil=True)
+def dual_projected_gradient(
+    r: np.ndarray,
+    b: np.ndarray,
+    lam0: np.ndarray,
+    step: float,
+    tol_viol: float,
+    tol_gap: float,
+    fp2: float,
+    max_iter: int,
+    check_every: int,
+    certify_radius: float,
+    blowup: float,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Projected gradient ascent lam <- max(0, lam + step g). Returns (lam, direction, iterations,
+    code): codes CONVERGED, CAPPED, BLOWUP, RAY (direction = lam's growth over the last window)."""
+    lam = np.maximum(lam0, 0.0)
+    u = r.T @ lam
+    g = b - (r @ u) * 0.5
+    anchor = lam.copy()
+    if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
+        return lam, lam - anchor, 0, CONVERGED
+    for t in range(1, max_iter + 1):
+        lam = np.maximum(lam + step * g, 0.0)
+        u = r.T @ lam
+        g = b - (r @ u) * 0.5
+        if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
+            return lam, lam - anchor, t, CONVERGED
+        if t % check_every == 0:
+            direction = lam - anchor
+            size = np.sqrt(np.dot(lam, lam))
+            if not size <= blowup:
+                return lam, direction, t, BLOWUP
+            if ray_radius(r, b, direction) > certify_radius:
+                return lam, direction, t, RAY
+            anchor = lam.copy()
+    return lam, lam - anchor, max_iter, CAPPED
+
+
+@njit(cache=True, nogil=True)
+def dual_fista(
+    r: np.ndarray,
+    b: np.ndarray,
+    lam0: np.ndarray,
+    step: float,
+    tol_viol: float,
+    tol_gap: float,
+    fp2: float,
+    max_iter: int,
+    check_every: int,
+    certify_radius: float,
+    blowup: float,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """FISTA on the dual with the gradient-based adaptive restart (O'Donoghue-Candes): the momentum
+    is reset when the step from the extrapolated point y turns back, (y - lam+).(lam+ - lam) > 0.
+    g is affine in lam, so g(y) comes from g at the last two iterates without a product with R.
+    Codes as ``dual_projected_gradient``."""
+    lam = np.maximum(lam0, 0.0)
+    u = r.T @ lam
+    g = b - (r @ u) * 0.5
+    anchor = lam.copy()
+    if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
+        return lam, lam - anchor, 0, CONVERGED
+    y = lam.copy()
+    gy = g.copy()
+    theta = 1.0
+    for t in range(1, max_iter + 1):
+        new = np.maximum(y + step * gy, 0.0)
+        unew = r.T @ new
+        gnew = b - (r @ unew) * 0.5
+        if dual_stop(new, gnew, unew, tol_viol, tol_gap, fp2):
+            return new, new - anchor, t, CONVERGED
+        moved = new - lam
+        if np.dot(y - new, moved) > 0.0:
+            theta = 1.0  # restart: drop the momentum
+            y = new.copy()
+            gy = gnew.copy()
+        else:
+            theta_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * theta * theta))
+            beta = (theta - 1.0) / theta_next
+            y = new + beta * moved
+            gy = gnew + beta * (gnew - g)
+            theta = theta_next
+        lam = new
+        g = gnew
+        if t % check_every == 0:
+            direction = lam - anchor
+            size = np.sqrt(np.dot(lam, lam))
+            if not size <= blowup:
+                return lam, direction, t, BLOWUP
+            if ray_radius(r, b, direction) > certify_radius:
+                return lam, direction, t, RAY
+            anchor = lam.copy()
+    return lam, lam - anchor, max_iter, CAPPED
+
+
+BB_MEMORY = 10  # nonmonotone line search: compare with the worst of the last BB_MEMORY values
+BB_ARMIJO = 1e-4
+BB_STEP_RANGE = (1e-6, 1e6)  # the BB step is clamped to this range times 1/L
+BB_SUSPECT = 1e-4  # a window's Farkas radius above this fraction of the certifying one: safe steps
+
+
+@njit(cache=True, nogil=True)
+def dual_barzilai_borwein(
+    r: np.ndarray,
+    b: np.ndarray,
+    lam0: np.ndarray,
+    step: float,
+    tol_viol: float,
+    tol_gap: float,
+    fp2: float,
+    max_iter: int,
+    check_every: int,
+    certify_radius: float,
+    blowup: float,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Spectral projected gradient (Birgin-Martinez-Raydan) on phi = -q: the BB1 step s.s / s.y
+    clamped to [1e-6, 1e6] / L (``step`` = 1/L), a nonmonotone Armijo test against the worst of
+    the last BB_MEMORY values, and on failure the exact minimizer of the quadratic along the
+    projected direction (which always passes). Once the dual grows along a likely Farkas ray it
+    falls back to the safe step 1/L, so that the ray can be certified. Codes as
+    ``dual_projected_gradient``, plus STALLED."""
+    lam = np.maximum(lam0, 0.0)
+    u = r.T @ lam
+    g = b - (r @ u) * 0.5
+    anchor = lam.copy()
+    if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
+        return lam, lam - anchor, 0, CONVERGED
+    phi = 0.25 * np.dot(u, u) - np.dot(b, lam)
+    history = np.full(BB_MEMORY, phi)
+    a_min, a_max = BB_STEP_RANGE[0] * step, BB_STEP_RANGE[1] * step
+    a = step
+    safe_steps = False
+    for t in range(1, max_iter + 1):
+        d = np.maximum(lam + a * g, 0.0) - lam
+        ud = r.T @ d
+        ascent = np.dot(g, d)  # = -grad(phi).d
+        curvature = 0.5 * np.dot(ud, ud)  # d^T (R R^T / 2) d
+        if not ascent > 0.0:
+            return lam, lam - anchor, t, STALLED
+        s = 1.0
+        if curvature > 0.0 and phi - ascent + 0.5 * curvature > np.max(history) - BB_ARMIJO * ascent:
+            s = min(1.0, ascent / curvature)
+        lam = lam + s * d
+        u = u + s * ud
+        g = b - (r @ u) * 0.5
+        phi = 0.25 * np.dot(u, u) - np.dot(b, lam)
+        history[t % BB_MEMORY] = phi
+        if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
+            return lam, lam - anchor, t, CONVERGED
+        if safe_steps:
+            a = step
+        else:
+            a = a_max if curvature <= 0.0 else np.dot(d, d) / curvature
+            a = min(a_max, max(a_min, a))
+        if t % check_every == 0:
+            direction = lam - anchor
+            size = np.sqrt(np.dot(lam, lam))
+            if not size <= blowup:
+                return lam, direction, t, BLOWUP
+            radius = ray_radius(r, b, direction)
+            if radius > certify_radius:
+                return lam, direction, t, RAY
+            if radius > BB_SUSPECT * certify_radius:
+                # The dual grows along a likely ray: the BB steps keep h from settling, so the
+                # ray would never show; fall back to the safe step, whose h converges (the ray
+                # appears to rounding). On a feasible grasp this only slows convergence down.
+                safe_steps = True
+            anchor = lam.copy()
+    return lam, lam - anchor, max_iter, CAPPED
+
+
+# ---------------------------------------------------------------------------------------------
+# Dual active set (Goldfarb-Idnani) for min 1/2 ||h||^2 s.t. a_i.h + b_i <= 0 (a_i = row i of R).
+# Active normals N = [a_A] = Q[:, :k] T with Q orthogonal (dim x dim) and T upper triangular,
+# updated by Givens rotations; the multipliers u of 1/2||h||^2 are half the paper's lam.
+
+
+@njit(cache=True, nogil=True)
+def _qr_add(q: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray, dep_tol: float) -> bool:
+    """Append column ``a`` to N = Q T (k columns so far); False, unchanged, if a is in range(N)."""
+    dim = q.shape[0]
+    anorm2 = 0.0
+    for i in range(dim):
+        s = 0.0
+        for j in range(dim):
+            s += q[j, i] * a[j]
+        v[i] = s
+        anorm2 += a[i] * a[i]
+    tail2 = 0.0
+    for i in range(k, dim):
+        tail2 += v[i] * v[i]
+    if tail2 <= dep_tol * dep_tol * anorm2 or tail2 == 0.0:
+        return False
+    for j in range(dim - 1, k, -1):
+        x = v[j - 1]
+        y = v[j]
+        if y != 0.0:
+            rad = np.hypot(x, y)
+            cs = x / rad
+            sn = y / rad
+            v[j - 1] = rad
+            v[j] = 0.0
+            for i in range(dim):
+                qa = q[i, j - 1]
+                qb = q[i, j]
+                q[i, j - 1] = cs * qa + sn * qb
+                q[i, j] = -sn * qa + cs * qb
+    for i in range(k + 1):
+        t[i, k] = v[i]
+    for i in range(k + 1, dim):
+        t[i, k] = 0.0
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _qr_delete(q: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
+    """Remove column ``position`` of N = Q T (k columns) and restore T's triangle."""
+    dim = q.shape[0]
+    for c in range(position, k - 1):
+        for i in range(k):
+            t[i, c] = t[i, c + 1]
+    for i in range(dim):
+        t[i, k - 1] = 0.0
+    for c in range(position, k - 1):
+        x = t[c, c]
+        y = t[c + 1, c]
+        if y != 0.0:
+            rad = np.hypot(x, y)
+            cs = x / rad
+            sn = y / rad
+            for col in range(c, k - 1):
+                ta = t[c, col]
+                tb = t[c + 1, col]
+                t[c, col] = cs * ta + sn * tb
+                t[c + 1, col] = -sn * ta + cs * tb
+            t[c + 1, c] = 0.0
+            for i in range(dim):
+                qa = q[i, c]
+                qb = q[i, c + 1]
+                q[i, c] = cs * qa + sn * qb
+                q[i, c + 1] = -sn * qa + cs * qb
+
+
+@njit(cache=True, nogil=True)
+def _least_norm(
+    q: np.ndarray, t: np.ndarray, k: int, b: np.ndarray, active: np.ndarray, h: np.ndarray, u: np.ndarray
+) -> None:
+    """The exact solution of the active set: min 1/2||h||^2 s.t. a_A.h = -b_A, i.e. h = Q1 w with
+    T^T w = -b_A, and its multipliers u = -T^{-1} w (h + N u = 0)."""
+    dim = q.shape[0]
+    w = np.empty(k)
+    for i in range(k):
+        s = -b[active[i]]
+        for j in range(i):
+            s -= t[j, i] * w[j]
+        w[i] = s / t[i, i]
+    for i in range(dim):
+        s = 0.0
+        for j in range(k):
+            s += q[i, j] * w[j]
+        h[i] = s
+    for i in range(k - 1, -1, -1):
+        s = -w[i]
+        for j in range(i + 1, k):
+            s -= t[i, j] * u[j]
+        u[i] = s / t[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _constraint_values(r: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarray) -> int:
+    """c = R h + b; returns the index of the largest value."""
+    rows, dim = r.shape
+    worst = 0
+    for i in range(rows):
+        s = b[i]
+        for j in range(dim):
+            s += r[i, j] * h[j]
+        c[i] = s
+        if s > c[worst]:
+            worst = i
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _forces(basis: np.ndarray, particular: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """f = f_p + N h."""
+    out = particular.copy()
+    for i in range(basis.shape[0]):
+        s = 0.0
+        for j in range(basis.shape[1]):
+            s += basis[i, j] * h[j]
+        out[i] += s
+    return out
+
+
+@njit(cache=True, nogil=True)
+def dual_active_set(
+    r: np.ndarray,
+    b: np.ndarray,
+    basis: np.ndarray,
+    particular: np.ndarray,
+    wrench: np.ndarray,
+    warm: np.ndarray,
+    accuracy: float,
+    max_iter: int,
+    dep_tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """Goldfarb-Idnani dual active set from the active set ``warm`` (row indices; empty: cold).
+
+    The warm set is reduced to linearly independent rows whose least-norm solution has u >= 0
+    (the most negative multiplier is dropped until none is), which is a dual feasible start.
+    Then the most violated constraint p (a_p.h + b_p > tol) enters: along the step that keeps the
+    active constraints at equality, either p's violation reaches 0 (full step: p joins) or an
+    active multiplier reaches 0 first (partial step: it leaves). At the end h and u are recomputed
+    from the final active set (exact to rounding) and the KKT conditions are checked, with
+    tol = accuracy * max(1, ||w||) for both the faces and the multipliers.
+
+    Returns (forces, dual, active, iterations, code): forces f = f_p + N h; active = the active
+    rows in order; dual = lam = 2u on the active rows (the paper's dual) for AS_OPTIMAL, the
+    certificate v >= 0 with R^T v = 0, b.v > 0 for AS_INFEASIBLE; codes AS_OPTIMAL, AS_CAPPED
+    (cycle guard), AS_INFEASIBLE, AS_NUMERICAL (the KKT check failed). Everything is computed
+    here, so that a solve is one call (a few microseconds for n <= 5).
+    """
+    tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
+    rows, dim = r.shape
+    q = np.eye(dim)
+    t = np.zeros((dim, dim))
+    active = np.empty(max(dim, 1), np.int64)
+    u = np.zeros(max(dim, 1))
+    h = np.zeros(dim)
+    v = np.empty(dim)
+    rr = np.empty(max(dim, 1))
+    c = np.empty(rows)
+    lam = np.zeros(rows)
+    certificate = np.zeros(rows)
+    is_active = np.zeros(rows, np.bool_)
+    k = 0
+    iterations = 0
+
+    # Warm start: independent rows of the given set, then drop negative multipliers.
+    for idx in warm:
+        if 0 <= idx < rows and not is_active[idx] and k < dim and _qr_add(q, t, k, r[idx], v, dep_tol):
+            active[k] = idx
+            is_active[idx] = True
+            k += 1
+    while k > 0:
+        _least_norm(q, t, k, b, active, h, u)
+        worst = 0
+        for j in range(k):
+            if u[j] < u[worst]:
+                worst = j
+        if u[worst] >= 0.0:
+            break
+        iterations += 1
+        is_active[active[worst]] = False
+        _qr_delete(q, t, k, worst)
+        for j in range(worst, k - 1):
+            active[j] = active[j + 1]
+        k -= 1
+    if k == 0:
+        for i in range(dim):
+            h[i] = 0.0
+
+    refinements = 0
+    while True:
+        p = _constraint_values(r, b, h, c)
+        if rows == 0 or c[p] <= tol:
+            # Recompute the exact solution of the active set and verify the KKT conditions.
+            if k > 0:
+                _least_norm(q, t, k, b, active, h, u)
+            else:
+                for i in range(dim):
+                    h[i] = 0.0
+            p = _constraint_values(r, b, h, c)
+            worst = 0
+            for j in range(k):
+                if u[j] < u[worst]:
+                    worst = j
+            dual_ok = k == 0 or u[worst] >= -tol
+            if (rows == 0 or c[p] <= tol) and dual_ok:
+                for j in range(k):
+                    lam[active[j]] = 2.0 * max(u[j], 0.0)
+                return _forces(basis, particular, h), lam, active[:k].copy(), iterations, AS_OPTIMAL
+            refinements += 1
+            if refinements > MAX_REFINEMENTS:
+                return particular.copy(), lam, active[:k].copy(), iterations, AS_NUMERICAL
+            if not dual_ok:
+                # Rounding left a negative multiplier: drop it, as in the warm start, and go on.
+                is_active[active[worst]] = False
+                _qr_delete(q, t, k, worst)
+                for j in range(worst, k - 1):
+                    active[j] = active[j + 1]
+                k -= 1
+                if k > 0:
+                    _least_norm(q, t, k, b, active, h, u)
+                else:
+                    for i in range(dim):
+                        h[i] = 0.0
+                for j in range(k):
+                    u[j] = max(u[j], 0.0)
+                continue
+        a = r[p]
+        u_p = 0.0
+        while True:  # partial steps until p joins the active set
+            iterations += 1
+            if iterations > max_iter:
+                return particular.copy(), lam, active[:k].copy(), iterations - 1, AS_CAPPED
+            # v = Q^T a; r = T^{-1} v[:k]; z = Q[:, k:] v[k:] (a's part outside range(N))
+            anorm2 = 0.0
+            for i in range(dim):
+                s = 0.0
+                for j in range(dim):
+                    s += q[j, i] * a[j]
+                v[i] = s
+                anorm2 += a[i] * a[i]
+            for i in range(k - 1, -1, -1):
+                s = v[i]
+                for j in range(i + 1, k):
+                    s -= t[i, j] * rr[j]
+                rr[i] = s / t[i, i]
+            z2 = 0.0
+            for i in range(k, dim):
+                z2 += v[i] * v[i]
+            violation = b[p]
+            for j in range(dim):
+                violation += a[j] * h[j]
+            full = np.inf
+            if z2 > dep_tol * dep_tol * anorm2 and z2 > 0.0:
+                full = max(violation, 0.0) / z2
+            partial = np.inf
+            leave = -1
+            for j in range(k):
+                if rr[j] > 0.0:
+                    ratio = max(u[j], 0.0) / rr[j]
+                    if ratio < partial:
+                        partial = ratio
+                        leave = j
+            if full == np.inf and partial == np.inf:
+                # a_p = N r with r <= 0: v = e_p - r on the active rows is a Farkas ray.
+                certificate[p] = 1.0
+                for j in range(k):
+                    certificate[active[j]] = max(-rr[j], 0.0)
+                return particular.copy(), certificate, active[:k].copy(), iterations, AS_INFEASIBLE
+            step = min(full, partial)
+            if step > 0.0:
+                for i in range(dim):
+                    s = 0.0
+                    for j in range(k, dim):
+                        s += q[i, j] * v[j]
+                    h[i] -= step * s
+                for j in range(k):
+                    u[j] -= step * rr[j]
+                u_p += step
+            if full <= partial:
+                if _qr_add(q, t, k, a, v, dep_tol):
+                    active[k] = p
+                    is_active[p] = True
+                    u[k] = u_p
+                    k += 1
+                break
+            is_active[active[leave]] = False
+            _qr_delete(q, t, k, leave)
+            for j in range(leave, k - 1):
+                active[j] = active[j + 1]
+                u[j] = u[j + 1]
+            k -= 1
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's Section 3.2: enumerate active sets by size, solve each least-norm system.
+
+KKT_FOUND = 0
+KKT_BUDGET = 1
+KKT_NONE = 2
+
+
+@njit(cache=True, nogil=True)
+def _orthogonalize(q: np.ndarray, t: np.ndarray, p: int, a: np.ndarray, dep_tol: float) -> bool:
+    """Column p of the QR of the chosen rows (R_A^T = Q T): Gram-Schmidt of ``a`` against Q's first
+    p columns, twice (for stability). False if a lies in their span (relative ``dep_tol``)."""
+    dim = q.shape[0]
+    anorm2 = 0.0
+    for i in range(dim):
+        q[i, p] = a[i]
+        anorm2 += a[i] * a[i]
+    for j in range(p + 1):
+        t[j, p] = 0.0
+    for _ in range(2):
+        for j in range(p):
+            s = 0.0
+            for i in range(dim):
+                s += q[i, j] * q[i, p]
+            t[j, p] += s
+            for i in range(dim):
+                q[i, p] -= s * q[i, j]
+    norm2 = 0.0
+    for i in range(dim):
+        norm2 += q[i, p] * q[i, p]
+    if not norm2 > dep_tol * dep_tol * anorm2 or norm2 == 0.0:
+        return False
+    norm = np.sqrt(norm2)
+    t[p, p] = norm
+    for i in range(dim):
+        q[i, p] /= norm
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _advance(idx: np.ndarray, position: int, rows: int) -> int:
+    """The next combination (lexicographic) that differs from ``idx`` at or before ``position``
+    (all later positions reset); returns the leftmost changed position, -1 after the last."""
+    k = idx.size
+    j = position
+    while j >= 0 and idx[j] >= rows - k + j:
+        j -= 1
+    if j < 0:
+        return -1
+    idx[j] += 1
+    for i in range(j + 1, k):
+        idx[i] = idx[i - 1] + 1
+    return j
+
+
+@njit(cache=True, nogil=True)
+def kkt_enumerate(
+    r: np.ndarray,
+    b: np.ndarray,
+    basis: np.ndarray,
+    particular: np.ndarray,
+    wrench: np.ndarray,
+    accuracy: float,
+    budget: int,
+    dep_tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, int]:
+    """Active sets A of size 0, 1, ..., dim h in lexicographic order; sets with linearly dependent
+    rows are skipped (with every set sharing the dependent prefix); each other set's system
+    min ||h||^2 s.t. R_A h = -b_A is solved and the first that meets every KKT condition is
+    returned: R h + b <= tol and lam_A >= -tol, tol = accuracy * max(1, ||w||).
+
+    The QR of the chosen rows is kept for the unchanged prefix of consecutive combinations.
+    Returns (forces, lam, active, solved, skipped, code): codes KKT_FOUND, KKT_BUDGET (more than
+    ``budget`` systems solved, or as many dependent skips), KKT_NONE (every set tried: the pyramid
+    QP has no feasible point)."""
+    tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
+    rows, dim = r.shape
+    q = np.zeros((dim, max(dim, 1)))
+    t = np.zeros((max(dim, 1), max(dim, 1)))
+    h = np.zeros(dim)
+    u = np.zeros(max(dim, 1))
+    lam = np.zeros(rows)
+    solved = 0
+    skipped = 0
+    for k in range(0, min(dim, rows) + 1):
+        idx = np.arange(k)
+        valid = 0  # QR columns 0..valid-1 are those of idx[0..valid-1]
+        while True:
+            dependent = -1
+            for p in range(valid, k):
+                if not _orthogonalize(q, t, p, r[idx[p]], dep_tol):
+                    dependent = p
+                    break
+                valid = p + 1
+            if dependent >= 0:
+                skipped += 1
+                if skipped > budget:
+                    return particular.copy(), lam, idx.copy(), solved, skipped, KKT_BUDGET
+                changed = _advance(idx, dependent, rows)
+            else:
+                solved += 1
+                if solved > budget:
+                    return particular.copy(), lam, idx.copy(), solved - 1, skipped, KKT_BUDGET
+                if k > 0:
+                    _least_norm(q, t, k, b, idx, h, u)
+                worst = -np.inf
+                for i in range(rows):
+                    s = b[i]
+                    for j in range(dim):
+                        s += r[i, j] * h[j]
+                    worst = max(worst, s)
+                dual_ok = True
+                for j in range(k):
+                    if 2.0 * u[j] < -tol:
+                        dual_ok = False
+                if worst <= tol and dual_ok:
+                    for j in range(k):
+                        lam[idx[j]] = 2.0 * max(u[j], 0.0)
+                    return _forces(basis, particular, h), lam, idx.copy(), solved, skipped, KKT_FOUND
+                if k == 0:
+                    break
+                changed = _advance(idx, k - 1, rows)
+            if changed < 0:
+                break
+            valid = min(valid, changed)
+    return particular.copy(), lam, np.zeros(0, np.int64), solved, skipped, KKT_NONE

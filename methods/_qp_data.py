@@ -1,0 +1,244 @@
+"""Shared plumbing of the QP/LP/SOCP adapters: the pyramid QP as plain dense arrays, the common
+options, warm-state checks and the trivial zero-dimensional case.
+
+Every adapter solves one of two equivalent forms (``form`` option):
+
+- ``reduced``: x = h, min ||h||^2 s.t. R h <= -b (no equalities); f = f_p + N h. f_p lies in
+  range(G^T), orthogonal to null(G), so ||f||^2 = ||f_p||^2 + ||h||^2 and the argmin is the same.
+- ``full``: x = f, min ||f||^2 s.t. E f = e, F f <= 0, with E f = e the equilibrium G f = -w.
+  When G is rank-deficient (a pinch) the 6 rows of G are linearly dependent, which active-set
+  solvers reject; E is then the ``rank`` independent rows diag(s) V_r^T (= U_r^T G) and
+  e = -U_r^T w, the same affine set because w lies in range(G) (checked before any solve).
+
+The objective is always x^T P x / 2 with P = 2 I (the same scale as ``qp-clarabel``), so
+tolerances mean the same thing across solvers.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from problems import Formulation
+
+from .base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    Objective,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
+
+FORMS = ("reduced", "full")
+# A zero-dimensional reduced problem (h empty) is feasible when every face value is below this.
+TRIVIAL_FEASIBILITY = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class QpData:
+    """min ||x||^2 s.t. eq_matrix x = eq_rhs, in_matrix x <= in_upper (dense, C-contiguous)."""
+
+    form: str
+    eq_matrix: np.ndarray  # n_eq x n (0 rows in the reduced form)
+    eq_rhs: np.ndarray
+    in_matrix: np.ndarray  # n_in x n
+    in_upper: np.ndarray
+    to_forces: Callable[[np.ndarray], np.ndarray]
+
+    @property
+    def n(self) -> int:
+        return self.in_matrix.shape[1]
+
+    @property
+    def n_eq(self) -> int:
+        return self.eq_matrix.shape[0]
+
+    @property
+    def n_in(self) -> int:
+        return self.in_matrix.shape[0]
+
+
+def equilibrium_rows(formulation: Formulation) -> tuple[np.ndarray, np.ndarray]:
+    """The equality rows (E, e) of E f = e equivalent to G f = -w, full row rank."""
+    g = formulation.grasp_matrix
+    if formulation.rank == g.shape[0]:
+        return np.array(g), -np.array(formulation.wrench)
+    ns = formulation.null_space
+    rows = ns.singular_values[:, None] * ns.range_basis.T  # U_r^T G = diag(s) V_r^T
+    return rows, -(ns.left_basis.T @ formulation.wrench)
+
+
+@dataclass(frozen=True, eq=False)
+class ConeData:
+    """The exact-cone problems' variables: f = offset + basis x, with x = f (full form, and the
+    equalities eq_matrix x = eq_rhs) or x = h (reduced form, no equalities). Contact i's cone is
+    diag(mu_i, 1, 1) f_i in SOC(3), i.e. ``scale * f`` in n 3-d cones."""
+
+    form: str
+    basis: np.ndarray
+    offset: np.ndarray
+    eq_matrix: np.ndarray
+    eq_rhs: np.ndarray
+    scale: np.ndarray  # [mu_1, 1, 1, mu_2, 1, 1, ...]
+
+    @property
+    def dim(self) -> int:
+        return self.basis.shape[1]
+
+    def to_forces(self, x: np.ndarray) -> np.ndarray:
+        return self.offset + self.basis @ x
+
+
+def cone_data(formulation: Formulation, form: str) -> ConeData:
+    """The exact-cone parametrization; an empty null space leaves nothing to reduce (full form)."""
+    n = formulation.n_contacts
+    scale = np.ones(3 * n)
+    scale[0::3] = formulation.mu
+    if form == "full" or formulation.null_dim == 0:
+        eq, rhs = equilibrium_rows(formulation)
+        return ConeData("full", np.eye(3 * n), np.zeros(3 * n), eq, rhs, scale)
+    basis = np.array(formulation.null_space.basis)
+    no_rows = np.zeros((0, basis.shape[1]))
+    return ConeData("reduced", basis, np.array(formulation.particular), no_rows, np.zeros(0), scale)
+
+
+def qp_data(formulation: Formulation, form: str) -> QpData:
+    """The pyramid QP of ``formulation`` in the requested form (fresh arrays: solvers may not mutate inputs)."""
+    if form == "full":
+        eq, rhs = equilibrium_rows(formulation)
+        faces = np.array(formulation.face_matrix)
+        return QpData(form, eq, rhs, faces, np.zeros(faces.shape[0]), np.array)
+    k = formulation.null_dim
+    return QpData(
+        form,
+        np.zeros((0, k)),
+        np.zeros(0),
+        np.array(formulation.reduced_matrix),
+        -np.array(formulation.reduced_offset),
+        formulation.forces_from_reduced,
+    )
+
+
+def trivial_reduced(formulation: Formulation) -> MethodResult:
+    """The null space is empty (f = f_p is the only balancing force): check it against the pyramid."""
+    worst = float(np.max(formulation.reduced_offset, initial=-np.inf))
+    if worst <= TRIVIAL_FEASIBILITY * max(1.0, float(np.linalg.norm(formulation.particular))):
+        return MethodResult(Status.OPTIMAL, np.array(formulation.particular), 0, "G has no null space: f = f_p")
+    return MethodResult.failure(Status.INFEASIBLE, f"G has no null space and f_p leaves the pyramid by {worst:.3g}")
+
+
+def warm_vectors(warm_start: Any, key: tuple, sizes: tuple[int, ...]) -> tuple[np.ndarray, ...] | None:
+    """The vectors of a warm state made by the same method for the same shape, else None.
+
+    A warm state is ``(key, vectors...)``; one from another shape or form is ignored (a cold start),
+    never an error, so a runner may pass any previous state along a sequence.
+    """
+    if not isinstance(warm_start, tuple) or len(warm_start) != len(sizes) + 1 or warm_start[0] != key:
+        return None
+    vectors = tuple(np.array(v, dtype=float) for v in warm_start[1:])  # copies: solvers may write
+    if any(v.shape != (size,) or not np.all(np.isfinite(v)) for v, size in zip(vectors, sizes, strict=True)):
+        return None
+    return vectors
+
+
+class _QpMethod(Method):
+    """Template of a pyramid-QP adapter: shared options, early infeasibility, the two forms."""
+
+    family = "qp"
+    cone = Cone.PYRAMID
+    objective = Objective.L2
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 10000}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_choice(options, "form", FORMS)
+        check_positive(options, "max_iter")
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        import_required(self.requires)
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        if options["form"] == "reduced" and formulation.null_dim == 0:
+            return trivial_reduced(formulation)
+        return self.solve_qp(qp_data(formulation, options["form"]), options, warm_start)
+
+    def solve_qp(self, data: QpData, options: Mapping[str, Any], warm_start: Any) -> MethodResult:
+        raise NotImplementedError
+
+
+def csc_parts(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indptr, indices, data) of a CSC copy of ``matrix``. A mostly-dense matrix (the reduced
+    form's R) keeps every entry: its index pattern is a formula, several times cheaper than
+    scipy's conversion, which cost more than some whole solves."""
+    rows, cols = matrix.shape
+    if np.count_nonzero(matrix) * 2 < matrix.size:
+        import scipy.sparse as sp
+
+        csc = sp.csc_matrix(matrix)
+        return csc.indptr.astype(np.int32), csc.indices.astype(np.int32), csc.data
+    indptr = np.arange(0, rows * cols + 1, rows, dtype=np.int32)
+    indices = np.tile(np.arange(rows, dtype=np.int32), cols)
+    return indptr, indices, np.ascontiguousarray(matrix.T).ravel()
+
+
+def to_csc(matrix: np.ndarray) -> Any:
+    """A scipy CSC matrix of ``matrix`` built from :func:`csc_parts`."""
+    import scipy.sparse as sp
+
+    indptr, indices, data = csc_parts(matrix)
+    return sp.csc_matrix((data, indices, indptr), shape=matrix.shape)
+
+
+def diagonal_csc(n: int, value: float) -> Any:
+    """value * I (n x n) as CSC, without scipy's generic constructors."""
+    import scipy.sparse as sp
+
+    index = np.arange(n, dtype=np.int32)
+    return sp.csc_matrix((np.full(n, value), index, np.arange(n + 1, dtype=np.int32)), shape=(n, n))
+
+
+def import_required(modules: tuple[str, ...]) -> None:
+    """Import a method's solver modules ahead of any timed solve (cvxpy alone takes ~1 s)."""
+    for module in modules:
+        importlib.import_module(module)
+
+
+def warm_key(method: str, data: QpData) -> tuple:
+    return (method, data.form, data.n, data.n_eq, data.n_in)
+
+
+class QuietStdout:
+    """Silence C-level stdout (file descriptor 1) for a block: HiGHS prints a banner once per
+    process when its first instance is created, and solvers must print nothing."""
+
+    def __enter__(self) -> None:
+        import sys
+
+        self._saved: int | None = None
+        try:
+            sys.stdout.flush()
+            saved = os.dup(1)
+        except (OSError, ValueError):  # no usable descriptor 1: nothing to silence
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+        self._saved = saved
+
+    def __exit__(self, *exc: object) -> None:
+        if self._saved is not None:
+            os.dup2(self._saved, 1)
+            os.close(self._saved)

@@ -1,0 +1,195 @@
+"""The modelling layer's cost: ``qp-cvxpy`` (the pyramid QP) and ``socp-cvxpy`` (exact cones),
+both min ||f||^2 through cvxpy with the Clarabel backend and ``qp-clarabel``'s settings, so the
+difference from ``qp-clarabel`` / ``socp-clarabel`` is cvxpy's own overhead.
+
+Each problem is DPP-parametrized and built once per shape (form, n, rows, rank), cached, and
+re-solved with new parameter values: cvxpy then skips canonicalization. The first solve of a
+shape pays for the compile (``info["compiled"]`` says so); ``prepare`` cannot do it, having no shape.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from problems import Formulation
+
+from ._qp_data import FORMS, equilibrium_rows, import_required
+from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from .clarabel_solver import clarabel_settings
+
+CACHE_SIZE = 64
+_problems: OrderedDict[tuple, tuple[Any, dict[str, Any], Any]] = OrderedDict()
+CLARABEL_KEYS = (
+    "max_iter",
+    "tol_gap_abs",
+    "tol_gap_rel",
+    "tol_feas",
+    "tol_ktratio",
+    "tol_infeas_abs",
+    "tol_infeas_rel",
+)
+
+
+def cvxpy_status(text: str) -> Status:
+    table = {
+        "optimal": Status.OPTIMAL,
+        "infeasible": Status.INFEASIBLE,
+        "infeasible_inaccurate": Status.INFEASIBLE,
+        "user_limit": Status.ITERATION_LIMIT,
+    }
+    return table.get(text, Status.NUMERICAL_ERROR)
+
+
+def _cached(key: tuple, build: Any) -> tuple[tuple[Any, dict[str, Any], Any], bool]:
+    if key in _problems:
+        _problems.move_to_end(key)
+        return _problems[key], False
+    entry = build()
+    _problems[key] = entry
+    if len(_problems) > CACHE_SIZE:
+        _problems.popitem(last=False)
+    return entry, True
+
+
+def _pyramid_problem(form: str, dim: int, eq_rows: int, rows: int) -> tuple[Any, dict[str, Any], Any]:
+    import cvxpy as cp
+
+    x = cp.Variable(dim)
+    params: dict[str, Any] = {"in_matrix": cp.Parameter((rows, dim)), "in_upper": cp.Parameter(rows)}
+    constraints = [params["in_matrix"] @ x <= params["in_upper"]]
+    if form == "full":
+        params["eq_matrix"] = cp.Parameter((eq_rows, dim))
+        params["eq_rhs"] = cp.Parameter(eq_rows)
+        constraints.append(params["eq_matrix"] @ x == params["eq_rhs"])
+    return cp.Problem(cp.Minimize(cp.sum_squares(x)), constraints), params, x
+
+
+def _cone_problem(form: str, n: int, dim: int, eq_rows: int) -> tuple[Any, dict[str, Any], Any]:
+    """f = offset + basis x; cone i: ||(f_t1, f_t2)_i|| <= mu_i fn_i, with mu folded into the data
+    (a parameter times a parameter-times-variable product is not DPP)."""
+    import cvxpy as cp
+
+    x = cp.Variable(dim)
+    params: dict[str, Any] = {}
+    if form == "full":
+        params["mu"] = cp.Parameter(n, nonneg=True)
+        params["eq_matrix"] = cp.Parameter((eq_rows, dim))
+        params["eq_rhs"] = cp.Parameter(eq_rows)
+        normal = cp.multiply(params["mu"], x[0::3])
+        tangent = cp.vstack([x[1::3], x[2::3]])
+        constraints = [params["eq_matrix"] @ x == params["eq_rhs"]]
+    else:
+        for part in ("normal", "t1", "t2"):
+            params[f"{part}_basis"] = cp.Parameter((n, dim))
+            params[f"{part}_offset"] = cp.Parameter(n)
+        normal = params["normal_basis"] @ x + params["normal_offset"]
+        tangent = cp.vstack(
+            [params["t1_basis"] @ x + params["t1_offset"], params["t2_basis"] @ x + params["t2_offset"]]
+        )
+        constraints = []
+    constraints.append(cp.SOC(normal, tangent, axis=0))
+    return cp.Problem(cp.Minimize(cp.sum_squares(x)), constraints), params, x
+
+
+class _CvxpyMethod(Method):
+    family = "modelling-layer"
+    requires = ("cvxpy", "clarabel")
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_choice(options, "form", FORMS)
+        check_positive(options, "max_iter")
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        import_required(self.requires)
+
+    @staticmethod
+    def _run(
+        entry: tuple[Any, dict[str, Any], Any], compiled: bool, options: Mapping[str, Any], to_forces: Any
+    ) -> MethodResult:
+        """Solve a cached problem whose parameters are set; forces from its variable by ``to_forces``."""
+        import cvxpy as cp
+
+        problem, _, x = entry
+        settings = clarabel_settings(options["accuracy"], options["max_iter"])
+        kwargs = {key: getattr(settings, key) for key in CLARABEL_KEYS}
+        try:
+            problem.solve(solver=cp.CLARABEL, **kwargs)
+        except cp.error.SolverError as err:
+            return MethodResult.failure(Status.NUMERICAL_ERROR, f"cvxpy: {err}", compiled=compiled)
+        stats = problem.solver_stats
+        iterations = int(stats.num_iters or 0) if stats is not None else 0
+        status = cvxpy_status(problem.status)
+        message = f"cvxpy/clarabel: {problem.status}"
+        if status is Status.OPTIMAL and x.value is None:
+            status = Status.NUMERICAL_ERROR
+        if status is not Status.OPTIMAL:
+            return MethodResult.failure(status, message, iterations, compiled=compiled)
+        return MethodResult(status, to_forces(np.array(x.value)), iterations, message, info={"compiled": compiled})
+
+
+class QpCvxpy(_CvxpyMethod):
+    name = "qp-cvxpy"
+    description = "The pyramid QP through cvxpy (DPP, built once per shape) with Clarabel: the modelling layer's cost"
+    cone = Cone.PYRAMID
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        form = "full" if options["form"] == "full" or formulation.null_dim == 0 else "reduced"
+        rows = formulation.face_matrix.shape[0]
+        if form == "full":
+            eq, rhs = equilibrium_rows(formulation)
+            values = {"eq_matrix": eq, "eq_rhs": rhs, "in_matrix": formulation.face_matrix, "in_upper": np.zeros(rows)}
+            dim, to_forces = formulation.n_vars, np.array
+        else:
+            eq = np.zeros((0, formulation.null_dim))
+            values = {"in_matrix": formulation.reduced_matrix, "in_upper": -formulation.reduced_offset}
+            dim, to_forces = formulation.null_dim, formulation.forces_from_reduced
+        key = ("qp", form, dim, eq.shape[0], rows)
+        entry, compiled = _cached(key, lambda: _pyramid_problem(form, dim, eq.shape[0], rows))
+        for name, value in values.items():
+            entry[1][name].value = np.array(value)
+        return self._run(entry, compiled, options, to_forces)
+
+
+class SocpCvxpy(_CvxpyMethod):
+    name = "socp-cvxpy"
+    description = "Exact friction cones, min ||f||^2, through cvxpy (DPP, built once per shape) with Clarabel"
+    cone = Cone.EXACT
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        n = formulation.n_contacts
+        form = "full" if options["form"] == "full" or formulation.null_dim == 0 else "reduced"
+        if form == "full":
+            eq, rhs = equilibrium_rows(formulation)
+            values = {"mu": formulation.mu, "eq_matrix": eq, "eq_rhs": rhs}
+            dim, to_forces = formulation.n_vars, np.array
+        else:
+            basis, offset = formulation.null_space.basis, formulation.particular
+            mu = formulation.mu
+            eq = np.zeros((0, formulation.null_dim))
+            values = {
+                "normal_basis": mu[:, None] * basis[0::3],
+                "normal_offset": mu * offset[0::3],
+                "t1_basis": basis[1::3],
+                "t1_offset": offset[1::3],
+                "t2_basis": basis[2::3],
+                "t2_offset": offset[2::3],
+            }
+            dim, to_forces = formulation.null_dim, formulation.forces_from_reduced
+        key = ("socp", form, n, dim, eq.shape[0])
+        entry, compiled = _cached(key, lambda: _cone_problem(form, n, dim, eq.shape[0]))
+        for name, value in values.items():
+            entry[1][name].value = np.array(value)
+        return self._run(entry, compiled, options, to_forces)

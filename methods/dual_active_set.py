@@ -1,0 +1,173 @@
+"""``dual-active-set``: a compiled Goldfarb-Idnani dual active-set method on the reduced pyramid QP.
+
+It solves min ||h||^2 s.t. R h + b <= 0 (the primal of the paper's dual QP max lam^T S lam + b^T lam,
+lam >= 0) by moving through dual feasible points: from the unconstrained minimum h = 0 (or a
+warm active set) the most violated face enters the active set; a step that would make an active
+multiplier negative drops that face instead. The active normals are kept as a QR factorization
+updated by Givens rotations (O(dim h ^ 2) per change), so a solve of n <= 5 contacts is a few
+microseconds of compiled code (``methods._kernels.dual_active_set``).
+
+At the end h and the multipliers are recomputed from the final active set (the exact solution
+of a finite active set, to rounding) and the KKT conditions are checked: no face violated by more
+than tol * max(1, ||w||) and no multiplier below -tol (tol from ``accuracy``, default high).
+
+- ``infeasible``: a face that must enter is a nonnegative combination of the active ones with no
+  room left, which gives a Farkas certificate v >= 0, R^T v = 0, b.v > 0 (checked with
+  ``paper_dual.farkas_radius`` before it is reported).
+- ``iteration_limit``: the cycle guard ``max_iter`` (active-set changes) was reached.
+- Warm start: the previous solve's active set (its ``warm_state``), or a dual vector lam of any
+  dual method (its support is the active set); trajectories re-solve in a step or two.
+- null_dim == 0 (f = f_p is the only balancing force) and rank-deficient G need no special case.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from problems import Formulation
+
+from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from .dual_first_order import BACKENDS, resolve_backend
+from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
+
+# A face whose normal is within this relative distance of the span of the active ones is
+# treated as dependent (it cannot enter; a partial step or the certificate follows).
+DEPENDENCE_TOLERANCE = 1e-10
+NO_ACTIVE_SET = np.zeros(0, dtype=np.int64)
+
+
+def warm_active_set(formulation: Formulation, warm_start: Any) -> np.ndarray:
+    """An active set (int64 row indices) from a warm start: an index array, or a dual vector lam
+    of the formulation's length (its support, largest multipliers first)."""
+    if warm_start is None:
+        return NO_ACTIVE_SET
+    arr = np.asarray(warm_start)
+    rows = formulation.reduced_matrix.shape[0]
+    if arr.ndim != 1:
+        return NO_ACTIVE_SET
+    if arr.dtype.kind in "iu":
+        return np.ascontiguousarray(arr[(arr >= 0) & (arr < rows)], dtype=np.int64)
+    if arr.dtype.kind == "f" and arr.shape == (rows,) and np.all(np.isfinite(arr)):
+        support = np.flatnonzero(arr > 0.0)
+        return np.ascontiguousarray(support[np.argsort(-arr[support], kind="stable")], dtype=np.int64)
+    return NO_ACTIVE_SET
+
+
+def _readonly_view(arr: np.ndarray) -> np.ndarray:
+    out = np.ascontiguousarray(arr, dtype=np.float64).view()
+    out.setflags(write=False)
+    return out
+
+
+def formulation_arrays(formulation: Formulation, readonly_arrays: bool = False) -> tuple[np.ndarray, ...]:
+    """What the compiled kernels take: R, b, N, f_p, w (as read-only views if asked)."""
+    arrays = (
+        formulation.reduced_matrix,
+        formulation.reduced_offset,
+        formulation.null_space.basis,
+        formulation.particular,
+        formulation.wrench,
+    )
+    return tuple(_readonly_view(a) for a in arrays) if readonly_arrays else arrays
+
+
+@functools.cache
+def _kernel(backend: str) -> Callable[..., tuple]:
+    from . import _kernels
+
+    compiled = _kernels.dual_active_set
+    return compiled if backend == "numba" else _kernels.interpreted(compiled)
+
+
+class DualActiveSet(Method):
+    name = "dual-active-set"
+    description = "Goldfarb-Idnani dual active set on the paper's dual QP, compiled (numba), exact KKT"
+    family = "active-set"
+    cone = Cone.PYRAMID
+    supports_warm_start = True
+    options = {"accuracy": "high", "max_iter": 10_000, "backend": "auto"}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_positive(options, "max_iter")
+        check_backend(options, BACKENDS)
+
+    @staticmethod
+    def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:
+        return _kernel(resolve_backend(options["backend"]))
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        # Compile (or load from numba's cache) for the array types of a built formulation and for
+        # all-read-only arrays (what any other formulation is turned into); then forbid compiling,
+        # so that no timed solve ever compiles: unknown array types take the read-only path.
+        from problems import build_formulation
+        from problems.paper import paper_example
+
+        kernel = self.kernel(options)
+        built = build_formulation(paper_example(1), 4)
+        self._call(kernel, built, NO_ACTIVE_SET, 1e-9, 10)
+        self._call(kernel, built, NO_ACTIVE_SET, 1e-9, 10, readonly_arrays=True)
+        if hasattr(kernel, "disable_compile"):
+            kernel.disable_compile()
+
+    @staticmethod
+    def _call(
+        kernel: Callable[..., tuple],
+        formulation: Formulation,
+        warm: np.ndarray,
+        accuracy: float,
+        max_iter: int,
+        readonly_arrays: bool = False,
+    ) -> tuple:
+        return kernel(*formulation_arrays(formulation, readonly_arrays), warm, accuracy, max_iter, DEPENDENCE_TOLERANCE)
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        kernel = self.kernel(options)
+        if isinstance(warm_start, np.ndarray) and warm_start.dtype == np.int64 and warm_start.ndim == 1:
+            warm = warm_start  # an active set (the kernel skips indices out of range)
+        else:
+            warm = warm_active_set(formulation, warm_start)
+        accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
+        try:
+            forces, dual, active, iterations, code = self._call(kernel, formulation, warm, accuracy, max_iter)
+        except TypeError:  # array types it was not compiled for: read-only views (no copy)
+            forces, dual, active, iterations, code = self._call(
+                kernel, formulation, np.ascontiguousarray(warm), accuracy, max_iter, readonly_arrays=True
+            )
+        if code == 0:
+            return MethodResult(
+                Status.OPTIMAL,
+                forces,
+                iterations,
+                f"KKT verified on an active set of {active.size} faces",
+                active,
+                {"dual": dual},
+            )
+        if code == 1:
+            return MethodResult(
+                Status.ITERATION_LIMIT, None, iterations, f"cycle guard: max_iter={max_iter} reached", active
+            )
+        if code == 2:
+            radius = farkas_radius(formulation, dual)
+            if radius > CERTIFICATE_RADIUS * force_scale(formulation):
+                return MethodResult.failure(
+                    Status.INFEASIBLE,
+                    "Farkas certificate: no forces inside the pyramids balance the wrench",
+                    iterations,
+                )
+            return MethodResult.failure(
+                Status.NUMERICAL_ERROR,
+                f"a face could not enter the active set, but its certificate is weak (radius {radius:.3g})",
+                iterations,
+            )
+        return MethodResult.failure(
+            Status.NUMERICAL_ERROR, "the KKT check failed after recomputing the active set's solution", iterations
+        )

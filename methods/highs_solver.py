@@ -1,0 +1,191 @@
+"""HiGHS through highspy: ``qp-highs`` (the pyramid QP) and the linear programs on the pyramid,
+``lp-sum-normal`` (min sum_i fn_i, Kerr-Roth style) and ``lp-max-normal`` (min max_i fn_i, an
+epigraph variable t with fn_i <= t, Cheng-Orin style).
+
+Both LPs are bounded whenever feasible (the pyramid makes fn >= 0), but their optimum is often
+not unique: the forces are the vertex HiGHS returns. Presolve is off (about 2x faster on these
+small dense problems). The accuracy knob sets the primal and dual feasibility
+tolerances (and the optimality tolerance); HiGHS has no warm start here (its hot start after a
+change of row bounds was unreliable on these problems).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from problems import Formulation
+
+from ._qp_data import QpData, QuietStdout, _QpMethod, csc_parts, equilibrium_rows, trivial_reduced
+from .base import ACCURACY, MethodResult, Objective, Status, unbalanceable
+
+_banner_silenced = False
+
+
+def new_highs() -> Any:
+    """A fresh, silent Highs instance (the first one of a process prints a banner: swallowed)."""
+    global _banner_silenced
+    import highspy
+
+    if not _banner_silenced:
+        with QuietStdout():
+            highs = highspy.Highs()
+        _banner_silenced = True
+    else:
+        highs = highspy.Highs()
+    highs.setOptionValue("output_flag", False)
+    return highs
+
+
+def highs_status(highs: Any) -> tuple[Status, str]:
+    import highspy
+
+    code = highs.getModelStatus()
+    s = highspy.HighsModelStatus
+    table = {
+        s.kOptimal: Status.OPTIMAL,
+        s.kInfeasible: Status.INFEASIBLE,
+        # Every objective here is bounded below on the pyramid, so "unbounded or infeasible" is infeasible.
+        s.kUnboundedOrInfeasible: Status.INFEASIBLE,
+        s.kIterationLimit: Status.ITERATION_LIMIT,
+        s.kTimeLimit: Status.TIME_LIMIT,
+    }
+    return table.get(code, Status.NUMERICAL_ERROR), f"highs: {highs.modelStatusToString(code)}"
+
+
+def highs_solve(
+    cost: np.ndarray,
+    matrix: np.ndarray,
+    row_lower: np.ndarray,
+    row_upper: np.ndarray,
+    options: Mapping[str, Any],
+    hessian_diagonal: float | None = None,
+) -> tuple[Status, str, np.ndarray | None, int]:
+    """min cost.x (+ hessian_diagonal ||x||^2 / 2) s.t. row_lower <= matrix x <= row_upper, x free."""
+    import highspy
+
+    n = len(cost)
+    inf = highspy.kHighsInf
+    lp = highspy.HighsLp()
+    lp.num_col_ = n
+    lp.num_row_ = matrix.shape[0]
+    lp.col_cost_ = np.asarray(cost, float)
+    lp.col_lower_ = np.full(n, -inf)
+    lp.col_upper_ = np.full(n, inf)
+    lp.row_lower_ = np.where(np.isfinite(row_lower), row_lower, -inf)
+    lp.row_upper_ = np.where(np.isfinite(row_upper), row_upper, inf)
+    start, index, value = csc_parts(matrix)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = start
+    lp.a_matrix_.index_ = index
+    lp.a_matrix_.value_ = value
+    model = highspy.HighsModel()
+    model.lp_ = lp
+    if hessian_diagonal is not None:
+        model.hessian_.dim_ = n
+        model.hessian_.format_ = highspy.HessianFormat.kTriangular
+        model.hessian_.start_ = np.arange(n + 1, dtype=np.int32)
+        model.hessian_.index_ = np.arange(n, dtype=np.int32)
+        model.hessian_.value_ = np.full(n, hessian_diagonal)
+    highs = new_highs()
+    tol = max(ACCURACY[options["accuracy"]], 1e-10)  # HiGHS rejects tolerances below 1e-10
+    highs.setOptionValue("primal_feasibility_tolerance", tol)
+    highs.setOptionValue("dual_feasibility_tolerance", tol)
+    highs.setOptionValue("optimality_tolerance", tol)
+    highs.setOptionValue("presolve", "off")  # nothing to presolve in these small dense problems
+    if hessian_diagonal is None:
+        highs.setOptionValue("simplex_iteration_limit", int(options["max_iter"]))
+    else:
+        highs.setOptionValue("qp_iteration_limit", int(options["max_iter"]))
+    highs.passModel(model)
+    highs.run()
+    status, message = highs_status(highs)
+    info = highs.getInfo()
+    # The QP solver starts from a feasible point found by simplex: count both.
+    counts = [info.simplex_iteration_count] + ([info.qp_iteration_count] if hessian_diagonal is not None else [])
+    iterations = sum(max(0, int(c)) for c in counts)  # a count is -1 after a solve error
+    if status is not Status.OPTIMAL:
+        return status, message, None, iterations
+    return status, message, np.array(highs.getSolution().col_value), iterations
+
+
+class QpHighs(_QpMethod):
+    name = "qp-highs"
+    description = "The pyramid QP through HiGHS's QP solver (highspy, own API)"
+    family = "active-set"
+    requires = ("highspy",)
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        new_highs()  # the first instance of a process prints a banner (swallowed): not in a timing
+
+    def solve_qp(self, data: QpData, options: Mapping[str, Any], warm_start: Any) -> MethodResult:
+        matrix = np.vstack([data.eq_matrix, data.in_matrix])
+        lower = np.concatenate([data.eq_rhs, np.full(data.n_in, -np.inf)])
+        upper = np.concatenate([data.eq_rhs, data.in_upper])
+        status, message, x, iterations = highs_solve(np.zeros(data.n), matrix, lower, upper, options, 2.0)
+        if x is None:
+            return MethodResult.failure(status, message, iterations)
+        return MethodResult(status, data.to_forces(x), iterations, message)
+
+
+class _NormalForceLp(_QpMethod):
+    """min sum_i fn_i or max_i fn_i over the pyramid, in f (full) or h (reduced)."""
+
+    family = "lp"
+    requires = ("highspy",)
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        new_highs()  # the first instance of a process prints a banner (swallowed): not in a timing
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        if options["form"] == "reduced" and formulation.null_dim == 0:
+            return trivial_reduced(formulation)
+        n = formulation.n_contacts
+        rows_in = formulation.face_matrix.shape[0]
+        if options["form"] == "full":
+            eq, rhs = equilibrium_rows(formulation)
+            normal_rows = np.eye(3 * n)[0::3]  # fn_i = e_{3i}^T f
+            normal_offset = np.zeros(n)
+            matrix = np.vstack([eq, formulation.face_matrix])
+            lower = np.concatenate([rhs, np.full(rows_in, -np.inf)])
+            upper = np.concatenate([rhs, np.zeros(rows_in)])
+            to_forces = np.array
+        else:
+            basis = formulation.null_space.basis
+            normal_rows = basis[0::3]  # fn = fn_p + N[0::3] h
+            normal_offset = formulation.particular[0::3]
+            matrix = np.array(formulation.reduced_matrix)
+            lower = np.full(rows_in, -np.inf)
+            upper = -np.array(formulation.reduced_offset)
+            to_forces = formulation.forces_from_reduced
+        dim = matrix.shape[1]
+        if self.objective is Objective.SUM_NORMAL:
+            cost = normal_rows.sum(axis=0)
+        else:
+            # Epigraph: x = [vars, t], min t s.t. normal_rows vars - t <= -normal_offset.
+            cost = np.zeros(dim + 1)
+            cost[-1] = 1.0
+            matrix = np.block([[matrix, np.zeros((matrix.shape[0], 1))], [normal_rows, -np.ones((n, 1))]])
+            lower = np.concatenate([lower, np.full(n, -np.inf)])
+            upper = np.concatenate([upper, -normal_offset])
+        status, message, x, iterations = highs_solve(cost, matrix, lower, upper, options)
+        if x is None:
+            return MethodResult.failure(status, message, iterations)
+        return MethodResult(status, to_forces(x[:dim]), iterations, message)
+
+
+class LpSumNormal(_NormalForceLp):
+    name = "lp-sum-normal"
+    description = "LP on the pyramid: min sum of normal forces (HiGHS simplex via highspy)"
+    objective = Objective.SUM_NORMAL
+
+
+class LpMaxNormal(_NormalForceLp):
+    name = "lp-max-normal"
+    description = "LP on the pyramid: min the largest normal force (epigraph; HiGHS simplex via highspy)"
+    objective = Objective.MAX_NORMAL

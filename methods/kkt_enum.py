@@ -1,0 +1,114 @@
+"""``kkt-enum``: the paper's Section 3.2, enumeration of active sets with the KKT test.
+
+Active sets A are tried in order of size 0, 1, ..., dim h (lexicographic within a size); a set
+whose rows of R are linearly dependent is skipped. For each other set the equality-constrained
+least-norm system min ||h||^2 s.t. R_A h = -b_A is solved (h = -R_A^T lam_A / 2,
+R_A R_A^T lam_A = 2 b_A, through a QR kept for the unchanged prefix of consecutive sets), and the
+first set meeting every KKT condition is accepted: primal feasible, R h + b <= tol, and
+lam_A >= -tol, with tol = ACCURACY[accuracy] * max(1, ||w||).
+
+Exact but exponential. ``budget`` bounds the systems solved (and, separately, the dependent sets
+skipped): beyond it the answer is ``budget_exhausted``; ``iterations`` is the number of systems
+solved. When every set up to size dim h fails, the answer is ``infeasible``: a convex QP with a
+feasible point has a KKT point with at most dim h linearly independent active constraints.
+
+Compiled with numba when installed (``methods._kernels.kkt_enumerate``), else the same code runs
+as Python. Warm starts are meaningless for an enumeration and are ignored.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from problems import Formulation
+
+from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from .dual_active_set import formulation_arrays
+from .dual_first_order import BACKENDS, resolve_backend
+from .paper_dual import check_backend
+
+# A row within this relative distance of the span of the rows chosen before it is dependent.
+DEPENDENCE_TOLERANCE = 1e-9
+
+
+@functools.cache
+def _kernel(backend: str) -> Callable[..., tuple]:
+    from . import _kernels
+
+    compiled = _kernels.kkt_enumerate
+    return compiled if backend == "numba" else _kernels.interpreted(compiled)
+
+
+class KktEnumeration(Method):
+    name = "kkt-enum"
+    description = "The paper's Section 3.2: active sets by size, least-norm systems, first KKT point (exact)"
+    family = "enumeration"
+    cone = Cone.PYRAMID
+    options = {"accuracy": "high", "budget": 200_000, "backend": "auto"}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_positive(options, "budget")
+        check_backend(options, BACKENDS)
+
+    @staticmethod
+    def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:
+        return _kernel(resolve_backend(options["backend"]))
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        # Compile (or load from numba's cache) for a built formulation's array types and for
+        # all-read-only arrays; then forbid compiling, so that no timed solve compiles.
+        from problems import build_formulation
+        from problems.paper import paper_example
+
+        kernel = self.kernel(options)
+        built = build_formulation(paper_example(1), 4)
+        for readonly_arrays in (False, True):
+            kernel(*formulation_arrays(built, readonly_arrays), 1e-9, 10, DEPENDENCE_TOLERANCE)
+        if hasattr(kernel, "disable_compile"):
+            kernel.disable_compile()
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        kernel = self.kernel(options)
+        accuracy, budget = ACCURACY[options["accuracy"]], int(options["budget"])
+        try:
+            out = kernel(*formulation_arrays(formulation), accuracy, budget, DEPENDENCE_TOLERANCE)
+        except TypeError:  # array types it was not compiled for: read-only views (no copy)
+            out = kernel(*formulation_arrays(formulation, True), accuracy, budget, DEPENDENCE_TOLERANCE)
+        forces, lam, active, solved, skipped, code = out
+        info = {"systems_solved": solved, "dependent_sets_skipped": skipped}
+        if code == 0:
+            return MethodResult(
+                Status.OPTIMAL,
+                forces,
+                solved,
+                f"KKT point on an active set of {active.size} faces after {solved} systems "
+                f"({skipped} dependent sets skipped)",
+                None,
+                {**info, "dual": lam, "active": active},
+            )
+        if code == 1:
+            return MethodResult(
+                Status.BUDGET_EXHAUSTED,
+                None,
+                solved,
+                f"budget exhausted: {solved} systems solved, {skipped} dependent sets skipped "
+                f"(budget {budget}), no KKT point yet",
+                None,
+                info,
+            )
+        return MethodResult(
+            Status.INFEASIBLE,
+            None,
+            solved,
+            f"no active set of up to {formulation.null_dim} faces meets the KKT conditions ({solved} systems): "
+            "the pyramid QP has no feasible point",
+            None,
+            info,
+        )

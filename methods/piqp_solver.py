@@ -1,0 +1,67 @@
+"""``qp-piqp``: the pyramid QP through PIQP's dense interface (proximal interior point).
+
+PIQP stops on residuals and on the duality gap: the accuracy knob sets eps_abs, eps_rel and both
+gap tolerances (with the gap check on). An interior-point method gains nothing from a previous
+solution, so it has no warm start.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ._qp_data import QpData, _QpMethod
+from .base import ACCURACY, MethodResult, Status
+
+
+def piqp_status(code: Any) -> Status:
+    import piqp
+
+    table = {
+        piqp.PIQP_SOLVED: Status.OPTIMAL,
+        piqp.PIQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
+        piqp.PIQP_MAX_ITER_REACHED: Status.ITERATION_LIMIT,
+        piqp.PIQP_INVALID_SETTINGS: Status.ERROR,
+    }
+    return table.get(code, Status.NUMERICAL_ERROR)
+
+
+class QpPiqp(_QpMethod):
+    name = "qp-piqp"
+    description = "The pyramid QP through PIQP's dense interface (proximal interior point)"
+    family = "interior-point"
+    requires = ("piqp",)
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 250}
+
+    def solve_qp(self, data: QpData, options: Mapping[str, Any], warm_start: Any) -> MethodResult:
+        import piqp
+
+        tol = ACCURACY[options["accuracy"]]
+        solver = piqp.DenseSolver()
+        settings = solver.settings
+        settings.eps_abs = tol
+        settings.eps_rel = tol
+        settings.check_duality_gap = True
+        settings.eps_duality_gap_abs = tol
+        settings.eps_duality_gap_rel = tol
+        settings.max_iter = int(options["max_iter"])
+        settings.verbose = False
+        has_eq = data.n_eq > 0
+        solver.setup(
+            np.asfortranarray(2.0 * np.eye(data.n)),
+            np.zeros(data.n),
+            np.asfortranarray(data.eq_matrix) if has_eq else None,
+            data.eq_rhs if has_eq else None,
+            np.asfortranarray(data.in_matrix),
+            None,
+            data.in_upper,
+        )
+        code = solver.solve()
+        status = piqp_status(code)
+        iterations = int(solver.result.info.iter)
+        message = f"piqp: {code.name if hasattr(code, 'name') else code}"
+        if status is not Status.OPTIMAL:
+            return MethodResult.failure(status, message, iterations)
+        return MethodResult(status, data.to_forces(np.array(solver.result.x)), iterations, message)

@@ -1,0 +1,522 @@
+"""The numbers of the report, computed from the tidy results table (one row per cell).
+
+Pure pandas/numpy: every function takes a DataFrame (and the manifest where it needs one) and
+returns a DataFrame or plain values, so the tables are testable without any figure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+# Mirror of methods.base.ACCURACY (the report never imports methods): the tolerance each accuracy
+# preset asks of every solver.
+ACCURACY_TOLERANCE = {"low": 1e-3, "mid": 1e-6, "high": 1e-9}
+# Shift of the shifted geometric mean of solve times: solves take microseconds, so a shift of 10 us
+# keeps sub-microsecond noise from dominating the ratios while leaving 100 us differences intact.
+TIME_SHIFT_S = 10e-6
+# Failed cells enter the shifted geometric mean at this multiple of the slowest solve of the run
+# when the manifest gives no time limit.
+FAILURE_PENALTY_FACTOR = 10.0
+DEADLINES_S = (1e-3, 10e-3)
+# --compare: what counts as a regression of this run against the other one.
+REGRESSION_TIME_RATIO = 1.5
+REGRESSION_SUCCESS_DROP = 0.01
+# A cell is one solve of one problem by one method setting; runs are joined on these columns.
+CELL_KEY = ["problem_id", "method", "options", "accuracy", "faces", "pyramid", "trajectory_step"]
+INSTANCE_KEY = ["problem_id", "faces", "pyramid", "accuracy", "trajectory_step"]
+
+CONTRACT_COLUMNS = {
+    "problem_id": "",
+    "problem": "",
+    "family": "",
+    "n": np.nan,
+    "mu": np.nan,
+    "faces": np.nan,
+    "pyramid": "",
+    "method": "",
+    "method_family": "",
+    "cone": "pyramid",
+    "objective_kind": "l2",
+    "options": "{}",
+    "accuracy": "mid",
+    "status": "error",
+    "claimed_status": "",
+    "expected_status": "feasible",
+    "objective": np.nan,
+    "equilibrium_residual": np.nan,
+    "cone_violation": np.nan,
+    "pyramid_violation": np.nan,
+    "pyramid_gap": np.nan,
+    "cone_gap": np.nan,
+    "reference_pyramid_objective": np.nan,
+    "reference_exact_objective": np.nan,
+    "iterations": np.nan,
+    "setup_time_s": np.nan,
+    "solve_time_min_s": np.nan,
+    "solve_time_median_s": np.nan,
+    "solve_time_p90_s": np.nan,
+    "repeats": np.nan,
+    "warm": False,
+    "trajectory_step": np.nan,
+    "message": "",
+    "worker_jobs": np.nan,
+}
+NUMERIC_COLUMNS = [k for k, v in CONTRACT_COLUMNS.items() if isinstance(v, float)]
+
+
+def _compact_options(text: str, keys: list[str]) -> str:
+    try:
+        options = json.loads(text) if text else {}
+    except (TypeError, ValueError):
+        return str(text)
+    if not isinstance(options, dict):
+        return str(text)
+    return ",".join(f"{k}={options.get(k)}" for k in keys)
+
+
+def _differing_keys(option_texts: list[str]) -> list[str]:
+    parsed = []
+    for text in option_texts:
+        try:
+            value = json.loads(text) if text else {}
+        except (TypeError, ValueError):
+            value = {"options": text}
+        parsed.append(value if isinstance(value, dict) else {"options": text})
+    keys = sorted({k for p in parsed for k in p})
+    return [k for k in keys if len({json.dumps(p.get(k), sort_keys=True, default=str) for p in parsed}) > 1]
+
+
+def prepare(results: pd.DataFrame) -> pd.DataFrame:
+    """The table with every contract column present and typed, plus derived columns:
+
+    ``label`` (the method, with the options that differ between its settings and the accuracy when
+    a run has several), ``solved`` (the right outcome: optimal on a feasible problem, infeasible on
+    an infeasible one), ``claim_true`` and ``objective_error`` (the gap to the optimum of what the
+    method solves: the pyramid QP for pyramid methods, the exact cone for exact ones; L2 methods only).
+    """
+    df = results.copy()
+    for column, default in CONTRACT_COLUMNS.items():
+        if column not in df.columns:
+            df[column] = default
+    for column in NUMERIC_COLUMNS:
+        df[column] = pd.to_numeric(df[column], errors="coerce")
+    for column in ("problem_id", "problem", "family", "pyramid", "method", "method_family", "cone",
+                   "objective_kind", "options", "accuracy", "status", "claimed_status", "expected_status", "message"):
+        df[column] = df[column].fillna("").astype(str)
+    df["warm"] = df["warm"].fillna(False).astype(bool)
+    several_accuracies = df["accuracy"].nunique() > 1
+    labels = {}
+    for method, group in df.groupby("method", sort=True):
+        texts = sorted(group["options"].unique())
+        keys = _differing_keys(texts) if len(texts) > 1 else []
+        for text in texts:
+            labels[(method, text)] = f"{method} [{_compact_options(text, keys)}]" if keys else method
+    df["label"] = [labels[(m, o)] for m, o in zip(df["method"], df["options"], strict=True)]
+    if several_accuracies:
+        df["label"] = df["label"] + " @" + df["accuracy"]
+    feasible = df["expected_status"] != "infeasible"
+    df["feasible"] = feasible
+    df["solved"] = (feasible & (df["status"] == "optimal")) | (~feasible & (df["status"] == "infeasible"))
+    claimed = df["claimed_status"].where(df["claimed_status"] != "", df["status"])
+    df["claimed_status"] = claimed
+    # An optimal claim is true when the independent check kept it and the problem is feasible; an
+    # infeasible claim when the problem is infeasible; an admitted failure claims nothing false.
+    df["claim_true"] = np.where(
+        claimed == "optimal",
+        feasible & (df["status"] == "optimal"),
+        np.where(claimed == "infeasible", ~feasible, True),
+    )
+    gap = np.where(df["cone"] == "exact", df["cone_gap"], df["pyramid_gap"])
+    df["objective_error"] = np.where(df["objective_kind"] == "l2", np.abs(gap), np.nan)
+    return df
+
+
+def method_labels(df: pd.DataFrame) -> list[str]:
+    return sorted(df["label"].unique())
+
+
+def time_penalty_s(df: pd.DataFrame, manifest: Mapping[str, Any]) -> float:
+    """The time a failed cell counts as in the shifted geometric mean."""
+    config = manifest.get("config") or {}
+    for key in ("time_limit", "time_limit_s"):
+        value = config.get(key) if isinstance(config, Mapping) else None
+        if isinstance(value, int | float) and value > 0 and math.isfinite(value):
+            return float(value)
+    slowest = df["solve_time_median_s"].max()
+    return FAILURE_PENALTY_FACTOR * float(slowest) if np.isfinite(slowest) and slowest > 0 else 1.0
+
+
+def shifted_geometric_mean(times: np.ndarray, shift: float = TIME_SHIFT_S) -> float:
+    times = np.asarray(times, float)
+    if times.size == 0:
+        return float("nan")
+    return float(np.exp(np.mean(np.log(times + shift))) - shift)
+
+
+SUMMARY_COLUMNS = ["method", "family", "cone", "objective", "cells", "success_rate", "infeasible_detected",
+                   "claims_true", "false_optimal", "sgm_time_s", "median_time_s", "p90_time_s", "median_iterations",
+                   "worst_objective_error"]
+
+
+def summary_table(df: pd.DataFrame, manifest: Mapping[str, Any]) -> pd.DataFrame:
+    """Section 1: one row per method setting."""
+    penalty = time_penalty_s(df, manifest)
+    rows = []
+    for label, g in df.groupby("label", sort=True):
+        feasible = g[g["feasible"]]
+        infeasible = g[~g["feasible"]]
+        solved_times = g.loc[g["solved"], "solve_time_median_s"].dropna()
+        sgm_times = np.where(g["solved"] & g["solve_time_median_s"].notna(), g["solve_time_median_s"], penalty)
+        errors = g.loc[(g["status"] == "optimal"), "objective_error"].dropna()
+        iterations = g.loc[g["solved"], "iterations"].dropna()
+        rows.append(
+            {
+                "method": label,
+                "family": g["method_family"].iloc[0],
+                "cone": g["cone"].iloc[0],
+                "objective": g["objective_kind"].iloc[0],
+                "cells": len(g),
+                "success_rate": feasible["status"].eq("optimal").mean() if len(feasible) else np.nan,
+                "infeasible_detected": infeasible["claimed_status"].eq("infeasible").mean()
+                if len(infeasible) else np.nan,
+                "claims_true": g["claim_true"].mean(),
+                "false_optimal": int(((g["claimed_status"] == "optimal") & ~g["claim_true"]).sum()),
+                "sgm_time_s": shifted_geometric_mean(sgm_times),
+                "median_time_s": solved_times.median() if len(solved_times) else np.nan,
+                "p90_time_s": solved_times.quantile(0.9) if len(solved_times) else np.nan,
+                "median_iterations": iterations.median() if len(iterations) else np.nan,
+                "worst_objective_error": errors.max() if len(errors) else np.nan,
+            }
+        )
+    table = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+    best = table["sgm_time_s"].min() if len(table) else np.nan
+    table.insert(table.columns.get_loc("sgm_time_s") + 1, "sgm_ratio", table["sgm_time_s"] / best)
+    return table
+
+
+def success_by_faces(df: pd.DataFrame) -> pd.DataFrame:
+    """Share of feasible cells solved, per method and face count (where methods break down)."""
+    feasible = df[df["feasible"] & df["faces"].notna()]
+    if feasible.empty:
+        return pd.DataFrame()
+    return feasible.pivot_table(index="label", columns="faces", values="solved", aggfunc="mean").sort_index()
+
+
+def linearization_error(df: pd.DataFrame) -> pd.DataFrame:
+    """Section 2: per (problem, m, pyramid), the relative error of the pyramid optimum's ||f||
+    against the exact-cone optimum: (pyramid optimum - exact optimum) / exact optimum.
+
+    Taken from the reference columns (one value per problem and pyramid); where those are missing,
+    from the cone gap of optimal answers of pyramid L2 methods.
+    """
+    base = df[df["feasible"] & df["faces"].notna() & df["pyramid"].isin(["outer", "inner"])]
+    ref = base[(base["reference_pyramid_objective"] > 0) & (base["reference_exact_objective"] > 0)]
+    ref = ref.drop_duplicates(["problem_id", "faces", "pyramid"])
+    out = ref[["problem_id", "n", "faces", "pyramid"]].copy()
+    out["relative_error"] = (ref["reference_pyramid_objective"] - ref["reference_exact_objective"]) / ref[
+        "reference_exact_objective"
+    ]
+    fallback = base[(base["cone"] == "pyramid") & (base["objective_kind"] == "l2") & (base["status"] == "optimal")]
+    fallback = fallback[fallback["cone_gap"].notna()]
+    fallback = fallback[~fallback.set_index(["problem_id", "faces", "pyramid"]).index.isin(
+        out.set_index(["problem_id", "faces", "pyramid"]).index)]
+    if len(fallback):
+        extra = fallback.groupby(["problem_id", "faces", "pyramid"], as_index=False).agg(
+            n=("n", "first"), relative_error=("cone_gap", "median"))
+        out = pd.concat([out, extra], ignore_index=True)
+    return out.reset_index(drop=True)
+
+
+def worst_case_bound(faces: np.ndarray, pyramid: str) -> np.ndarray:
+    """The worst-case relative error of ||f|| for an m-face pyramid: 1 - cos(pi/m) for the outer
+    (circumscribed) pyramid, which can only lower the optimum, 1/cos(pi/m) - 1 for the inner one."""
+    c = np.cos(np.pi / np.asarray(faces, float))
+    return 1.0 - c if pyramid == "outer" else 1.0 / c - 1.0
+
+
+def faces_for_tolerance(tolerance: float, pyramid: str) -> int:
+    """The smallest m whose worst-case bound is below ``tolerance``."""
+    # outer: 1 - cos(a) < tol; inner: 1/cos(a) - 1 < tol, with a = pi/m
+    angle = math.acos(1.0 - tolerance) if pyramid == "outer" else math.acos(1.0 / (1.0 + tolerance))
+    return math.floor(math.pi / angle) + 1
+
+
+def accuracy_table(errors: pd.DataFrame, tolerance: float) -> pd.DataFrame:
+    """Per pyramid and m: median and worst |relative error|, the bound, and whether the measured
+    worst case is already below the solver tolerance."""
+    if errors.empty:
+        return pd.DataFrame()
+    g = errors.assign(abs_error=errors["relative_error"].abs()).groupby(["pyramid", "faces"])["abs_error"]
+    table = g.agg(problems="count", median="median", worst="max").reset_index()
+    table["bound"] = [float(worst_case_bound(np.array([m]), p)[0]) for p, m in zip(table["pyramid"],
+                                                                                     table["faces"], strict=True)]
+    table["below_tolerance"] = table["worst"] < tolerance
+    return table
+
+
+def threshold_faces(table: pd.DataFrame, tolerance: float) -> pd.DataFrame:
+    """Per pyramid: the smallest measured m from which every larger m's worst error is below the
+    tolerance (None when not reached on the grid), and the m the worst-case bound needs."""
+    rows = []
+    for pyramid in ("outer", "inner"):
+        t = table[table["pyramid"] == pyramid].sort_values("faces") if len(table) else table
+        measured = None
+        if len(t):
+            below = t["below_tolerance"].to_numpy()
+            # the first m after which the error stays below the tolerance
+            for i in range(len(below)):
+                if below[i:].all():
+                    measured = int(t["faces"].iloc[i])
+                    break
+        rows.append({
+            "pyramid": pyramid,
+            "tolerance": tolerance,
+            "largest_m_measured": int(t["faces"].max()) if len(t) else None,
+            "measured_m": measured,
+            "bound_m": faces_for_tolerance(tolerance, pyramid),
+        })
+    return pd.DataFrame(rows)
+
+
+def outer_cone_violation(df: pd.DataFrame) -> pd.DataFrame:
+    """The outer pyramid's violation of the true cone, per m, over optimal answers of pyramid methods."""
+    rows = df[(df["cone"] == "pyramid") & (df["pyramid"] == "outer") & (df["status"] == "optimal")]
+    rows = rows[rows["cone_violation"].notna() & rows["faces"].notna()]
+    if rows.empty:
+        return pd.DataFrame()
+    return rows.groupby("faces")["cone_violation"].agg(
+        median="median", q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75), worst="max"
+    ).reset_index()
+
+
+def time_quantiles(df: pd.DataFrame, by: str) -> pd.DataFrame:
+    """Median and interquartile range of solve time per method and ``by`` (faces or n), solved cells."""
+    rows = df[df["solved"] & df["solve_time_median_s"].notna() & df[by].notna() & df["trajectory_step"].isna()]
+    if rows.empty:
+        return pd.DataFrame(columns=["label", by, "median", "q25", "q75", "count"])
+    return rows.groupby(["label", by])["solve_time_median_s"].agg(
+        median="median", q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75), count="count"
+    ).reset_index()
+
+
+def growth_exponent(quantiles: pd.DataFrame, by: str) -> dict[str, float]:
+    """Per method: the slope of log(median time) against log(by), least squares over the grid."""
+    slopes = {}
+    for label, g in quantiles.groupby("label"):
+        g = g[(g[by] > 0) & (g["median"] > 0)]
+        if g[by].nunique() >= 2:
+            slopes[label] = float(np.polyfit(np.log(g[by]), np.log(g["median"]), 1)[0])
+    return slopes
+
+
+def growth_table(df: pd.DataFrame) -> pd.DataFrame:
+    by_m = growth_exponent(time_quantiles(df, "faces"), "faces")
+    by_n = growth_exponent(time_quantiles(df, "n"), "n")
+    labels = sorted(set(by_m) | set(by_n))
+    return pd.DataFrame({
+        "method": labels,
+        "exponent_m": [by_m.get(k, np.nan) for k in labels],
+        "exponent_n": [by_n.get(k, np.nan) for k in labels],
+    })
+
+
+def iterative_labels(df: pd.DataFrame) -> list[str]:
+    """Methods whose iteration counts vary with the problem (those with a story to tell against m)."""
+    it = df[df["solved"] & df["iterations"].notna() & df["trajectory_step"].isna()]
+    counts = it.groupby("label")["iterations"].agg(["max", "nunique"])
+    return sorted(counts[(counts["max"] > 1) & (counts["nunique"] > 1)].index)
+
+
+def iteration_quantiles(df: pd.DataFrame) -> pd.DataFrame:
+    labels = iterative_labels(df)
+    rows = df[df["label"].isin(labels) & df["solved"] & df["iterations"].notna() & df["faces"].notna()
+              & df["trajectory_step"].isna()]
+    if rows.empty:
+        return pd.DataFrame(columns=["label", "faces", "median", "q25", "q75"])
+    return rows.groupby(["label", "faces"])["iterations"].agg(
+        median="median", q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75)
+    ).reset_index()
+
+
+def performance_ratios(df: pd.DataFrame) -> pd.DataFrame:
+    """Dolan-More: per instance (problem, m, pyramid, accuracy, step) and method, the solve time over
+    the best time of any method on that instance; inf where the method did not solve it or has no
+    cell there. Instances no method solved are dropped."""
+    keyed = df.assign(**{c: df[c].fillna(-1) for c in INSTANCE_KEY if df[c].dtype.kind == "f"})
+    keyed["time"] = np.where(keyed["solved"] & keyed["solve_time_median_s"].notna(),
+                             keyed["solve_time_median_s"], np.inf)
+    wide = keyed.pivot_table(index=INSTANCE_KEY, columns="label", values="time", aggfunc="min")
+    wide = wide.reindex(columns=method_labels(df)).fillna(np.inf)
+    best = wide.min(axis=1)
+    wide = wide[np.isfinite(best)]
+    best = best[np.isfinite(best)]
+    return wide.div(np.maximum(best, 1e-12), axis=0)
+
+
+def profile_table(ratios: pd.DataFrame, taus: tuple[float, ...] = (1.0, 2.0, 4.0, 10.0, 100.0)) -> pd.DataFrame:
+    """Share of instances each method solves within tau times the best time."""
+    if ratios.empty:
+        return pd.DataFrame()
+    return pd.DataFrame(
+        {"method": ratios.columns, **{f"tau={t:g}": [(ratios[c] <= t * (1 + 1e-12)).mean() for c in ratios.columns]
+                                      for t in taus}}
+    )
+
+
+def pareto_points(df: pd.DataFrame) -> pd.DataFrame:
+    """Section 5: per problem size n, method and m: median solve time and median |gap to the exact
+    cone| over solved feasible L2 cells (the error a user of the forces sees against physics)."""
+    rows = df[df["feasible"] & (df["status"] == "optimal") & (df["objective_kind"] == "l2")
+              & df["solve_time_median_s"].notna() & df["cone_gap"].notna() & df["trajectory_step"].isna()]
+    if rows.empty:
+        return pd.DataFrame(columns=["n", "label", "faces", "time_s", "error", "pareto"])
+    points = rows.assign(abs_gap=rows["cone_gap"].abs()).groupby(["n", "label", "faces"], dropna=False).agg(
+        time_s=("solve_time_median_s", "median"), error=("abs_gap", "median")).reset_index()
+    points["pareto"] = False
+    for _n, g in points.groupby("n"):
+        order = g.sort_values(["time_s", "error"])
+        best = np.inf
+        for idx, err in zip(order.index, order["error"], strict=True):
+            if err < best:
+                points.loc[idx, "pareto"] = True
+                best = err
+    return points
+
+
+def trajectory_rows(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["trajectory_step"].notna()]
+
+
+def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Section 6: per method and face count on trajectory rows, per-step latency (setup + solve, what a controller
+    waits for each step). A failed step never meets a deadline."""
+    traj = trajectory_rows(df)
+    rows = []
+    for (label, faces), g in traj.groupby(["label", traj["faces"].fillna(0)], sort=True):
+        solve = g["solve_time_median_s"]
+        latency = g["setup_time_s"].fillna(0.0) + solve
+        ok = g["solved"] & latency.notna()
+        lat = latency[ok]
+        row = {
+            "method": label,
+            "faces": faces,
+            "steps": len(g),
+            "warm": bool(g["warm"].any()),
+            "failed_steps": int((~ok).sum()),
+            "p50_s": lat.median() if len(lat) else np.nan,
+            "p99_s": lat.quantile(0.99) if len(lat) else np.nan,
+            "max_s": lat.max() if len(lat) else np.nan,
+            "solve_p50_s": solve[ok].median() if ok.any() else np.nan,
+        }
+        for deadline in DEADLINES_S:
+            met = ok & (latency <= deadline)
+            row[f"miss_{deadline * 1e3:g}ms"] = 1.0 - met.mean()
+        row["median_iterations"] = g.loc[ok, "iterations"].median() if ok.any() else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def paper_table(paper: Mapping[str, Any] | None) -> pd.DataFrame:
+    """Section 7: the paper's Examples 1-3 against ours, from ``runners.reproduce.reproduce()``."""
+    if not paper:
+        return pd.DataFrame()
+    rows = []
+    for ex in paper.get("examples", []):
+        theirs = ex.get("paper") or {}
+        number = ex.get("example")
+        rows.append({
+            "example": number,
+            "status": ex.get("status"),
+            "steps": ex.get("steps"),
+            "paper_steps": theirs.get("steps"),
+            "max_steps": ex.get("max_steps"),
+            "paper_max_steps": theirs.get("max_steps"),
+            "objective": ex.get("objective"),
+            "paper_objective": theirs.get("objective"),
+            "pyramid_optimum": ex.get("pyramid_optimum"),
+            "exact_optimum": ex.get("exact_optimum"),
+        })
+    return pd.DataFrame(rows)
+
+
+def paper_forces(paper: Mapping[str, Any] | None) -> pd.DataFrame:
+    if not paper:
+        return pd.DataFrame()
+    rows = []
+    for ex in paper.get("examples", []):
+        ours, theirs = ex.get("forces"), (ex.get("paper") or {}).get("forces")
+        if not ours or not theirs:
+            continue
+        for i, (f, p) in enumerate(zip(ours, theirs, strict=False), 1):
+            rows.append({"example": ex.get("example"), "contact": i,
+                         "ours": " ".join(f"{v:.2f}" for v in f), "paper": " ".join(f"{v:.2f}" for v in p)})
+    return pd.DataFrame(rows)
+
+
+def environment_table(manifest: Mapping[str, Any]) -> pd.DataFrame:
+    """Section 8: one row per provenance item (versions and config are tables of their own)."""
+    keys = ["cpu", "cores", "os", "python", "blas", "git_commit", "started", "finished", "jobs",
+            "harness_overhead_s"]
+    # whatever else the runner records (threads, timing protocol, notes...), after the fixed items
+    keys += sorted(k for k in manifest if k not in keys and k not in ("config", "versions", "paper"))
+    rows = []
+    for key in keys:
+        value = manifest.get(key)
+        if isinstance(value, Mapping | list | tuple):
+            value = json.dumps(value, sort_keys=True, default=str)
+        rows.append({"item": key, "value": "not recorded" if value is None else str(value)})
+    return pd.DataFrame(rows)
+
+
+def versions_table(manifest: Mapping[str, Any]) -> pd.DataFrame:
+    versions = manifest.get("versions") or {}
+    return pd.DataFrame(
+        [{"package": str(k), "version": str(v)} for k, v in sorted(versions.items(), key=lambda kv: str(kv[0]))])
+
+
+def compare_table(this: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
+    """Section 9: per method present in either run, this run beside the other, with ratios
+    (this / other) and regressions flagged."""
+    merged = this.merge(other, on="method", how="outer", suffixes=("", "_other"))
+    out = pd.DataFrame({"method": merged["method"]})
+    for column in ("success_rate", "claims_true", "sgm_time_s", "median_time_s", "worst_objective_error"):
+        out[column] = merged[column]
+        out[f"{column}_other"] = merged[f"{column}_other"]
+    out["sgm_time_ratio"] = merged["sgm_time_s"] / merged["sgm_time_s_other"]
+    out["median_time_ratio"] = merged["median_time_s"] / merged["median_time_s_other"]
+    flags = []
+    for _, r in out.iterrows():
+        why = []
+        if pd.isna(r["success_rate"]) and pd.notna(r["success_rate_other"]):
+            why.append("missing from this run")
+        elif pd.isna(r["success_rate_other"]):
+            why.append("new")
+        else:
+            if r["success_rate"] < r["success_rate_other"] - REGRESSION_SUCCESS_DROP:
+                why.append("REGRESSION: success rate")
+            if r["claims_true"] < r["claims_true_other"] - REGRESSION_SUCCESS_DROP:
+                why.append("REGRESSION: status correctness")
+            if r["sgm_time_ratio"] > REGRESSION_TIME_RATIO:
+                why.append("REGRESSION: time")
+            err, err_other = r["worst_objective_error"], r["worst_objective_error_other"]
+            if pd.notna(err) and (pd.isna(err_other) or err > 10 * max(err_other, 1e-12)) and err > 1e-9:
+                why.append("REGRESSION: objective error")
+        flags.append("; ".join(why) if why else "ok")
+    out["flag"] = flags
+    return out.sort_values("method").reset_index(drop=True)
+
+
+def newly_failed_cells(this: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
+    """Cells the other run solved and this one does not (joined on the cell key)."""
+    key = [c for c in CELL_KEY if c in this.columns and c in other.columns]
+    a = this.assign(**{c: this[c].fillna(-1) for c in key if this[c].dtype.kind == "f"})
+    b = other.assign(**{c: other[c].fillna(-1) for c in key if other[c].dtype.kind == "f"})
+    joined = a.merge(b[[*key, "solved", "status"]], on=key, suffixes=("", "_other"))
+    failed = joined[joined["solved_other"] & ~joined["solved"]]
+    return failed[["label", "problem", "faces", "pyramid", "status_other", "status", "message"]].reset_index(drop=True)

@@ -1,0 +1,426 @@
+"""``graspbench run``: a sweep into a run store; ``graspbench export``: the store as one table.
+
+    graspbench run [--config FILE] [--methods A,B|GLOB] [--families F,G] [--faces 4,8,16]
+                   [--pyramids outer,inner] [--n 3,4,6] [--mu 0.3,0.6] [--problems-per-cell K]
+                   [--seed S] [--accuracy low|mid|high] [--repeats R] [--time-limit SECONDS]
+                   [--jobs N] [--dask ADDRESS] [--out DIR] [--resume] [--overwrite] [--quiet]
+    graspbench export RUN --format csv|parquet [--out FILE]
+
+The run happens in two phases over the same workers: the references of every problem (cached in
+the store), then the cells. Each finished task is committed on its own; Ctrl-C (or SIGTERM) stops
+the workers and leaves the store consistent for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import importlib.metadata
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any, TextIO
+
+from methods import all_methods
+from problems import build_formulation, problem_to_dict
+from problems.families import FamilyError
+from problems.paper import paper_example
+
+from . import store as store_mod
+from .store import RunLock, Store, StoreError, read_manifest, write_manifest
+from .sweep import (
+    ConfigError,
+    apply_overrides,
+    cell_tasks,
+    expand_cases,
+    load_config,
+    load_plugins,
+    reference_tasks,
+    select_methods,
+    sweep_part,
+    validate_config,
+)
+from .timing import harness_overhead
+from .worker import LocalPool, result_rows, run_dask
+
+EXIT_INTERRUPTED = 130
+FAILURE_STATUSES = ("error", "crashed", "time_limit", "inaccurate")
+VERSIONED = (
+    "graspbench", "numpy", "scipy", "clarabel", "osqp", "proxsuite", "piqp", "daqp", "quadprog", "highspy",
+    "scs", "cvxpy", "numba", "pandas", "threadpoolctl", "dask", "distributed", "pyarrow",
+)  # fmt: skip
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("run", help="run a benchmark sweep into a run store")
+    p.add_argument("--config", help="sweep file (a path or a name in runners/configs/; default quick.toml)")
+    p.add_argument("--methods", help="comma-separated method names, globs or method families")
+    p.add_argument("--families", help="comma-separated problem families (see 'graspbench list families')")
+    p.add_argument("--faces", help="comma-separated face counts m")
+    p.add_argument("--pyramids", help="outer, inner or both (comma-separated)")
+    p.add_argument("--n", help="comma-separated contact counts")
+    p.add_argument("--mu", help="comma-separated friction coefficients")
+    p.add_argument("--problems-per-cell", type=int, dest="problems_per_cell", help="problems per grid point")
+    p.add_argument("--seed", type=int, help="generation seed")
+    p.add_argument("--accuracy", choices=["low", "mid", "high"], help="the accuracy preset")
+    p.add_argument("--repeats", type=int, help="timed repeats per cell (after one warm-up)")
+    p.add_argument("--time-limit", type=float, dest="time_limit", help="seconds per solve")
+    p.add_argument("--jobs", type=int, help="local worker processes")
+    p.add_argument("--dask", metavar="ADDRESS", help="run the cells on an existing Dask scheduler")
+    p.add_argument("--out", help="run folder (default results/run-<date>-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out, skipping finished cells")
+    p.add_argument("--overwrite", action="store_true", help="discard what --out holds and start again")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+    e = sub.add_parser("export", help="export a run's results as one table (one row per cell)")
+    e.add_argument("run_dir", metavar="RUN", help="the run folder")
+    e.add_argument("--format", choices=["csv", "parquet"], default="csv", help="csv (default) or parquet")
+    e.add_argument("--out", help="output file (default RUN/results.<format>)")
+    e.set_defaults(handler=run_export)
+
+
+def _usage(message: str) -> Exception:
+    from .cli import UsageError
+
+    return UsageError(message)
+
+
+# --- environment facts for the manifest ------------------------------------------------------------
+
+
+def versions() -> dict[str, str]:
+    names = set(VERSIONED)
+    mapping = importlib.metadata.packages_distributions()
+    for cls in all_methods().values():
+        for module in cls.requires:
+            names.update(mapping.get(module.split(".")[0], []))
+    out = {}
+    for name in sorted(names):
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def git_commit() -> dict[str, Any]:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    if commit.returncode != 0:
+        return {"commit": None, "dirty": None}
+    return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+
+
+def blas_info() -> list[dict[str, Any]]:
+    from threadpoolctl import threadpool_info
+
+    return [{k: v for k, v in pool.items() if k != "filepath"} for pool in threadpool_info()]
+
+
+def now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+# --- progress --------------------------------------------------------------------------------------
+
+
+class Progress:
+    """A one-line progress bar with ETA and failure counts on stderr (plain text lines when stderr
+    is not a terminal: one every 10% or 10 seconds)."""
+
+    def __init__(self, label: str, total: int, quiet: bool, stream: TextIO = sys.stderr) -> None:
+        self.label, self.total, self.quiet, self.stream = label, total, quiet, stream
+        self.done = 0
+        self.failures: Counter[str] = Counter()
+        self.start = time.monotonic()
+        self.last_print = 0.0
+        self.last_fraction = -1.0
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, statuses: list[str] | None = None) -> None:
+        self.done += 1
+        for status in statuses or []:
+            if status in FAILURE_STATUSES:
+                self.failures[status] += 1
+        self.show()
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.start
+        frac = self.done / self.total if self.total else 1.0
+        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        width = 24
+        bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+        fails = " ".join(f"{k} {self.failures[k]}" for k in FAILURE_STATUSES if self.failures[k]) or "none"
+        eta_text = "?" if eta != eta else f"{int(eta) // 60}m{int(eta) % 60:02d}s"
+        return (
+            f"{self.label} [{bar}] {self.done}/{self.total} {frac:4.0%}  "
+            f"elapsed {int(elapsed) // 60}m{int(elapsed) % 60:02d}s  ETA {eta_text}  failures: {fails}"
+        )
+
+    def show(self, final: bool = False) -> None:
+        if self.quiet:
+            return
+        t = time.monotonic()
+        frac = self.done / self.total if self.total else 1.0
+        if self.tty:
+            if final or t - self.last_print > 0.2:
+                self.stream.write("\r" + self.line() + ("\n" if final else ""))
+                self.stream.flush()
+                self.last_print = t
+        elif final or frac - self.last_fraction >= 0.1 or t - self.last_print > 10.0:
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+            self.last_print, self.last_fraction = t, frac
+
+
+# --- the run ---------------------------------------------------------------------------------------
+
+OVERRIDE_KEYS = (
+    "methods", "families", "faces", "pyramids", "n", "mu", "problems_per_cell", "seed", "accuracy", "repeats",
+    "time_limit", "jobs",
+)  # fmt: skip
+
+
+def _default_out() -> Path:
+    return Path("results") / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
+
+
+def _resolve_config(args: argparse.Namespace, stored: Mapping[str, Any]) -> dict[str, Any]:
+    overrides = {key: getattr(args, key, None) for key in OVERRIDE_KEYS}
+    if args.resume and stored.get("config"):
+        base = load_config(args.config) if args.config else validate_config(stored["config"])
+        config = apply_overrides(base, overrides)
+        if sweep_part(config) != sweep_part(validate_config(stored["config"])):
+            raise ConfigError("the sweep differs from the stored run's; resume with the same settings or use a new --out")
+        return config
+    return apply_overrides(load_config(args.config), overrides)
+
+
+def _with_refs(tasks: list[dict[str, Any]], store: Store) -> Iterator[dict[str, Any]]:
+    refs = store.refs()
+    for task in tasks:
+        wanted = {}
+        for pid in task["ids"]:
+            for key in (f"{pid}|{task['faces']}|{task['pyramid']}", f"{pid}|0|exact"):
+                if key in refs:
+                    wanted[key] = refs[key]
+        yield {**task, "refs": wanted}
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except (ConfigError, StoreError, FamilyError) as err:
+        raise _usage(str(err)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    out_dir = Path(args.out) if args.out else _default_out()
+    lock = RunLock(out_dir).acquire()
+    store: Store | None = None
+    try:
+        if args.overwrite:
+            for name in (store_mod.DB_NAME, f"{store_mod.DB_NAME}-wal", f"{store_mod.DB_NAME}-shm", store_mod.MANIFEST_NAME):
+                (out_dir / name).unlink(missing_ok=True)
+        store = Store(out_dir)
+        stored = read_manifest(out_dir)
+        done = store.done_tasks()
+        if (done or stored) and not args.resume:
+            raise StoreError(f"{out_dir} already holds a run: --resume to continue it, --overwrite to start again")
+        config = _resolve_config(args, stored)
+        if args.jobs is None and args.resume and stored.get("config"):
+            config["jobs"] = int(stored["config"].get("jobs", config["jobs"]))
+        load_plugins(config["plugins"])
+        methods, notes = select_methods(config["methods"])
+        for note in notes:
+            print(f"graspbench: note: {note}", file=sys.stderr)
+        if not methods:
+            raise ConfigError("no available method selected")
+        cases = expand_cases(config)
+        store.add_problems(
+            (pid, p.name, case.family, _dumps(problem_to_dict(p)))
+            for case in cases
+            for pid, p in zip(case.ids, case.problems, strict=True)
+        )
+        tasks = cell_tasks(config, cases, methods)
+        todo = [t for t in tasks if t["key"] not in done]
+        ref_todo = reference_tasks(config, cases, set(store.refs()))
+        jobs = int(config["jobs"])
+        manifest = _manifest(config, methods, notes, jobs, args.dask, stored)
+        manifest["cells_total"] = len(tasks)
+        write_manifest(out_dir, manifest)
+        store.set_meta("manifest", manifest)
+        if not args.quiet:
+            print(
+                f"graspbench: {len(tasks)} cells ({len(tasks) - len(todo)} done before), {len(cases)} cases, "
+                f"{len(methods)} methods, {jobs if not args.dask else 'dask'} workers -> {out_dir}",
+                file=sys.stderr,
+            )
+        interrupted = _execute(args, config, store, todo, ref_todo, jobs)
+        manifest["finished"] = None if interrupted else now()
+        manifest["interrupted"] = interrupted
+        manifest["cells_done"] = len(store.done_tasks() & {t["key"] for t in tasks})
+        if not interrupted and "paper" in config["families"]:
+            from .reproduce import reproduce
+
+            manifest["paper"] = reproduce()
+        write_manifest(out_dir, manifest)
+        store.set_meta("manifest", manifest)
+        if interrupted:
+            print(
+                f"graspbench: interrupted; {manifest['cells_done']}/{len(tasks)} cells are stored. "
+                f"Continue with: graspbench run --out {out_dir} --resume",
+                file=sys.stderr,
+            )
+            return EXIT_INTERRUPTED
+        if not args.quiet:
+            print(f"graspbench: done, {store.count_results()} rows in {out_dir / store_mod.DB_NAME}", file=sys.stderr)
+        return 0
+    finally:
+        if store is not None:
+            store.close()
+        lock.release()
+
+
+def _dumps(document: Mapping[str, Any]) -> str:
+    import json
+
+    return json.dumps(document, sort_keys=True)
+
+
+def _manifest(
+    config: Mapping[str, Any], methods: list[str], notes: list[str], jobs: int, dask: str | None,
+    stored: Mapping[str, Any],
+) -> dict[str, Any]:
+    git = git_commit()
+    overhead = harness_overhead(build_formulation(paper_example(1), 8, "outer"))
+    manifest = {
+        "config": dict(config),
+        "methods": methods,
+        "notes": notes,
+        "versions": versions(),
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "cores_available": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "blas": blas_info(),
+        "blas_threads": config["blas_threads"],
+        "os": platform.platform(),
+        "python": sys.version.split()[0],
+        "git_commit": git["commit"],
+        "git_dirty": git["dirty"],
+        "started": stored.get("started") or now(),
+        "finished": None,
+        "jobs": 1 if dask else jobs,
+        "dask": dask,
+        "parallel_timing": bool(dask) or jobs > 1,
+        "harness_overhead_s": overhead,
+        "timing_protocol": "setup apart; 1 warm-up; R repeats perf_counter_ns, gc off, 1 BLAS thread; min/median/p90",
+        "paper": None,
+    }
+    if stored.get("started"):
+        manifest["resumed"] = [*stored.get("resumed", []), now()]
+    return manifest
+
+
+def _execute(
+    args: argparse.Namespace,
+    config: Mapping[str, Any],
+    store: Store,
+    todo: list[dict[str, Any]],
+    ref_todo: list[dict[str, Any]],
+    jobs: int,
+) -> bool:
+    """Run references then cells; returns True when interrupted (Ctrl-C or SIGTERM)."""
+    worker_config = {
+        "plugins": config["plugins"],
+        "memory_limit_mb": config["memory_limit_mb"],
+        "blas_threads": config["blas_threads"],
+    }
+    worker_jobs = 1 if args.dask else jobs
+    ref_progress = Progress("references", len(ref_todo), args.quiet or not ref_todo)
+    cell_progress = Progress("cells", len(todo), args.quiet)
+
+    def on_ref(task: Mapping[str, Any], result: dict[str, Any]) -> None:
+        normalized = result_rows(task, result)
+        if normalized.get("refs"):
+            store.add_refs(normalized["refs"])
+        ref_progress.update(["error"] if "fault" in normalized else [])
+
+    def on_cell(task: Mapping[str, Any], result: dict[str, Any]) -> None:
+        rows = result_rows(task, result)["rows"]
+        for row in rows:
+            row["worker_jobs"] = worker_jobs
+        store.commit_task(task["key"], rows)
+        cell_progress.update([row["status"] for row in rows])
+
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    in_main = _is_main_thread()
+    if in_main:
+        signal.signal(signal.SIGTERM, on_term)
+    pool: LocalPool | None = None
+    try:
+        if args.dask:
+            run_dask(args.dask, ref_todo, worker_config, on_ref)
+            ref_progress.show(final=True)
+            run_dask(args.dask, list(_with_refs(todo, store)), worker_config, on_cell)
+        else:
+            pool = LocalPool(jobs, worker_config)
+            pool.run(ref_todo, on_ref)
+            ref_progress.show(final=True)
+            pool.run(_with_refs(todo, store), on_cell)
+            pool.close()
+            pool = None
+        cell_progress.show(final=True)
+        return False
+    except KeyboardInterrupt:
+        if not args.quiet:
+            sys.stderr.write("\n")
+        return True
+    finally:
+        if pool is not None:
+            pool.terminate()
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _is_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_export(args: argparse.Namespace) -> int:
+    try:
+        target = store_mod.export(args.run_dir, args.format, args.out)
+    except StoreError as err:
+        raise _usage(str(err)) from None
+    print(target)
+    return 0
+
+
+__all__ = ["add_parser", "run", "run_export"]

@@ -1,0 +1,391 @@
+"""Sweeps: TOML configuration, command-line overrides, method selection and task expansion.
+
+A configuration file (``runners/configs/*.toml``) holds top-level keys (see ``DEFAULTS``) plus the
+tables ``[options.<method>]`` (method options) and ``[family_params.<family>]`` (family parameters).
+The expansion is deterministic: the same configuration gives the same problems, ids and tasks.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import hashlib
+import importlib
+import importlib.util
+import json
+import sys
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from methods import ACCURACY, Method, all_methods, register
+from problems import GraspProblem, problem_to_dict
+from problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
+
+from .timing import NULL_METHOD, register_null_method
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+DEFAULT_CONFIG = "quick.toml"
+
+DEFAULTS: dict[str, Any] = {
+    "name": "",
+    "methods": ["*"],  # names, globs or method families; "*" never selects the null method
+    "families": ["paper", "sphere"],
+    "faces": [4, 8, 16],
+    "pyramids": ["outer"],
+    "n": [3, 4],
+    "mu": [0.5],
+    "problems_per_cell": 2,
+    "seed": 0,
+    "accuracy": "mid",  # given to every method with an "accuracy" option; also the check's tolerance
+    "repeats": 5,
+    "time_limit": 10.0,  # seconds per solve
+    "max_timing_s": 1.0,  # stop timed repeats once this much solving time has accumulated
+    "warm_start": True,  # trajectories: warm-start each step from the previous one
+    "jobs": 1,
+    "memory_limit_mb": 4096,  # per worker (RLIMIT_AS); 0 for none
+    "blas_threads": 1,
+    "plugins": [],  # modules (or .py files) whose Method classes are registered, in parent and workers
+    "options": {},  # method -> {option: value}
+    "family_params": {},  # family -> {parameter: value}
+}
+# Keys that change what is measured (a resumed run must agree on them); the rest say how it runs.
+SWEEP_KEYS = (
+    "methods", "families", "faces", "pyramids", "n", "mu", "problems_per_cell", "seed", "accuracy",
+    "repeats", "warm_start", "plugins", "options", "family_params",
+)  # fmt: skip
+
+
+class ConfigError(ValueError):
+    """A bad configuration file or override; one line."""
+
+
+def find_config(name: str) -> Path:
+    """A path as given, else a file of ``runners/configs/`` (``quick`` or ``quick.toml``)."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    for candidate in (CONFIG_DIR / name, CONFIG_DIR / f"{name}.toml"):
+        if candidate.is_file():
+            return candidate
+    raise ConfigError(f"no configuration file {name!r} (built in: {', '.join(sorted(builtin_configs()))})")
+
+
+def builtin_configs() -> list[str]:
+    return [p.name for p in CONFIG_DIR.glob("*.toml")]
+
+
+def load_config(name: str | None = None) -> dict[str, Any]:
+    path = find_config(name or DEFAULT_CONFIG)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: {err}") from None
+    try:
+        return validate_config(data)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def _list_of(value: Any, kind: type | tuple[type, ...], key: str) -> list:
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{key} must be a non-empty list")
+    for item in value:
+        if isinstance(item, bool) or not isinstance(item, kind):
+            raise ConfigError(f"{key}: {item!r} has the wrong type")
+    return list(value)
+
+
+def validate_config(data: Mapping[str, Any]) -> dict[str, Any]:
+    """Defaults filled in, types and values checked; unknown keys rejected."""
+    unknown = sorted(set(data) - set(DEFAULTS))
+    if unknown:
+        raise ConfigError(f"unknown key {unknown[0]!r} (known: {', '.join(DEFAULTS)})")
+    config = json.loads(json.dumps(DEFAULTS))
+    config.update(json.loads(json.dumps(dict(data))))
+    config["methods"] = _list_of(config["methods"], str, "methods")
+    config["families"] = _list_of(config["families"], str, "families")
+    for family in config["families"]:
+        get_family_checked(family)
+    config["faces"] = _list_of(config["faces"], int, "faces")
+    for m in config["faces"]:
+        if not 3 <= m <= 4096:
+            raise ConfigError(f"faces: {m} is outside [3, 4096]")
+    config["pyramids"] = _list_of(config["pyramids"], str, "pyramids")
+    for kind in config["pyramids"]:
+        if kind not in ("outer", "inner"):
+            raise ConfigError(f"pyramids: unknown pyramid {kind!r}; choose outer or inner")
+    config["n"] = _list_of(config["n"], int, "n")
+    if any(n < 1 for n in config["n"]):
+        raise ConfigError("n: contact counts must be >= 1")
+    config["mu"] = [float(v) for v in _list_of(config["mu"], (int, float), "mu")]
+    if any(not v > 0 for v in config["mu"]):
+        raise ConfigError("mu: friction coefficients must be > 0")
+    for key, low in (("problems_per_cell", 1), ("repeats", 1), ("jobs", 1), ("blas_threads", 1)):
+        value = config[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(f"{key} must be an integer >= {low}, got {value!r}")
+    for key in ("seed", "memory_limit_mb"):
+        value = config[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError(f"{key} must be an integer >= 0, got {value!r}")
+    for key in ("time_limit", "max_timing_s"):
+        value = config[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise ConfigError(f"{key} must be a number > 0, got {value!r}")
+        config[key] = float(value)
+    if config["accuracy"] not in ACCURACY:
+        raise ConfigError(f"accuracy must be one of {', '.join(ACCURACY)}, got {config['accuracy']!r}")
+    if not isinstance(config["warm_start"], bool):
+        raise ConfigError("warm_start must be true or false")
+    if not isinstance(config["plugins"], list) or not all(isinstance(p, str) for p in config["plugins"]):
+        raise ConfigError("plugins must be a list of module names or .py paths")
+    for key in ("options", "family_params"):
+        table = config[key]
+        if not isinstance(table, dict) or not all(isinstance(v, dict) for v in table.values()):
+            raise ConfigError(f"[{key}.<name>] tables must map option names to values")
+    for family, params in config["family_params"].items():
+        get_family_checked(family).resolve_params(params)
+    if not isinstance(config["name"], str):
+        raise ConfigError("name must be a string")
+    return config
+
+
+def get_family_checked(name: str) -> Any:
+    try:
+        return get_family(name)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
+def _split(text: str) -> list[str]:
+    return [item.strip() for item in text.split(",") if item.strip()]
+
+
+def apply_overrides(config: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Command-line values (strings for the list flags) over the file's; None means not given."""
+    out = dict(config)
+    converters = {
+        "methods": _split,
+        "families": _split,
+        "pyramids": _split,
+        "faces": lambda s: [_int(v, "--faces") for v in _split(s)],
+        "n": lambda s: [_int(v, "--n") for v in _split(s)],
+        "mu": lambda s: [_float(v, "--mu") for v in _split(s)],
+    }
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        out[key] = converters[key](value) if key in converters and isinstance(value, str) else value
+    return validate_config(out)
+
+
+def _int(text: str, flag: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ConfigError(f"{flag} expects integers, got {text!r}") from None
+
+
+def _float(text: str, flag: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ConfigError(f"{flag} expects numbers, got {text!r}") from None
+
+
+# --- plugins and methods ---------------------------------------------------------------------------
+
+
+def load_plugins(plugins: list[str]) -> None:
+    """Import each plugin (module name or .py path) and register its Method subclasses. Called in
+    the parent and in every worker, so both know the same methods."""
+    register_null_method()
+    for spec in plugins:
+        module = _import_plugin(spec)
+        for value in vars(module).values():
+            if (
+                isinstance(value, type)
+                and issubclass(value, Method)
+                and value.__module__ == module.__name__
+                and getattr(value, "name", "")
+                and not value.__name__.startswith("_")
+            ):
+                existing = all_methods().get(value.name)
+                if existing is None:
+                    register(value)
+                elif existing is not value and existing.__qualname__ != value.__qualname__:
+                    raise ConfigError(f"plugin {spec!r}: a method named {value.name!r} is already registered")
+
+
+def _import_plugin(spec: str) -> Any:
+    try:
+        if spec.endswith(".py"):
+            path = Path(spec).resolve()
+            name = "graspbench_plugin_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+            if name in sys.modules:
+                return sys.modules[name]
+            loader_spec = importlib.util.spec_from_file_location(name, path)
+            if loader_spec is None or loader_spec.loader is None:
+                raise ImportError(f"cannot load {path}")
+            module = importlib.util.module_from_spec(loader_spec)
+            sys.modules[name] = module
+            loader_spec.loader.exec_module(module)
+            return module
+        return importlib.import_module(spec)
+    except Exception as err:
+        raise ConfigError(f"plugin {spec!r} cannot be imported: {type(err).__name__}: {err}") from None
+
+
+def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
+    """Registered method names matching any pattern (a name, a glob or a method family), in registry
+    order, and a note for each one skipped as unavailable. ``*``-style globs skip the null method."""
+    registry = all_methods()
+    chosen: list[str] = []
+    notes: list[str] = []
+    for pattern in patterns:
+        matched = [
+            name
+            for name, cls in registry.items()
+            if name == pattern
+            or cls.family == pattern
+            or (name != NULL_METHOD and fnmatch.fnmatchcase(name, pattern))
+        ]
+        if not matched:
+            raise ConfigError(f"no method matches {pattern!r} (known: {', '.join(registry)})")
+        chosen += [name for name in matched if name not in chosen]
+    selected = []
+    for name in chosen:
+        cls = registry[name]
+        if cls.available():
+            selected.append(name)
+        else:
+            notes.append(f"skipped method {name!r}: needs {', '.join(cls.requires)} (not installed)")
+    return selected, notes
+
+
+def method_options(name: str, config: Mapping[str, Any]) -> dict[str, Any]:
+    """The method's resolved options: the config's, plus the sweep's accuracy where the method has
+    an ``accuracy`` option and the config does not set it."""
+    cls = all_methods()[name]
+    given = dict(config["options"].get(name, {}))
+    if "accuracy" in cls.options and "accuracy" not in given:
+        given["accuracy"] = config["accuracy"]
+    return cls.resolve_options(given)
+
+
+# --- expansion -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """One case: a problem, or a trajectory's steps, with the grid point it came from."""
+
+    family: str
+    n: int
+    mu: float
+    name: str
+    problems: tuple[GraspProblem, ...]
+    ids: tuple[str, ...]
+    trajectory: bool
+
+    @property
+    def expected(self) -> str:
+        return str(self.problems[0].metadata.get("expected", UNKNOWN))
+
+
+def expand_cases(config: Mapping[str, Any]) -> list[CaseSpec]:
+    cases = []
+    for family in config["families"]:
+        spec = FAMILIES[family]
+        params = config["family_params"].get(family, {})
+        for n in spec.contact_counts(config["n"]):
+            for mu in spec.frictions(config["mu"]):
+                for case in generate_cases(family, n, mu, config["problems_per_cell"], config["seed"], params):
+                    cases.append(
+                        CaseSpec(
+                            family, n, float(mu), str(case[0].metadata.get("case", case[0].name)), case,
+                            tuple(problem_id(p) for p in case), spec.trajectory,
+                        )
+                    )
+    return cases
+
+
+def options_json(options: Mapping[str, Any]) -> str:
+    return json.dumps(dict(options), sort_keys=True, separators=(",", ":"))
+
+
+def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str, warm: bool) -> str:
+    text = json.dumps([list(case.ids), method, options, faces, pyramid, warm])
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[str]) -> list[dict[str, Any]]:
+    """One task per (case, method, faces, pyramid): what a worker runs (payload without references)."""
+    resolved = {name: options_json(method_options(name, config)) for name in methods}
+    warm_capable = {name: bool(all_methods()[name].supports_warm_start) for name in methods}
+    tasks = []
+    for case in cases:
+        documents = [problem_to_dict(p) for p in case.problems]
+        for faces in config["faces"]:
+            for pyramid in config["pyramids"]:
+                for name in methods:
+                    warm = case.trajectory and config["warm_start"] and warm_capable[name]
+                    tasks.append(
+                        {
+                            "kind": "cell",
+                            "key": task_key(case, name, resolved[name], faces, pyramid, warm),
+                            "case": case.name,
+                            "family": case.family,
+                            "n": case.n,
+                            "mu": case.mu,
+                            "trajectory": case.trajectory,
+                            "problems": documents,
+                            "ids": list(case.ids),
+                            "method": name,
+                            "options": resolved[name],
+                            "faces": faces,
+                            "pyramid": pyramid,
+                            "warm": warm,
+                            "accuracy": config["accuracy"],
+                            "repeats": config["repeats"],
+                            "time_limit": config["time_limit"],
+                            "max_timing_s": config["max_timing_s"],
+                        }
+                    )
+    return tasks
+
+
+def reference_tasks(config: Mapping[str, Any], cases: list[CaseSpec], done: set[str]) -> list[dict[str, Any]]:
+    """One task per problem whose references are not stored yet: the exact cone once, the pyramid
+    QP at every (faces, pyramid) of the sweep."""
+    grid = [[faces, pyramid] for faces in config["faces"] for pyramid in config["pyramids"]]
+    tasks, seen = [], set()
+    for case in cases:
+        for problem, pid in zip(case.problems, case.ids, strict=True):
+            if pid in seen:
+                continue
+            seen.add(pid)
+            needed = [[f, k] for f, k in grid if f"{pid}|{f}|{k}" not in done]
+            exact_needed = f"{pid}|0|exact" not in done
+            if needed or exact_needed:
+                tasks.append(
+                    {
+                        "kind": "refs",
+                        "key": f"refs-{pid}",
+                        "problem": problem_to_dict(problem),
+                        "id": pid,
+                        "grid": needed,
+                        "exact": exact_needed,
+                        "time_limit": config["time_limit"],
+                        "repeats": 0,
+                    }
+                )
+    return tasks
+
+
+def sweep_part(config: Mapping[str, Any]) -> dict[str, Any]:
+    return {key: config[key] for key in SWEEP_KEYS}

@@ -1,0 +1,535 @@
+"""Worker processes: each task runs in a separate process so a method's crash, hang or memory
+blow-up costs one task, never the sweep.
+
+- ``execute_task(task, beat)`` runs one task (references of a problem, or one cell: a method on a
+  case at one (faces, pyramid)) and returns plain data; it is what local workers and Dask run.
+- ``LocalPool`` keeps ``jobs`` spawned worker processes. A worker that dies is recorded ``crashed``
+  (with its signal), one past its deadline is killed and recorded ``time_limit``; either is replaced.
+  Workers ignore SIGINT (the parent handles Ctrl-C) and exit when the parent goes away.
+- ``run_dask`` sends tasks to an existing Dask cluster; the client alone writes the store.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+EXIT_AFTER_MEMORY_ERROR = 3
+GRACE_S = 2.0
+PREPARE_TIMEOUT_S = 120.0  # before a task's first heartbeat: imports, prepare (e.g. a JIT compile)
+BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+# Runner-level statuses besides methods.Status.
+CRASHED = "crashed"
+INACCURATE = "inaccurate"
+# Check tolerances: a factor over the preset's tolerance, and a floor on the objective gap (the
+# references themselves are accurate to about 1e-8).
+CHECK_FACTOR = 10.0
+GAP_FLOOR = 1e-7
+
+_state: dict[str, Any] = {"initialized": False, "prepared": {}}
+
+
+# --- inside a worker -------------------------------------------------------------------------------
+
+
+def initialize(worker_config: Mapping[str, Any], own_process: bool = True) -> None:
+    """Once per process: thread pools pinned, memory limited, plugins registered."""
+    if _state["initialized"]:
+        return
+    if own_process:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        limit_mb = int(worker_config.get("memory_limit_mb", 0))
+        if limit_mb > 0:
+            import resource
+
+            limit = limit_mb * 1024 * 1024
+            _, hard = resource.getrlimit(resource.RLIMIT_AS)
+            resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+    if own_process:
+        from threadpoolctl import threadpool_limits
+
+        _state["limits"] = threadpool_limits(limits=int(worker_config.get("blas_threads", 1)))
+    from .sweep import load_plugins
+
+    load_plugins(list(worker_config.get("plugins", [])))
+    _state["initialized"] = True
+
+
+def _prepared(name: str, options: Mapping[str, Any], options_key: str) -> Any:
+    """One method instance per (method, options) per process, prepared once before any timing."""
+    from methods import get_method
+
+    key = (name, options_key)
+    if key not in _state["prepared"]:
+        instance = get_method(name)()
+        instance.prepare(options)
+        _state["prepared"][key] = instance
+    return _state["prepared"][key]
+
+
+def execute_task(task: Mapping[str, Any], beat: Callable[[], None] | None = None) -> dict[str, Any]:
+    if task["kind"] == "refs":
+        return {"refs": reference_rows(task)}
+    return {"rows": cell_rows(task, beat or (lambda: None))}
+
+
+def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The exact-cone optimum (socp-clarabel) and the pyramid optimum (qp-clarabel) at each (faces,
+    pyramid), at high accuracy."""
+    import numpy as np
+
+    from methods import Status, all_methods
+    from problems import build_formulation, problem_from_dict
+
+    problem = problem_from_dict(task["problem"])
+    known = all_methods()
+    out = []
+
+    def solve(name: str, faces: int, pyramid: str) -> dict[str, Any]:
+        if name not in known or not known[name].available():
+            return {"status": "unavailable", "objective": None, "message": f"{name} is not available"}
+        cls = known[name]
+        options = cls.resolve_options({"accuracy": "high"} if "accuracy" in cls.options else {})
+        try:
+            result = cls().solve(build_formulation(problem, faces, pyramid), options)
+        except Exception as err:
+            return {"status": "error", "objective": None, "message": f"{type(err).__name__}: {err}"}
+        objective = None
+        if result.status is Status.OPTIMAL and result.forces is not None:
+            objective = float(np.linalg.norm(result.forces))
+        return {"status": str(result.status), "objective": objective, "message": result.message}
+
+    if task["exact"]:
+        out.append({"problem_id": task["id"], "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
+    for faces, pyramid in task["grid"]:
+        out.append({"problem_id": task["id"], "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)})
+    return out
+
+
+def feasibility(status: str | None) -> str:
+    return {"optimal": "feasible", "infeasible": "infeasible"}.get(status or "", "unknown")
+
+
+def _reference(task: Mapping[str, Any], pid: str, exact: bool) -> dict[str, Any]:
+    refs = task.get("refs", {})
+    key = f"{pid}|0|exact" if exact else f"{pid}|{task['faces']}|{task['pyramid']}"
+    return refs.get(key) or {"status": None, "objective": None}
+
+
+def base_row(task: Mapping[str, Any], step: int, method_cls: Any) -> dict[str, Any]:
+    """The identifying and reference columns of one row (shared by results and fault rows)."""
+    pid = task["ids"][step]
+    document = task["problems"][step]
+    exact = str(method_cls.cone) == "exact" if method_cls is not None else False
+    ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
+    expected = str(document.get("metadata", {}).get("expected", "unknown"))
+    if expected not in ("feasible", "infeasible"):
+        expected = feasibility((ref_exact if exact else ref_pyr)["status"])
+    return {
+        "task_key": task["key"],
+        "case": task["case"],
+        "problem_id": pid,
+        "problem": document.get("name", ""),
+        "family": task["family"],
+        "n": task["n"],
+        "mu": task["mu"],
+        "faces": task["faces"],
+        "pyramid": task["pyramid"],
+        "method": task["method"],
+        "method_family": getattr(method_cls, "family", None),
+        "cone": str(getattr(method_cls, "cone", "")) or None,
+        "objective_kind": str(getattr(method_cls, "objective", "")) or None,
+        "options": task["options"],
+        "accuracy": task["accuracy"],
+        "expected_status": expected,
+        "reference_pyramid_objective": ref_pyr["objective"],
+        "reference_exact_objective": ref_exact["objective"],
+        "warm": bool(task["warm"]),
+        "trajectory_step": step if task["trajectory"] else None,
+    }
+
+
+def fault_rows(task: Mapping[str, Any], status: str, message: str) -> list[dict[str, Any]]:
+    """Rows for a task whose worker died or was killed: every step gets the fault."""
+    from methods import all_methods
+
+    method_cls = all_methods().get(task["method"])
+    rows = []
+    for step in range(len(task["ids"])):
+        row = base_row(task, step, method_cls)
+        row.update(_empty_result(status, message))
+        rows.append(row)
+    return rows
+
+
+def _empty_result(status: str, message: str) -> dict[str, Any]:
+    return {
+        "status": status,
+        "claimed_status": status,
+        "status_correct": None,
+        "objective": None,
+        "equilibrium_residual": None,
+        "cone_violation": None,
+        "pyramid_violation": None,
+        "pyramid_gap": None,
+        "cone_gap": None,
+        "iterations": None,
+        "setup_time_s": None,
+        "solve_time_min_s": None,
+        "solve_time_median_s": None,
+        "solve_time_p90_s": None,
+        "repeats": 0,
+        "message": message,
+    }
+
+
+def independent_check(row: Mapping[str, Any], wrench_norm: float) -> tuple[str, str]:
+    """Demote a claimed ``optimal`` whose forces violate equilibrium or the method's own cone
+    (pyramid or exact) beyond the preset's tolerance, or (L2 methods) whose objective is off the
+    reference of its cone by more than it. Violations are already divided by max(1, ||w||); the
+    tolerance also scales with the forces' size relative to the wrench."""
+    from methods import ACCURACY
+
+    if row["claimed_status"] != "optimal":
+        return row["claimed_status"], ""
+    if row["objective"] is None:
+        return INACCURATE, "independent check: optimal claimed without forces"
+    tol = CHECK_FACTOR * ACCURACY[row["accuracy"]]
+    size = max(1.0, row["objective"] / max(1.0, wrench_norm))
+    problems = []
+    if not row["equilibrium_residual"] <= tol * size:
+        problems.append(f"equilibrium residual {row['equilibrium_residual']:.3g}")
+    violation_key = "cone_violation" if row["cone"] == "exact" else "pyramid_violation"
+    if not row[violation_key] <= tol * size:
+        problems.append(f"{violation_key.replace('_', ' ')} {row[violation_key]:.3g}")
+    if row["objective_kind"] == "l2":
+        gap = row["cone_gap"] if row["cone"] == "exact" else row["pyramid_gap"]
+        if gap is not None and not abs(gap) <= max(tol, GAP_FLOOR):
+            problems.append(f"objective gap {gap:+.3g} to the reference")
+    if problems:
+        return INACCURATE, f"independent check: {', '.join(problems)} beyond {tol:.0e} (x{size:.3g})"
+    return "optimal", ""
+
+
+def status_correct(status: str, expected: str) -> bool | None:
+    if expected not in ("feasible", "infeasible"):
+        return None
+    return (status == "optimal") if expected == "feasible" else (status == "infeasible")
+
+
+def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[str, Any]]:
+    """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
+    import numpy as np
+
+    from methods import all_methods
+    from problems import build_formulation, problem_from_dict
+
+    from .scoring import relative_gap, score
+    from .timing import timed_solves
+
+    method_cls = all_methods().get(task["method"])
+    if method_cls is None:
+        return fault_rows(task, "error", f"method {task['method']!r} is not registered in the worker")
+    options = method_cls.resolve_options(json.loads(task["options"]))
+    try:
+        method = _prepared(task["method"], options, task["options"])
+    except MemoryError:
+        raise
+    except Exception as err:
+        return fault_rows(task, "error", f"prepare failed: {type(err).__name__}: {err}")
+    rows = []
+    warm_state = None
+    for step, document in enumerate(task["problems"]):
+        beat()
+        problem = problem_from_dict(document)
+        start = time.perf_counter_ns()
+        formulation = build_formulation(problem, task["faces"], task["pyramid"])
+        setup_s = (time.perf_counter_ns() - start) * 1e-9
+        timed = timed_solves(
+            method,
+            formulation,
+            options,
+            task["repeats"],
+            task["time_limit"],
+            warm_state if task["warm"] else None,
+            task["max_timing_s"],
+        )
+        if isinstance(timed.raised, MemoryError):
+            raise timed.raised
+        result = timed.result
+        row = base_row(task, step, method_cls)
+        row.update(_empty_result(str(result.status), result.message))
+        row.update(timed.summary())
+        row["setup_time_s"] = setup_s
+        row["repeats"] = len(timed.times_ns)
+        row["iterations"] = int(result.iterations)
+        if result.forces is not None:
+            forces = np.asarray(result.forces, dtype=float)
+            if forces.shape == (formulation.n_vars,) and np.all(np.isfinite(forces)):
+                metrics = score(formulation, forces).as_dict()
+                row.update(metrics)
+                row["pyramid_gap"] = relative_gap(metrics["objective"], row["reference_pyramid_objective"])
+                row["cone_gap"] = relative_gap(metrics["objective"], row["reference_exact_objective"])
+            else:
+                row["message"] = (row["message"] + "; " if row["message"] else "") + (
+                    f"forces of shape {forces.shape} or not finite: not scored"
+                )
+        status, note = independent_check(row, float(np.linalg.norm(formulation.wrench)))
+        row["status"] = status
+        if note:
+            row["message"] = (row["message"] + "; " if row["message"] else "") + note
+        row["status_correct"] = status_correct(status, row["expected_status"])
+        warm_state = result.warm_state if str(result.status) == "optimal" else None
+        rows.append(_plain(row))
+    return rows
+
+
+def _plain(row: dict[str, Any]) -> dict[str, Any]:
+    """Python scalars only (numpy floats would not compare equal across pickling boundaries)."""
+    out = {}
+    for key, value in row.items():
+        if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            value = None if math.isnan(value) else value
+        out[key] = value
+    return out
+
+
+def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
+    """A worker's loop: receive a task, send heartbeats and the result, until told to stop."""
+    initialize(worker_config)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if task is None:
+            return
+        try:
+            result = execute_task(task, lambda: conn.send(("beat", task["key"])))
+        except MemoryError as err:
+            conn.send(("done", task["key"], {"fault": ("error", f"MemoryError: {err} (worker memory limit)")}))
+            os._exit(EXIT_AFTER_MEMORY_ERROR)
+        except Exception as err:  # a harness bug in one task must not lose the others
+            result = {"fault": ("error", f"harness: {type(err).__name__}: {err}")}
+        conn.send(("done", task["key"], result))
+
+
+# --- in the parent ---------------------------------------------------------------------------------
+
+
+def _signal_name(code: int | None) -> str:
+    if code is None:
+        return "unknown"
+    if code < 0:
+        try:
+            return signal.Signals(-code).name
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit status {code}"
+
+
+class _Worker:
+    def __init__(self, context: Any, worker_config: Mapping[str, Any]) -> None:
+        self.conn, child = context.Pipe()
+        self.process = context.Process(target=worker_main, args=(child, dict(worker_config)), daemon=True)
+        self.process.start()
+        child.close()
+        self.task: Mapping[str, Any] | None = None
+        self.deadline = math.inf
+
+    def assign(self, task: Mapping[str, Any]) -> None:
+        self.task = task
+        self.deadline = time.monotonic() + PREPARE_TIMEOUT_S
+        self.conn.send(task)
+
+    def kill(self) -> None:
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(5)
+        self.conn.close()
+
+
+def step_budget(task: Mapping[str, Any]) -> float:
+    """Seconds one step of a task may take before its worker is killed."""
+    return task["time_limit"] * (task["repeats"] + 1) + max(GRACE_S, task["time_limit"])
+
+
+ResultHandler = Callable[[Mapping[str, Any], dict[str, Any]], None]
+
+
+class LocalPool:
+    """``jobs`` spawned worker processes; results are handed to ``on_result`` in the parent."""
+
+    def __init__(self, jobs: int, worker_config: Mapping[str, Any]) -> None:
+        self.context = multiprocessing.get_context("spawn")
+        self.worker_config = dict(worker_config)
+        self.jobs = jobs
+        saved = {key: os.environ.get(key) for key in BLAS_ENV}
+        # Children read these at import, before threadpoolctl could act (e.g. OpenBLAS buffers).
+        for key in BLAS_ENV:
+            os.environ[key] = str(worker_config.get("blas_threads", 1))
+        try:
+            self.workers = [_Worker(self.context, self.worker_config) for _ in range(jobs)]
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+    def _replace(self, index: int) -> None:
+        self.workers[index].kill()
+        saved = {key: os.environ.get(key) for key in BLAS_ENV}
+        for key in BLAS_ENV:
+            os.environ[key] = str(self.worker_config.get("blas_threads", 1))
+        try:
+            self.workers[index] = _Worker(self.context, self.worker_config)
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+    def run(self, tasks: Iterable[Mapping[str, Any]], on_result: ResultHandler) -> None:
+        from multiprocessing.connection import wait
+
+        pending = iter(tasks)
+        exhausted = False
+        while True:
+            for worker in self.workers:
+                if worker.task is None and not exhausted:
+                    task = next(pending, None)
+                    if task is None:
+                        exhausted = True
+                    else:
+                        worker.assign(task)
+            busy = [w for w in self.workers if w.task is not None]
+            if not busy and exhausted:
+                return
+            timeout = max(0.0, min(w.deadline for w in busy) - time.monotonic()) if busy else 0.1
+            ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=min(timeout, 1.0))
+            for index, worker in enumerate(list(self.workers)):
+                if worker.task is None:
+                    continue
+                if worker.conn in ready:
+                    self._receive(index, worker, on_result)
+                if worker.task is not None and (worker.process.sentinel in ready or not worker.process.is_alive()):
+                    # Messages may still be buffered behind the death; drain them first.
+                    while worker.task is not None and worker.conn.poll():
+                        self._receive(index, worker, on_result)
+                    if worker.task is not None:
+                        task = worker.task
+                        how = _signal_name(worker.process.exitcode)
+                        on_result(task, {"fault": (CRASHED, f"the worker died ({how})")})
+                    self._replace(index)
+                elif worker.task is not None and time.monotonic() > worker.deadline:
+                    task = worker.task
+                    message = f"killed after exceeding the time limit ({task['time_limit']:g} s per solve)"
+                    on_result(task, {"fault": ("time_limit", message)})
+                    self._replace(index)
+
+    def _receive(self, index: int, worker: _Worker, on_result: ResultHandler) -> None:
+        try:
+            message = worker.conn.recv()
+        except (EOFError, OSError):
+            return
+        if message[0] == "beat":
+            worker.deadline = time.monotonic() + step_budget(worker.task)
+        elif message[0] == "done":
+            task, worker.task, worker.deadline = worker.task, None, math.inf
+            on_result(task, message[2])
+
+    def close(self) -> None:
+        for worker in self.workers:
+            try:
+                if worker.task is None and worker.process.is_alive():
+                    worker.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        deadline = time.monotonic() + 2.0
+        for worker in self.workers:
+            worker.process.join(max(0.0, deadline - time.monotonic()))
+            worker.kill()
+
+    def terminate(self) -> None:
+        for worker in self.workers:
+            worker.kill()
+
+
+def result_rows(task: Mapping[str, Any], result: Mapping[str, Any]) -> dict[str, Any]:
+    """A worker's answer normalized: a fault becomes fault rows (cells) or a fault marker (refs)."""
+    if "fault" in result:
+        status, message = result["fault"]
+        if task["kind"] == "cell":
+            return {"rows": fault_rows(task, status, message)}
+        return {"refs": [], "fault": (status, message)}
+    return dict(result)
+
+
+# --- Dask ------------------------------------------------------------------------------------------
+
+
+def dask_execute(task: Mapping[str, Any], worker_config: Mapping[str, Any]) -> dict[str, Any]:
+    """What a Dask worker runs: the same task, BLAS pinned for its duration (no memory limit or
+    per-solve alarm there: a Dask worker thread cannot take signals)."""
+    from threadpoolctl import threadpool_limits
+
+    initialize(worker_config, own_process=False)
+    with threadpool_limits(limits=int(worker_config.get("blas_threads", 1))):
+        try:
+            return execute_task(task)
+        except Exception as err:
+            return {"fault": ("error", f"{type(err).__name__}: {err}")}
+
+
+def run_dask(
+    address: Any, tasks: list[Mapping[str, Any]], worker_config: Mapping[str, Any], on_result: ResultHandler
+) -> None:
+    """Run tasks on a Dask cluster (an address or a Client), streaming results back to ``on_result``.
+
+    At most one task per worker thread is in flight, so a task's deadline can be counted from its
+    submission; one past it is recorded ``time_limit`` and cancelled. A task whose worker died
+    (segfault) comes back as ``KilledWorker`` and is recorded ``crashed``.
+    """
+    from distributed import Client, wait
+
+    client = address if isinstance(address, Client) else Client(address, timeout=30)
+    try:
+        slots = max(1, sum(client.nthreads().values()))
+        queue = list(tasks)
+        in_flight: dict[Any, tuple[Mapping[str, Any], float]] = {}
+        while queue or in_flight:
+            while queue and len(in_flight) < slots:
+                task = queue.pop(0)
+                future = client.submit(dask_execute, task, dict(worker_config), pure=False)
+                budget = PREPARE_TIMEOUT_S + step_budget(task) * max(1, len(task.get("ids", [0])))
+                in_flight[future] = (task, time.monotonic() + budget)
+            done, _ = wait(list(in_flight), timeout=0.5, return_when="FIRST_COMPLETED")
+            for future in done:
+                task, _ = in_flight.pop(future)
+                try:
+                    result = future.result()
+                except Exception as err:
+                    name = type(err).__name__
+                    status = CRASHED if name == "KilledWorker" else "error"
+                    result = {"fault": (status, f"dask: {name}: {err}")}
+                on_result(task, result)
+            now = time.monotonic()
+            for future, (task, deadline) in list(in_flight.items()):
+                if now > deadline:
+                    in_flight.pop(future)
+                    future.cancel()
+                    on_result(task, {"fault": ("time_limit", "dask task ran past its deadline and was cancelled")})
+    finally:
+        if not isinstance(address, Client):
+            client.close()

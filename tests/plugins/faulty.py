@@ -1,0 +1,90 @@
+"""Misbehaving methods for the runner's fault-isolation tests (never registered outside tests).
+
+Each solves nothing useful; the runner must record each failure and finish the sweep.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from methods import Cone, Method, MethodResult, Status
+from problems import Formulation
+
+
+class _Faulty(Method):
+    family = "test-faulty"
+    cone = Cone.PYRAMID
+    options: Mapping[str, Any] = {}
+
+
+class Raises(_Faulty):
+    name = "test-raise"
+    description = "raises an exception"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        raise RuntimeError("deliberate failure")
+
+
+class Segfaults(_Faulty):
+    name = "test-segfault"
+    description = "kills its process with SIGSEGV"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        os.kill(os.getpid(), signal.SIGSEGV)
+        return MethodResult.failure(Status.ERROR, "unreachable")
+
+
+class Hangs(_Faulty):
+    name = "test-hang"
+    description = "sleeps forever in Python (interruptible)"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        time.sleep(3600)
+        return MethodResult.failure(Status.ERROR, "unreachable")
+
+
+class HangsInC(_Faulty):
+    name = "test-hang-c"
+    description = "sleeps forever inside C code (only a kill stops it)"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        libc = ctypes.CDLL(None)
+        while True:
+            libc.sleep(3600)
+
+
+class Hogs(_Faulty):
+    name = "test-hog"
+    description = "allocates far more memory than any worker limit"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        block = np.ones(2**34)  # 128 GiB
+        return MethodResult.failure(Status.ERROR, f"unreachable {block.size}")
+
+
+class Liar(_Faulty):
+    name = "test-liar"
+    description = "claims optimal for the unconstrained least-norm forces f_p"
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        return MethodResult(Status.OPTIMAL, np.array(formulation.particular), 1, "trust me")
+
+
+class Slow(_Faulty):
+    name = "test-slow"
+    description = "the pyramid reference after a short sleep (for interrupting runs mid-sweep)"
+    supports_warm_start = True
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        from methods import get_method
+
+        time.sleep(0.01)
+        cls = get_method("qp-clarabel")
+        return cls().solve(formulation, cls.resolve_options())

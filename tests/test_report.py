@@ -1,0 +1,316 @@
+"""The comparison report (issue 5): sections, figures, escaping, --compare, and the HTML in Chromium."""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import importlib.util
+import io
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib import image as mpimg
+
+from report import SECTION_TITLES, Run, tables, write_report
+from report import figures as report_figures
+
+_spec = importlib.util.spec_from_file_location(
+    "report_synthetic", Path(__file__).parent / "fixtures" / "report" / "synthetic.py")
+synthetic = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(synthetic)
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+EXPECTED_FIGURES = {"success-vs-m", "accuracy-vs-m", "time-vs-m-n", "iterations-vs-m", "performance-profile",
+                    "pareto", "trajectory-latency"}
+HOSTILE_METHOD = "<script>alert(1)</script>"
+HOSTILE_MESSAGE = "<img src=x onerror=alert(1)>"
+
+
+@pytest.fixture(scope="module")
+def results() -> pd.DataFrame:
+    return synthetic.make_results(seed=1, problems_per_size=1)
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory, results) -> Path:
+    out = tmp_path_factory.mktemp("report")
+    write_report(Run(results, synthetic.make_manifest(), "synthetic"), out)
+    return out
+
+
+def _with_hostile_rows(results: pd.DataFrame) -> pd.DataFrame:
+    hostile = results[results["method"] == "qp-daqp"].head(40).copy()
+    hostile["method"] = HOSTILE_METHOD
+    hostile["options"] = '{"note": "<b>bold</b> $x$ | pipe"}'
+    hostile.loc[hostile.index[:5], ["status", "claimed_status", "message"]] = ["error", "error", HOSTILE_MESSAGE]
+    return pd.concat([results, hostile], ignore_index=True)
+
+
+# ------------------------------------------------------------------ contents
+
+
+def test_every_section_is_in_both_outputs(report_dir):
+    md = (report_dir / "report.md").read_text()
+    html = (report_dir / "report.html").read_text()
+    for anchor, title in SECTION_TITLES.items():
+        assert f"## {title.replace('_', chr(92) + '_')}" in md
+        assert f'<section id="{anchor}">' in html
+    # a few facts each section must state
+    for needle in ("shift 10 us", "SGM / best", "1 - cos(pi/m)", "1/cos(pi/m) - 1", "worst-case bound is below it",
+                   "time ~ m^k", "time ~ n^k", "Dolan-More", "Pareto", "p99 (us)", "miss 1 ms", "miss 10 ms",
+                   "steps (paper)", "Synthetic CPU", "clarabel", "time_limit = 1.0", "No other run given"):
+        assert needle in html, needle
+
+
+def test_figures_are_non_empty_pngs(report_dir):
+    pngs = {p.stem: p for p in (report_dir / "figures").glob("*.png")}
+    assert set(pngs) == EXPECTED_FIGURES
+    for path in pngs.values():
+        data = path.read_bytes()
+        assert data.startswith(PNG_SIGNATURE)
+        pixels = mpimg.imread(io.BytesIO(data), format="png")
+        assert pixels.shape[0] > 100 and pixels.shape[1] > 100
+        assert pixels[..., :3].std() > 0.01  # not a blank canvas
+    total = sum(p.stat().st_size for p in report_dir.rglob("*") if p.is_file())
+    assert total < 5 * 2**20  # the committed reference report must stay under 5 MB
+
+
+def test_markdown_image_links_resolve(report_dir):
+    md = (report_dir / "report.md").read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert {Path(link).stem for link in links} == EXPECTED_FIGURES
+    for link in links:
+        assert (report_dir / link).is_file(), link
+
+
+def test_html_is_self_contained(report_dir):
+    html = (report_dir / "report.html").read_text()
+    sources = re.findall(r'<img src="([^"]+)"', html)
+    assert len(sources) == len(EXPECTED_FIGURES)
+    files = {p.read_bytes() for p in (report_dir / "figures").glob("*.png")}
+    for src in sources:
+        assert src.startswith("data:image/png;base64,")
+        data = base64.b64decode(src.split(",", 1)[1], validate=True)
+        is_a_figure_file = data in files  # the very bytes of a figure file, which decode (test above)
+        assert is_a_figure_file
+        assert mpimg.imread(io.BytesIO(data), format="png").size > 0
+    assert "<script" not in html.lower()
+    assert not re.search(r'(src|href)="(https?:)?//', html)
+
+
+def test_summary_csv_matches_the_fixture(report_dir, results):
+    summary = pd.read_csv(report_dir / "tables" / "summary.csv").set_index("method")
+    assert set(summary.index) == set(results["method"])
+    # every infeasible grasp is detected by the QP solvers, never by the dual first-order methods
+    assert summary.loc["qp-clarabel", "infeasible_detected"] == 1.0
+    assert summary.loc["paper-dual", "infeasible_detected"] == 0.0
+    # paper-dual diverges for m >= 32 in the fixture: its success rate is below 1
+    assert summary.loc["paper-dual", "success_rate"] < 1.0
+    assert summary.loc["qp-daqp", "sgm_ratio"] == pytest.approx(1.0)
+    assert (summary["sgm_ratio"] >= 1.0 - 1e-12).all()
+    for name in ("accuracy-vs-m", "growth", "profile", "realtime", "paper", "environment", "versions"):
+        assert (report_dir / "tables" / f"{name}.csv").stat().st_size > 0
+
+
+# ------------------------------------------------------------------ escaping
+
+
+def test_plugin_text_is_escaped(tmp_path, results):
+    write_report(Run(_with_hostile_rows(results), synthetic.make_manifest(), "hostile"), tmp_path)
+    html = (tmp_path / "report.html").read_text()
+    md = (tmp_path / "report.md").read_text()
+    for raw in (HOSTILE_METHOD, HOSTILE_MESSAGE, "<b>bold</b>"):
+        assert raw not in html
+        assert raw not in md
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert "<script" not in html.lower() and "<img src=x" not in html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in md and "&lt;img src=x onerror=alert(1)&gt;" in md
+    # a pipe in a plugin's text must not split a Markdown table row
+    rows = [line for line in md.splitlines() if line.startswith("| ") and "script" in line]
+    assert rows and all(r"\|" in row or "pipe" not in row for row in rows)
+
+
+# ------------------------------------------------------------------ empty and partial runs
+
+
+def test_empty_sections_say_so(tmp_path):
+    plain = synthetic.make_results(seed=2, problems_per_size=1, trajectory=False)
+    write_report(Run(plain, synthetic.make_manifest(paper=False), "plain"), tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "no trajectory rows" in md
+    assert "no reproduction of the paper" in md
+    assert not (tmp_path / "figures" / "trajectory-latency.png").exists()
+
+
+def test_a_run_without_rows_still_gives_every_section(tmp_path):
+    files = write_report(Run(pd.DataFrame(), {}, "empty"), tmp_path)
+    md = files.markdown.read_text()
+    for title in SECTION_TITLES.values():
+        assert title.split(". ", 1)[1].replace("'", "'") in md
+    assert "no result rows" in md
+    assert files.figures == []
+
+
+# ------------------------------------------------------------------ --compare
+
+
+def _regressed(results: pd.DataFrame) -> pd.DataFrame:
+    worse = results.copy()
+    slow = worse["method"] == "qp-daqp"
+    for column in ("solve_time_min_s", "solve_time_median_s", "solve_time_p90_s"):
+        worse.loc[slow, column] *= 4.0
+    broken = (worse["method"] == "qp-clarabel") & (worse["faces"] >= 64) & (worse["expected_status"] == "feasible")
+    worse.loc[broken, ["status", "claimed_status", "message"]] = ["numerical_error", "numerical_error", "NaN in KKT"]
+    return worse
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory, results) -> tuple[Path, str]:
+    """``graspbench report NEW --out DIR --compare OLD``, NEW a regressed copy of OLD: (DIR, stdout)."""
+    from runners import cli, report_cmd
+
+    base = tmp_path_factory.mktemp("compare")
+    new = synthetic.save_run(base / "new", _regressed(results), synthetic.make_manifest())
+    old = synthetic.save_run(base / "old", results, synthetic.make_manifest())
+    out = io.StringIO()
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(out):
+        patch.setattr(report_cmd, "load_run", synthetic.load_run)  # the fixture store, not runners.store
+        assert cli.main(["report", str(new), "--out", str(base / "out"), "--compare", str(old)]) == 0
+    return base / "out", out.getvalue()
+
+
+def test_compare_flags_regressions(compared):
+    out_dir, stdout = compared
+    compared_table = pd.read_csv(out_dir / "tables" / "comparison.csv").set_index("method")
+    assert "REGRESSION: time" in compared_table.loc["qp-daqp", "flag"]
+    assert compared_table.loc["qp-daqp", "sgm_time_ratio"] > 3.0
+    assert "REGRESSION: success rate" in compared_table.loc["qp-clarabel", "flag"]
+    assert compared_table.loc["socp-clarabel", "flag"] == "ok"
+    assert compared_table.loc["socp-clarabel", "sgm_time_ratio"] == pytest.approx(1.0)
+    failed = pd.read_csv(out_dir / "tables" / "newly-failed.csv")
+    assert set(failed["method"]) == {"qp-clarabel"}
+    html = (out_dir / "report.html").read_text()
+    assert 'class="flag-bad"' in html and "Regressions flagged: 2" in html
+    assert "regression: qp-daqp" in stdout and "regression: qp-clarabel" in stdout
+    assert (out_dir / "report.md").is_file()
+
+
+def test_report_command_rejects_a_missing_run(tmp_path, capsys):
+    from runners import cli
+
+    assert cli.main(["report", str(tmp_path / "missing")]) == 2
+    assert "no run folder" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ the numbers
+
+
+def _cell(method: str, status: str, time_s: float, claimed: str | None = None, expected: str = "feasible",
+          problem: str = "p1") -> dict:
+    return {"problem_id": problem, "method": method, "faces": 8, "pyramid": "outer", "n": 3, "status": status,
+            "claimed_status": claimed or status, "expected_status": expected, "solve_time_median_s": time_s,
+            "cone": "pyramid", "objective_kind": "l2"}
+
+
+def test_summary_statistics_by_hand():
+    rows = pd.DataFrame([
+        _cell("a", "optimal", 10e-6, problem="p1"),
+        _cell("a", "optimal", 40e-6, problem="p2"),
+        _cell("a", "inaccurate", 5e-6, claimed="optimal", problem="p3"),  # a false optimal claim
+        _cell("a", "infeasible", 3e-6, expected="infeasible", problem="p4"),
+        _cell("b", "optimal", 20e-6, problem="p1"),
+        _cell("b", "optimal", 20e-6, problem="p2"),
+        _cell("b", "optimal", 20e-6, problem="p3"),
+        _cell("b", "iteration_limit", 9e-6, expected="infeasible", problem="p4"),
+    ])
+    df = tables.prepare(rows)
+    summary = tables.summary_table(df, {"config": {"time_limit": 1e-3}}).set_index("method")
+    assert summary.loc["a", "success_rate"] == pytest.approx(2 / 3)
+    assert summary.loc["a", "infeasible_detected"] == 1.0
+    assert summary.loc["a", "claims_true"] == pytest.approx(3 / 4)
+    assert summary.loc["a", "false_optimal"] == 1
+    assert summary.loc["b", "infeasible_detected"] == 0.0
+    assert summary.loc["b", "claims_true"] == 1.0  # an admitted failure is not a false claim
+    shift = tables.TIME_SHIFT_S
+    expected_a = math.exp(np.mean(np.log(np.array([10e-6, 40e-6, 1e-3, 3e-6]) + shift))) - shift
+    assert summary.loc["a", "sgm_time_s"] == pytest.approx(expected_a)
+    assert summary.loc["a", "median_time_s"] == pytest.approx(10e-6)  # over solved cells: 10, 40, 3 us
+    ratios = tables.performance_ratios(df)
+    assert ratios.loc[:, "a"].tolist()[:3] == pytest.approx([1.0, 2.0, math.inf])
+    assert ratios.loc[:, "b"].tolist()[:3] == pytest.approx([2.0, 1.0, 1.0])
+    assert len(ratios) == 4  # p4 was solved (called infeasible) by a only
+
+
+def test_worst_case_bounds_and_threshold_m():
+    m = np.array([4.0, 8.0, 128.0])
+    assert tables.worst_case_bound(m, "outer") == pytest.approx(1 - np.cos(np.pi / m))
+    assert tables.worst_case_bound(m, "inner") == pytest.approx(1 / np.cos(np.pi / m) - 1)
+    for pyramid in ("outer", "inner"):
+        for tol in (1e-3, 1e-6):
+            k = tables.faces_for_tolerance(tol, pyramid)
+            assert tables.worst_case_bound(np.array([k]), pyramid)[0] < tol
+            assert tables.worst_case_bound(np.array([k - 1]), pyramid)[0] >= tol
+
+
+def test_growth_exponent_recovers_a_power_law():
+    m = np.array([4, 8, 16, 32, 64])
+    q = pd.DataFrame({"label": "x", "faces": m, "median": 3e-6 * m**1.5})
+    assert tables.growth_exponent(q, "faces")["x"] == pytest.approx(1.5)
+
+
+def test_colors_are_stable_per_method():
+    a = report_figures.color_map(["zeta", "alpha", "mid"])
+    b = report_figures.color_map(["mid", "zeta", "alpha"])
+    assert a == b and len(set(a.values())) == 3
+    assert report_figures.plot_text("$x$") == r"\$x\$"
+
+
+# ------------------------------------------------------------------ the HTML in a browser
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+# Added to a copy of the report only: marks every image that failed to decode.
+IMAGE_PROBE = ("<script>window.addEventListener('load',function(){var im=document.images,bad=0;"
+               "for(var i=0;i<im.length;i++){if(!im[i].complete||im[i].naturalWidth===0){bad++;"
+               "im[i].setAttribute('data-broken','1');}}"
+               "document.body.setAttribute('data-images',im.length+':'+bad);});</script>")
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium not installed (apt-get install chromium)")
+def test_html_renders_in_headless_chromium(report_dir, tmp_path):
+    chromium = shutil.which("chromium")
+    flags = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    shot = tmp_path / "shot.png"
+    subprocess.run([*flags, f"--screenshot={shot}", "--window-size=1280,2000",
+                    (report_dir / "report.html").as_uri()], capture_output=True, timeout=120, check=False)
+    assert shot.is_file() and shot.stat().st_size > 0
+    pixels = mpimg.imread(shot)
+    assert pixels.shape[:2] == (2000, 1280)
+    assert pixels[..., :3].std() > 0.02  # text, tables and a figure, not a blank page
+
+    probe = tmp_path / "probe.html"
+    probe.write_text((report_dir / "report.html").read_text().replace("</body>", IMAGE_PROBE + "</body>"))
+    dom = subprocess.run([*flags, "--run-all-compositor-stages-before-draw", "--virtual-time-budget=5000",
+                          "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=120, check=False)
+    found = re.search(r'data-images="(\d+):(\d+)"', dom.stdout)
+    assert found, dom.stderr[-2000:]
+    assert int(found.group(1)) == len(EXPECTED_FIGURES)
+    assert int(found.group(2)) == 0  # no broken image
+
+
+def test_reference_command_parses():
+    from report import REFERENCE_COMMAND
+    from runners import cli
+
+    run_part, report_part = (part.split() for part in REFERENCE_COMMAND.split(" && "))
+    assert run_part[0] == report_part[0] == "graspbench"
+    args = cli.build_parser().parse_args(report_part[1:])
+    assert (args.command, args.run, args.out) == ("report", "results/reference-run", "results/reference")
+    assert cli.build_parser().parse_args(run_part[1:]).command == "run"
