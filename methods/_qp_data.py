@@ -73,8 +73,7 @@ def equilibrium_rows(formulation: Formulation) -> tuple[np.ndarray, np.ndarray]:
     if formulation.rank == g.shape[0]:
         return np.array(g), -np.array(formulation.wrench)
     ns = formulation.null_space
-    rows = ns.singular_values[:, None] * ns.range_basis.T  # U_r^T G = diag(s) V_r^T
-    return rows, -(ns.left_basis.T @ formulation.wrench)
+    return np.array(ns.equality_matrix), -(ns.equality_map @ formulation.wrench)
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,11 +179,12 @@ class _QpMethod(Method):
 
 
 def csc_parts(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(indptr, indices, data) of a CSC copy of ``matrix``. A mostly-dense matrix (the reduced
-    form's R) keeps every entry: its index pattern is a formula, several times cheaper than
-    scipy's conversion, which cost more than some whole solves."""
+    """(indptr, indices, data) of a CSC copy of ``matrix``. A fully dense matrix (the reduced
+    form's R, generically) has a formula for its index pattern, several times cheaper than
+    scipy's conversion, which cost more than some whole solves. Any exact zero goes through
+    scipy instead: stored zeros made Clarabel stall (InsufficientProgress) on an infeasible grasp."""
     rows, cols = matrix.shape
-    if np.count_nonzero(matrix) * 2 < matrix.size:
+    if np.count_nonzero(matrix) < matrix.size:
         import scipy.sparse as sp
 
         csc = sp.csc_matrix(matrix)

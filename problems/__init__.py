@@ -3,6 +3,7 @@
 This package imports no other graspbench package.
 """
 
+from ._setup_kernel import warm_up
 from .formulation import Formulation, NullSpace, build_formulation
 from .io import dumps_problem, load_problem, loads_problem, problem_from_dict, problem_to_dict, save_problem
 from .model import Contact, Grasp, GraspProblem, ProblemError, default_tangents, skew
@@ -29,4 +30,5 @@ __all__ = [
     "pyramid_matrix",
     "save_problem",
     "skew",
+    "warm_up",
 ]

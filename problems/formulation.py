@@ -6,7 +6,9 @@
 - Dual of the reduction: max lam^T S lam + b^T lam, lam >= 0, S = -R R^T / 4; h = -R^T lam / 2
 - Exact-cone SOCP:      min ||f||^2   s.t.  G f = -w,  ||ft_i|| <= mu_i fn_i
 
-One SVD of G gives its rank, the pseudo-inverse applied to w and the null space. The wrench is
+One decomposition of G gives its rank, the pseudo-inverse applied to w and the null space: a
+compiled pivoted QR of G^T when numba is installed (``problems._setup_kernel``), numpy's SVD
+otherwise. The wrench is
 balanceable only when it lies in range(G) (``equilibrium_feasible``); otherwise every method must
 answer ``infeasible``.
 """
@@ -18,38 +20,48 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from ._setup_kernel import QR_RANK_RTOL, compiled_setup
 from .model import GraspProblem
-from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_matrix
+from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
 
-# Singular values below RANK_RTOL * max(shape) * s_max count as zero.
-RANK_RTOL = float(np.finfo(float).eps)
+# Singular values (or pivoted-QR diagonal entries) below RANK_RTOL times the largest count as zero.
+RANK_RTOL = QR_RANK_RTOL
 # A wrench whose least-squares residual exceeds this (relative) is outside range(G).
 RANGE_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
 class NullSpace:
-    """The SVD-based decomposition of G shared by every formulation of one grasp."""
+    """One decomposition of G shared by every formulation of one grasp.
+
+    ``pseudo_inverse`` M gives the minimum-norm balancing force f_p = -M w of any w in range(G);
+    ``equality_matrix`` E (rank x 3n, full row rank) and ``equality_map`` T give G f = -w as the
+    independent rows E f = -T w (for solvers that need full-rank equalities, e.g. a pinch).
+    """
 
     rank: int
     basis: np.ndarray  # N, 3n x (3n - rank), orthonormal columns
-    range_basis: np.ndarray  # V_r, 3n x rank
-    left_basis: np.ndarray  # U_r, 6 x rank
-    singular_values: np.ndarray  # the rank nonzero ones
+    pseudo_inverse: np.ndarray  # M, 3n x 6
+    equality_matrix: np.ndarray  # E, rank x 3n
+    equality_map: np.ndarray  # T, rank x 6
 
     @classmethod
     def of(cls, grasp_matrix: np.ndarray) -> NullSpace:
+        """From numpy's SVD (the path without numba)."""
         u, s, vt = np.linalg.svd(grasp_matrix, full_matrices=True)
-        tol = RANK_RTOL * max(grasp_matrix.shape) * (s[0] if s.size else 0.0)
-        rank = int(np.count_nonzero(s > tol))
-        parts = (vt[rank:].T.copy(), vt[:rank].T.copy(), u[:, :rank].copy(), s[:rank].copy())
-        for arr in parts:
+        rank = int(np.count_nonzero(s > RANK_RTOL * (s[0] if s.size else 0.0)))
+        v_r, u_r, s_r = vt[:rank].T, u[:, :rank], s[:rank]
+        return cls.from_parts(rank, vt[rank:].T.copy(), (v_r / s_r) @ u_r.T, s_r[:, None] * v_r.T, u_r.T.copy())
+
+    @classmethod
+    def from_parts(cls, rank: int, *arrays: np.ndarray) -> NullSpace:
+        for arr in arrays:
             arr.setflags(write=False)
-        return cls(rank, *parts)
+        return cls(rank, *arrays)
 
     def particular_solution(self, wrench: np.ndarray) -> np.ndarray:
-        """f_p = -pinv(G) w, via the SVD: -V_r diag(1/s) U_r^T w."""
-        return -self.range_basis @ ((self.left_basis.T @ wrench) / self.singular_values)
+        """f_p = -pinv(G) w."""
+        return -(self.pseudo_inverse @ wrench)
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,29 +155,36 @@ def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray) -> float:
 
 
 @lru_cache(maxsize=256)
-def _cached_face_matrix(faces: int, mu: tuple[float, ...], kind: PyramidKind) -> np.ndarray:
+def _cached_faces(faces: int, mu: tuple[float, ...], kind: PyramidKind) -> tuple[np.ndarray, np.ndarray]:
     # Sweeps build thousands of formulations with the same (m, mu, pyramid): build F once.
     face_matrix = pyramid_matrix(faces, np.array(mu), kind)
+    blocks = np.array([pyramid_faces(faces, m, kind) for m in mu])
     face_matrix.setflags(write=False)
-    return face_matrix
+    blocks.setflags(write=False)
+    return face_matrix, blocks
 
 
-def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer") -> Formulation:
-    """Build every view of ``problem`` with an m-face pyramid of the given kind."""
+def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer", compiled: bool = True) -> Formulation:
+    """Build every view of ``problem`` with an m-face pyramid of the given kind.
+
+    ``compiled=False`` forces the numpy (SVD) path even when the compiled setup is available.
+    """
     faces = check_faces(faces)
     kind = check_pyramid(pyramid)
     g = problem.grasp.grasp_matrix
     w = problem.wrench
     mu = problem.grasp.mu
-    face_matrix = _cached_face_matrix(faces, tuple(mu.tolist()), kind)
-    null_space = NullSpace.of(g)
-    f_p = null_space.particular_solution(w)
-    reduced = face_matrix @ null_space.basis
-    offset = face_matrix @ f_p
+    face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind)
+    kernel = compiled_setup() if compiled else None
+    if kernel is not None:
+        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset = kernel(g, w, blocks, RANK_RTOL)
+        null_space = NullSpace.from_parts(rank, basis, pinv, eq_matrix, eq_map)
+    else:
+        null_space = NullSpace.of(g)
+        f_p = null_space.particular_solution(w)
+        reduced = face_matrix @ null_space.basis
+        offset = face_matrix @ f_p
     for arr in (f_p, reduced, offset):
         arr.setflags(write=False)
     residual = _range_residual(g, f_p, w)
     return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)
-
-
-__all__ = ["Formulation", "NullSpace", "PyramidKind", "build_formulation"]

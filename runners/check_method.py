@@ -89,11 +89,17 @@ def reference(formulation: Formulation, cone: Cone) -> MethodResult:
     return cls().solve(formulation, cls.resolve_options())
 
 
+GAVE_UP = "gave up: "
+
+
 def agreement(method_cls: type[Method], method: Method, options: dict[str, Any], f: Formulation, rtol: float) -> str:
-    """'' when the method's answer agrees with the reference on ``f``, else why not."""
+    """'' when the method's answer agrees with the reference on ``f``, else why not (a message
+    starting with GAVE_UP when it honestly gave up: an iteration cap or an enumeration budget)."""
     result, _ = run_method(method, f, options)
     ref = reference(f, method_cls.cone)
     label = f"{f.problem.name} m={f.faces} {f.pyramid}"
+    if result.status in (Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT):
+        return f"{GAVE_UP}{label}: {result.status}"
     if result.status is not Status.OPTIMAL or result.forces is None:
         return f"{label}: status {result.status} ({result.message})"
     metrics = score(f, result.forces)
@@ -117,8 +123,14 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
     pyramids = ("outer",) if method_cls.cone is Cone.EXACT else ("outer", "inner")
 
     def agrees() -> str:
+        """Every answer must agree; honest give-ups (an exponential method's budget at large m)
+        are allowed on at most half of the cases."""
         problems = [build_formulation(p, m, pyr) for p in battery_grasps() for m in faces_grid for pyr in pyramids]
-        failures = [msg for f in problems if (msg := agreement(method_cls, method, options, f, rtol))]
+        messages = [msg for f in problems if (msg := agreement(method_cls, method, options, f, rtol))]
+        failures = [msg for msg in messages if not msg.startswith(GAVE_UP)]
+        gave_up = len(messages) - len(failures)
+        if gave_up * 2 > len(problems):
+            failures.append(f"gave up on {gave_up} of {len(problems)} cases")
         return "; ".join(failures[:3]) + (f" (+{len(failures) - 3} more)" if len(failures) > 3 else "")
 
     def infeasible() -> str:

@@ -201,3 +201,40 @@ def test_with_wrench_equals_a_fresh_build():
     assert fast.problem is q and fast.equilibrium_feasible
     with pytest.raises(ValueError):
         f.with_wrench(sphere_problem(5, n=4))
+
+
+def _setup_cases():
+    from problems import Grasp
+
+    yield sphere_problem(1, n=4), 8
+    yield sphere_problem(2, n=3), 4
+    yield sphere_problem(3, n=5), 16
+    yield pinch_problem(), 8
+    yield paper_example(2), 12
+    yield GraspProblem.create(Grasp.from_matrix(np.eye(6), 0.5), [0.1, 0, 0, 0, 0, 0]), 4
+
+
+@pytest.mark.parametrize("interpreted", [False, True])
+def test_compiled_setup_agrees_with_the_svd(interpreted, monkeypatch):
+    """The pivoted-QR setup (compiled, or its interpreted twin) equals numpy's SVD path."""
+    from problems import _setup_kernel
+
+    if interpreted:
+        monkeypatch.setattr(_setup_kernel, "compiled_setup", lambda: _setup_kernel.python_null_space_setup)
+        monkeypatch.setattr("problems.formulation.compiled_setup", lambda: _setup_kernel.python_null_space_setup)
+    elif _setup_kernel.compiled_setup() is None:
+        pytest.skip("numba not installed")
+    for problem, faces in _setup_cases():
+        fast, svd = build_formulation(problem, faces), build_formulation(problem, faces, compiled=False)
+        assert fast.rank == svd.rank
+        n_fast, n_svd = fast.null_space.basis, svd.null_space.basis
+        assert np.allclose(n_fast.T @ n_fast, np.eye(fast.null_dim), atol=1e-12)
+        assert np.allclose(n_fast @ n_fast.T, n_svd @ n_svd.T, atol=1e-12)  # the same null space
+        assert np.allclose(fast.particular, svd.particular, atol=1e-12)
+        assert np.allclose(fast.reduced_offset, svd.reduced_offset, atol=1e-12)
+        assert np.allclose(fast.reduced_matrix @ fast.reduced_matrix.T, svd.reduced_matrix @ svd.reduced_matrix.T)
+        e, t = fast.null_space.equality_matrix, fast.null_space.equality_map
+        assert np.linalg.matrix_rank(e) == fast.rank
+        assert np.allclose(e @ fast.particular, -(t @ problem.wrench))
+        if fast.rank == 6:
+            assert np.allclose(fast.null_space.pseudo_inverse, np.linalg.pinv(problem.grasp.grasp_matrix))
