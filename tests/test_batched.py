@@ -1,0 +1,52 @@
+"""Batched solving (issue 6, target 5): the compiled batch loop gives the per-grasp answers."""
+
+import numpy as np
+import pytest
+
+from methods import Status, get_method
+from problems import build_formulation
+from runners.scoring import score
+
+from .grasps import cannot_hold_problem, pinch_problem, sphere_problem
+
+pytest.importorskip("numba")
+from methods.batched import prepare_batch, solve_batch  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    prepare_batch()
+
+
+@pytest.mark.parametrize(("faces", "pyramid"), [(4, "outer"), (8, "inner"), (16, "outer")])
+def test_batch_matches_the_pyramid_reference(faces, pyramid):
+    problems = [sphere_problem(seed, n=4) for seed in range(60)]
+    result = solve_batch(problems, faces, pyramid)
+    ref = get_method("qp-clarabel")
+    solved = 0
+    for problem, forces, status in zip(problems, result.forces, result.statuses, strict=True):
+        f = build_formulation(problem, faces, pyramid)
+        expected = ref().solve(f, ref.resolve_options())
+        if expected.status is Status.OPTIMAL:
+            solved += 1
+            assert status is Status.OPTIMAL
+            assert np.linalg.norm(forces) == pytest.approx(np.linalg.norm(expected.forces), rel=1e-7)
+            metrics = score(f, forces)
+            assert metrics.equilibrium_residual < 1e-9 and metrics.pyramid_violation < 1e-9
+        else:
+            assert status is Status.INFEASIBLE
+            assert np.all(np.isnan(forces))
+    assert 10 < solved < 60  # the sample has both kinds
+
+
+def test_batch_handles_rank_deficiency_and_infeasibility():
+    twisted = pinch_problem().with_wrench([0, 0, 0, 1.0, 0, 0])  # outside range(G)
+    result = solve_batch([pinch_problem(), twisted, pinch_problem()], 8)
+    assert [str(s) for s in result.statuses] == ["optimal", "infeasible", "optimal"]
+    assert np.array_equal(result.forces[0], result.forces[2])
+    assert solve_batch([cannot_hold_problem()], 8).statuses == [Status.INFEASIBLE]
+
+
+def test_batch_needs_one_size():
+    with pytest.raises(ValueError, match="one size"):
+        solve_batch([sphere_problem(0, n=3), sphere_problem(0, n=4)], 8)
