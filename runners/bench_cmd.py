@@ -1,0 +1,296 @@
+"""``graspbench bench``: the performance targets, each measured side by side in one run.
+
+Ratios, not absolute times, are the targets (these machines are noisy): every target compares
+two things measured in the same process, interleaved, with one BLAS thread and the garbage
+collector off. Nothing here is a test; the tests check correctness.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from methods import Status, get_method
+from problems import Formulation, GraspProblem, build_formulation, warm_up
+from problems.paper import paper_example
+
+from .timing import harness_overhead, timed_solves
+
+
+@dataclass(frozen=True)
+class Target:
+    target: str
+    measured: float
+    goal: float
+    met: bool
+    unit: str
+    detail: str
+
+
+def median_time(fn: Callable[[], Any], repeats: int) -> float:
+    """Median seconds of ``fn()`` over ``repeats`` calls (after one warm-up call)."""
+    fn()
+    times = np.empty(repeats)
+    for i in range(repeats):
+        start = time.perf_counter_ns()
+        fn()
+        times[i] = time.perf_counter_ns() - start
+    return float(np.median(times)) * 1e-9
+
+
+@contextmanager
+def quiet_machine() -> Iterator[None]:
+    from threadpoolctl import threadpool_limits
+
+    was = gc.isenabled()
+    gc.disable()
+    with threadpool_limits(limits=1):
+        try:
+            yield
+        finally:
+            if was:
+                gc.enable()
+
+
+def random_grasps(count: int, n: int, seed: int = 0, mu: float = 0.7) -> list[GraspProblem]:
+    """Sphere grasps with inward normals and a small random wrench (graspbench's ``sphere`` idea,
+    built here so the benchmark does not depend on a family's parameters)."""
+    from problems import Contact, Grasp
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        contacts = []
+        for i in range(n):
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            contacts.append(Contact.create(d, -d, mu, None, f"c{i}"))
+        out.append(GraspProblem.create(Grasp.from_contacts(contacts), rng.normal(size=6) * 0.3, f"bench-{k}"))
+    return out
+
+
+def feasible(problems: list[GraspProblem], faces: int) -> list[GraspProblem]:
+    ref = get_method("qp-clarabel")
+    return [p for p in problems if ref().solve(build_formulation(p, faces), ref.resolve_options()).status == "optimal"]
+
+
+def solver(name: str) -> tuple[Any, dict[str, Any]]:
+    cls = get_method(name)
+    options = cls.resolve_options()
+    method = cls()
+    method.prepare(options)
+    return method, options
+
+
+def solve_median(name: str, formulation: Formulation, repeats: int, warm: Any = None) -> tuple[float, Any]:
+    method, options = solver(name)
+    timed = timed_solves(method, formulation, options, repeats, time_limit=0.0, warm_start=warm)
+    return float(np.median(timed.times_ns)) * 1e-9, timed.result
+
+
+def verified(result: Any, formulation: Formulation) -> bool:
+    ref = get_method("qp-clarabel")
+    expected = ref().solve(formulation, ref.resolve_options())
+    if result.status is not Status.OPTIMAL or expected.status is not Status.OPTIMAL:
+        return result.status == expected.status
+    a, b = np.linalg.norm(result.forces), np.linalg.norm(expected.forces)
+    return abs(a - b) <= 1e-6 * b
+
+
+def target_harness(repeats: int) -> Target:
+    overhead = harness_overhead(build_formulation(paper_example(1), 12), repeats=max(200, repeats))
+    return Target(
+        "harness overhead (null method through the timing loop)",
+        overhead * 1e6,
+        1.0,
+        overhead <= 1e-6,
+        "us",
+        "median of the runner's timed repeats of a method that returns f_p",
+    )
+
+
+def target_setup(cells: list[tuple[int, int]], repeats: int, fast: tuple[str, ...]) -> Iterator[Target]:
+    worst, details = 0.0, []
+    for n, m in cells:
+        problem = feasible(random_grasps(20, n, seed=n * 100 + m), m)[0]
+        setup = median_time(lambda p=problem, m=m: build_formulation(p, m), repeats)
+        f = build_formulation(problem, m)
+        best = min(solve_median(name, f, repeats)[0] for name in fast)
+        step = f.with_wrench(problem.with_wrench(problem.wrench * 0.9))
+        along = median_time(lambda f=f, q=step.problem: f.with_wrench(q), repeats)
+        ratio = setup / best
+        worst = max(worst, ratio)
+        details.append(
+            f"n={n} m={m}: setup {setup * 1e6:.1f} us, fastest solve {best * 1e6:.1f} us, "
+            f"trajectory step {along * 1e6:.1f} us"
+        )
+    yield Target(
+        "setup / fastest solver's solve (n <= 5, worst cell)",
+        worst,
+        2.0,
+        worst <= 2.0,
+        "x",
+        "; ".join(details) + f" (fastest of {', '.join(fast)})",
+    )
+
+
+def target_paper_numba(repeats: int) -> Iterator[Target]:
+    f = build_formulation(paper_example(1), 12)
+    numpy_time, numpy_result = solve_median_options("paper-dual", f, {"backend": "numpy"}, max(3, repeats // 20))
+    numba_time, numba_result = solve_median_options("paper-dual", f, {"backend": "numba"}, repeats)
+    same = numpy_result.iterations == numba_result.iterations
+    speedup = numpy_time / numba_time
+    yield Target(
+        "paper-dual numba speed-up over numpy, Example 1",
+        speedup,
+        30.0,
+        speedup >= 30.0 and same,
+        "x",
+        f"numpy {numpy_time * 1e6:.0f} us, numba {numba_time * 1e6:.1f} us, "
+        f"steps {numpy_result.iterations} / {numba_result.iterations}",
+    )
+    yield Target(
+        "paper-dual numba time, Example 1 (paper: ~20 ms in Matlab)",
+        numba_time * 1e6,
+        20_000.0,
+        numba_time < 0.02,
+        "us",
+        f"{numba_result.iterations} steps",
+    )
+
+
+def solve_median_options(name: str, f: Formulation, options: dict[str, Any], repeats: int) -> tuple[float, Any]:
+    cls = get_method(name)
+    opts = cls.resolve_options(options)
+    method = cls()
+    method.prepare(opts)
+    timed = timed_solves(method, f, opts, repeats, time_limit=0.0)
+    return float(np.median(timed.times_ns)) * 1e-9, timed.result
+
+
+def target_dual_vs_daqp(cells: list[tuple[int, int]], repeats: int, problems_per_cell: int) -> Iterator[Target]:
+    for mode in ("cold", "warm"):
+        ratios, unverified, details = [], 0, []
+        for n, m in cells:
+            cell_ratios = []
+            for problem in feasible(random_grasps(3 * problems_per_cell, n, seed=7 * n + m), m)[:problems_per_cell]:
+                f = build_formulation(problem, m)
+                times = {}
+                for name in ("dual-active-set", "qp-daqp"):
+                    warm = None
+                    if mode == "warm":  # warm from the answer at a 5% smaller wrench (a trajectory step)
+                        previous = build_formulation(problem.with_wrench(problem.wrench * 0.95), m)
+                        warm = solve_median(name, previous, 1)[1].warm_state
+                    seconds, result = solve_median(name, f, repeats, warm)
+                    unverified += not verified(result, f)
+                    times[name] = seconds
+                cell_ratios.append(times["dual-active-set"] / times["qp-daqp"])
+            ratios.append(float(np.median(cell_ratios)))
+            details.append(f"n={n} m={m}: {ratios[-1]:.2f}")
+        worst = max(ratios)
+        yield Target(
+            f"dual-active-set / DAQP median solve time, {mode} (n <= 5, m <= 16, worst cell)",
+            worst,
+            2.0,
+            worst <= 2.0 and unverified == 0,
+            "x",
+            "; ".join(details) + f"; answers not verified against qp-clarabel: {unverified}",
+        )
+
+
+def target_batch(count: int, repeats: int) -> Iterator[Target]:
+    from methods.batched import prepare_batch, solve_stacked, stack_problems
+
+    prepare_batch()
+    problems = random_grasps(count, 4, seed=42)
+    data = stack_problems(problems, 8, "outer")
+    batch_s = min(median_time(lambda: solve_stacked(*data), 1) for _ in range(max(1, repeats // 50)))
+    method, options = solver("qp-daqp")
+    loop_sample = problems[: max(200, count // 10)]
+
+    def loop() -> None:
+        for p in loop_sample:
+            method.solve(build_formulation(p, 8), options)
+
+    loop_s = median_time(loop, 1) * count / len(loop_sample)
+    ratio = loop_s / batch_s
+    yield Target(
+        f"batched throughput / Python loop over qp-daqp (K={count}, n=4, m=8)",
+        ratio,
+        10.0,
+        ratio >= 10.0,
+        "x",
+        f"batch {count / batch_s:,.0f} grasps/s, loop (setup + qp-daqp) {count / loop_s:,.0f} grasps/s",
+    )
+
+
+def target_growth(repeats: int) -> Iterator[Target]:
+    """Fitted exponents of median solve time against m (n = 4) for the compiled dual methods."""
+    faces = (4, 8, 16, 32, 64)
+    problem = feasible(random_grasps(20, 4, seed=5), 64)[0]
+    for name in ("dual-active-set", "qp-daqp"):
+        times = [solve_median(name, build_formulation(problem, m), repeats)[0] for m in faces]
+        slope = float(np.polyfit(np.log(faces), np.log(times), 1)[0])
+        yield Target(
+            f"growth of {name} solve time with m (fitted exponent, n=4, m=4..64)",
+            slope,
+            float("nan"),
+            True,
+            "",
+            "reported; the report fits it for every method over the sweep",
+        )
+
+
+def run_targets(quick: bool) -> list[Target]:
+    repeats = 30 if quick else 300
+    cells = [(3, 4), (5, 16)] if quick else [(3, 4), (3, 8), (4, 8), (4, 16), (5, 8), (5, 16)]
+    with quiet_machine():
+        warm_up()
+        targets = [target_harness(repeats)]
+        targets += target_setup(cells, repeats, ("dual-active-set", "qp-daqp", "qp-quadprog"))
+        targets += target_paper_numba(repeats)
+        targets += target_dual_vs_daqp(cells, repeats, 2 if quick else 5)
+        targets += target_batch(1000 if quick else 10_000, repeats)
+        targets += target_growth(repeats)
+    return targets
+
+
+def format_targets(targets: list[Target]) -> str:
+    lines = []
+    for t in targets:
+        goal = (
+            "reported"
+            if np.isnan(t.goal)
+            else (
+                f">= {t.goal:g}{t.unit}"
+                if "speed-up" in t.target or "throughput" in t.target
+                else f"<= {t.goal:g}{t.unit}"
+            )
+        )
+        lines.append(f"{'MET  ' if t.met else 'UNMET'}  {t.target}: {t.measured:.3g}{t.unit} (goal {goal})")
+        lines.append(f"       {t.detail}")
+    return "\n".join(lines)
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("bench", help="measure the performance targets side by side")
+    p.add_argument("--json", action="store_true", help="a JSON list of {target, measured, goal, met}")
+    p.add_argument("--quick", action="store_true", help="fewer repeats and cells (a smoke run, not the figures)")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    targets = run_targets(args.quick)
+    if args.json:
+        print(json.dumps([{**asdict(t), "goal": None if np.isnan(t.goal) else t.goal} for t in targets], indent=2))
+    else:
+        print(format_targets(targets))
+    return 0
