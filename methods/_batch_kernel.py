@@ -26,8 +26,7 @@ def run_batch(g_all, w_all, blocks_all, accuracy, max_iter, dep_tol, rank_tol, r
     empty = np.zeros(0, dtype=np.int64)
     for i in range(count):
         g, w = g_all[i], w_all[i]
-        _, basis, _, _, _, f_p, r, b = _setup(g, w, blocks_all[i], rank_tol)
-        residual = np.sqrt(np.sum((g @ f_p + w) ** 2)) / max(1.0, np.sqrt(np.sum(w**2)))
+        _, basis, _, _, _, f_p, r, b, residual = _setup(g, w, blocks_all[i], rank_tol)
         if residual > range_tol:
             codes[i] = 4
             continue

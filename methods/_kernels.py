@@ -14,6 +14,8 @@ method's logic; the codes are listed per kernel).
 
 from __future__ import annotations
 
+import functools
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -34,8 +36,23 @@ except ImportError:  # numba is the optional extra "fast"
 
 
 def interpreted(kernel: Callable) -> Callable:
-    """The plain-Python version of a kernel (the numpy fallback), whether or not numba is here."""
-    return getattr(kernel, "py_func", kernel)
+    """The plain-Python version of a kernel (the numpy fallback), whether or not numba is here:
+    with numba, a copy of the kernel whose helpers are plain Python too, so that the fallback
+    runs exactly the code that runs without numba and never compiles anything."""
+    if not hasattr(kernel, "py_func"):
+        return kernel
+    return _python_namespace()[kernel.__name__]
+
+
+@functools.cache
+def _python_namespace() -> dict[str, Any]:
+    namespace = dict(globals())
+    for name, value in list(namespace.items()):
+        if hasattr(value, "py_func"):
+            func = value.py_func
+            namespace[name] = types.FunctionType(func.__code__, namespace, name, func.__defaults__)
+    namespace.update(NUMPY_HELPERS)
+    return namespace
 
 
 # Kernel return codes shared by the first-order kernels (and, for 0-3, the paper's kernel).
@@ -114,7 +131,45 @@ def paper_steps(
 
 # ---------------------------------------------------------------------------------------------
 # First-order dual methods. Written with array operations so that the same function runs in numba
-# and, interpreted, as the numpy fallback.
+# and, interpreted, as the numpy fallback; the two products with R are loops in numba (no BLAS
+# call overhead at these sizes) and numpy products in the fallback (NUMPY_HELPERS).
+
+
+@njit(cache=True, nogil=True)
+def _times_rt(r: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """u = R^T lam (skipping the zero entries of lam)."""
+    rows, dim = r.shape
+    u = np.zeros(dim)
+    for i in range(rows):
+        li = lam[i]
+        if li != 0.0:
+            for j in range(dim):
+                u[j] += r[i, j] * li
+    return u
+
+
+@njit(cache=True, nogil=True)
+def _gradient(r: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """g = b - R u / 2, the dual gradient at lam with u = R^T lam (= R h + b)."""
+    rows, dim = r.shape
+    g = np.empty(rows)
+    for i in range(rows):
+        s = 0.0
+        for j in range(dim):
+            s += r[i, j] * u[j]
+        g[i] = b[i] - 0.5 * s
+    return g
+
+
+def _times_rt_numpy(r: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    return r.T @ lam
+
+
+def _gradient_numpy(r: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return b - (r @ u) * 0.5
+
+
+NUMPY_HELPERS = {"_times_rt": _times_rt_numpy, "_gradient": _gradient_numpy}
 
 
 @njit(cache=True, nogil=True)
@@ -136,7 +191,7 @@ def ray_radius(r: np.ndarray, b: np.ndarray, direction: np.ndarray) -> float:
     bv = np.dot(b, v)
     if not bv > 0.0:
         return 0.0
-    rv = np.sqrt(np.sum((r.T @ v) ** 2))
+    rv = np.sqrt(np.sum(_times_rt(r, v) ** 2))
     if rv == 0.0:
         return np.inf
     return bv / rv
@@ -159,15 +214,15 @@ def dual_projected_gradient(
     """Projected gradient ascent lam <- max(0, lam + step g). Returns (lam, direction, iterations,
     code): codes CONVERGED, CAPPED, BLOWUP, RAY (direction = lam's growth over the last window)."""
     lam = np.maximum(lam0, 0.0)
-    u = r.T @ lam
-    g = b - (r @ u) * 0.5
+    u = _times_rt(r, lam)
+    g = _gradient(r, b, u)
     anchor = lam.copy()
     if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
         return lam, lam - anchor, 0, CONVERGED
     for t in range(1, max_iter + 1):
         lam = np.maximum(lam + step * g, 0.0)
-        u = r.T @ lam
-        g = b - (r @ u) * 0.5
+        u = _times_rt(r, lam)
+        g = _gradient(r, b, u)
         if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
             return lam, lam - anchor, t, CONVERGED
         if t % check_every == 0:
@@ -200,8 +255,8 @@ def dual_fista(
     g is affine in lam, so g(y) comes from g at the last two iterates without a product with R.
     Codes as ``dual_projected_gradient``."""
     lam = np.maximum(lam0, 0.0)
-    u = r.T @ lam
-    g = b - (r @ u) * 0.5
+    u = _times_rt(r, lam)
+    g = _gradient(r, b, u)
     anchor = lam.copy()
     if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
         return lam, lam - anchor, 0, CONVERGED
@@ -210,8 +265,8 @@ def dual_fista(
     theta = 1.0
     for t in range(1, max_iter + 1):
         new = np.maximum(y + step * gy, 0.0)
-        unew = r.T @ new
-        gnew = b - (r @ unew) * 0.5
+        unew = _times_rt(r, new)
+        gnew = _gradient(r, b, unew)
         if dual_stop(new, gnew, unew, tol_viol, tol_gap, fp2):
             return new, new - anchor, t, CONVERGED
         moved = new - lam
@@ -265,8 +320,8 @@ def dual_barzilai_borwein(
     falls back to the safe step 1/L, so that the ray can be certified. Codes as
     ``dual_projected_gradient``, plus STALLED."""
     lam = np.maximum(lam0, 0.0)
-    u = r.T @ lam
-    g = b - (r @ u) * 0.5
+    u = _times_rt(r, lam)
+    g = _gradient(r, b, u)
     anchor = lam.copy()
     if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
         return lam, lam - anchor, 0, CONVERGED
@@ -277,7 +332,7 @@ def dual_barzilai_borwein(
     safe_steps = False
     for t in range(1, max_iter + 1):
         d = np.maximum(lam + a * g, 0.0) - lam
-        ud = r.T @ d
+        ud = _times_rt(r, d)
         ascent = np.dot(g, d)  # = -grad(phi).d
         curvature = 0.5 * np.dot(ud, ud)  # d^T (R R^T / 2) d
         if not ascent > 0.0:
@@ -287,7 +342,7 @@ def dual_barzilai_borwein(
             s = min(1.0, ascent / curvature)
         lam = lam + s * d
         u = u + s * ud
-        g = b - (r @ u) * 0.5
+        g = _gradient(r, b, u)
         phi = 0.25 * np.dot(u, u) - np.dot(b, lam)
         history[t % BB_MEMORY] = phi
         if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):

@@ -7,8 +7,9 @@ Every adapter solves one of two equivalent forms (``form`` option):
   range(G^T), orthogonal to null(G), so ||f||^2 = ||f_p||^2 + ||h||^2 and the argmin is the same.
 - ``full``: x = f, min ||f||^2 s.t. E f = e, F f <= 0, with E f = e the equilibrium G f = -w.
   When G is rank-deficient (a pinch) the 6 rows of G are linearly dependent, which active-set
-  solvers reject; E is then the ``rank`` independent rows diag(s) V_r^T (= U_r^T G) and
-  e = -U_r^T w, the same affine set because w lies in range(G) (checked before any solve).
+  solvers reject; E f = e is then the null space's ``rank`` independent rows
+  (``equality_matrix`` E, e = -``equality_map`` w), the same affine set because w lies in
+  range(G) (checked before any solve).
 
 The objective is always x^T P x / 2 with P = 2 I (the same scale as ``qp-clarabel``), so
 tolerances mean the same thing across solvers.

@@ -39,8 +39,7 @@ def check_backend(options: Mapping[str, Any], backends: tuple[str, ...] = BACKEN
     check_choice(options, "backend", backends)
     if options["backend"] == "numba" and importlib.util.find_spec("numba") is None:
         raise OptionError(
-            "option backend=numba needs the optional package numba (pip install 'graspbench[fast]'); "
-            "use backend=numpy"
+            "option backend=numba needs the optional package numba (pip install 'graspbench[fast]'); use backend=numpy"
         )
 
 

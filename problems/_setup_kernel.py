@@ -19,14 +19,17 @@ QR_RANK_RTOL = 1e-12
 
 
 def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
-    """(rank, N, M, E, T, f_p, R, b) for G (6 x 3n), w (6) and face blocks (n x m x 3)."""
+    """(rank, N, M, E, T, f_p, R, b, range residual) for G (6 x 3n), w (6), face blocks (n x m x 3)."""
     k = g.shape[1]
     a = np.ascontiguousarray(g.T)  # k x 6, reduced in place to R
     q = np.eye(k)
     perm = np.arange(6)
     norms = np.zeros(6)
     for c in range(6):
-        norms[c] = np.sqrt(np.sum(a[:, c] ** 2))
+        s = 0.0
+        for i in range(k):
+            s += a[i, c] * a[i, c]
+        norms[c] = np.sqrt(s)
     steps = min(k, 6)
     v = np.zeros(k)
     for j in range(steps):
@@ -129,7 +132,16 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
                 for c in range(d):
                     reduced[row, c] += coef * basis[3 * ci + t, c]
             offset[row] = s
-    return rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset
+    # ||G f_p + w|| / max(1, ||w||): zero when w lies in range(G).
+    res2, w2 = 0.0, 0.0
+    for row in range(6):
+        s = w[row]
+        for i in range(k):
+            s += g[row, i] * f_p[i]
+        res2 += s * s
+        w2 += w[row] * w[row]
+    residual = np.sqrt(res2) / max(1.0, np.sqrt(w2))
+    return rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual
 
 
 python_null_space_setup = _null_space_setup  # the same code, interpreted (for tests)

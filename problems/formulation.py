@@ -177,14 +177,14 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer",
     face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind)
     kernel = compiled_setup() if compiled else None
     if kernel is not None:
-        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset = kernel(g, w, blocks, RANK_RTOL)
+        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual = kernel(g, w, blocks, RANK_RTOL)
         null_space = NullSpace.from_parts(rank, basis, pinv, eq_matrix, eq_map)
     else:
         null_space = NullSpace.of(g)
         f_p = null_space.particular_solution(w)
         reduced = face_matrix @ null_space.basis
         offset = face_matrix @ f_p
+        residual = _range_residual(g, f_p, w)
     for arr in (f_p, reduced, offset):
         arr.setflags(write=False)
-    residual = _range_residual(g, f_p, w)
     return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)

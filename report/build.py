@@ -45,6 +45,7 @@ class ReportFiles:
     markdown: Path
     figures: list[Path]
     tables: list[Path]
+    regressions: list[str] = field(default_factory=list)  # "method: why", from --compare
 
 
 def _missing(value: object) -> bool:
@@ -84,7 +85,7 @@ def _tolerance(df: pd.DataFrame) -> tuple[str, float]:
     return accuracy, tables.ACCURACY_TOLERANCE.get(accuracy, tables.ACCURACY_TOLERANCE["mid"])
 
 
-def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], colors: dict) -> tuple[Section, pd.DataFrame]:
+def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict) -> tuple[Section, pd.DataFrame]:
     s = Section("summary", SECTION_TITLES["summary"])
     summary = tables.summary_table(df, manifest)
     penalty = tables.time_penalty_s(df, manifest)
@@ -123,7 +124,7 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], colors: dict
                  "worst_objective_error": _sci}))
     success = tables.success_by_faces(df)
     if not success.empty and success.shape[1] >= 1:
-        s.add(Figure("success-vs-m", figures.render_png(figures.success_vs_faces, success, colors),
+        s.add(Figure("success-vs-m", figures.render_png(figures.success_vs_faces, success, styles),
                      "Share of feasible cells solved against the face count m, per method"))
         wide = success.reset_index().rename(columns={"label": "method"})
         wide.columns = [c if c == "method" else f"m={int(c)}" for c in wide.columns]
@@ -175,7 +176,7 @@ def _accuracy_section(df: pd.DataFrame) -> Section:
     return s
 
 
-def _timing_section(df: pd.DataFrame, colors: dict) -> Section:
+def _timing_section(df: pd.DataFrame, styles: dict) -> Section:
     s = Section("timing", SECTION_TITLES["timing"])
     by_faces = tables.time_quantiles(df, "faces")
     by_n = tables.time_quantiles(df, "n")
@@ -184,7 +185,7 @@ def _timing_section(df: pd.DataFrame, colors: dict) -> Section:
     s.add(Text("Median over solved cells (excluding trajectory steps) of each cell's median solve time, with the "
                "interquartile band, log scale. The growth exponent is the least-squares slope of log(median time) "
                "against log(m) and against log(n) over the grid."))
-    s.add(Figure("time-vs-m-n", figures.render_png(figures.time_growth, by_faces, by_n, colors),
+    s.add(Figure("time-vs-m-n", figures.render_png(figures.time_growth, by_faces, by_n, styles),
                  "Solve time against the face count m and the contact count n, per method"))
     growth = tables.growth_table(df)
     if len(growth):
@@ -196,7 +197,7 @@ def _timing_section(df: pd.DataFrame, colors: dict) -> Section:
     else:
         s.add(Text("Iterations against m for the methods whose iteration counts vary (iterative methods): the "
                    "paper claims more faces cost no more iterations; an exponent near 0 supports it."))
-        s.add(Figure("iterations-vs-m", figures.render_png(figures.iterations_vs_faces, iterations, colors),
+        s.add(Figure("iterations-vs-m", figures.render_png(figures.iterations_vs_faces, iterations, styles),
                      "Iterations against the face count m (median, IQR band)"))
         slopes = tables.growth_exponent(iterations, "faces")
         if slopes:
@@ -205,7 +206,7 @@ def _timing_section(df: pd.DataFrame, colors: dict) -> Section:
     return s
 
 
-def _profile_section(df: pd.DataFrame, colors: dict) -> Section:
+def _profile_section(df: pd.DataFrame, styles: dict) -> Section:
     s = Section("profiles", SECTION_TITLES["profiles"])
     ratios = tables.performance_ratios(df)
     if ratios.empty:
@@ -214,14 +215,14 @@ def _profile_section(df: pd.DataFrame, colors: dict) -> Section:
                "trajectory step) it solves within tau times the fastest method's time on that instance. A failure "
                "or a missing cell counts as never solved. Left end: how often a method is the fastest; right end: "
                "how often it solves at all."))
-    s.add(Figure("performance-profile", figures.render_png(figures.performance_profile, ratios, colors),
+    s.add(Figure("performance-profile", figures.render_png(figures.performance_profile, ratios, styles),
                  "Performance profiles of solve time"))
     s.add(Table("profile", tables.profile_table(ratios),
                 formats={c: _pct for c in tables.profile_table(ratios).columns if c != "method"}))
     return s
 
 
-def _pareto_section(df: pd.DataFrame, colors: dict) -> Section:
+def _pareto_section(df: pd.DataFrame, styles: dict) -> Section:
     s = Section("pareto", SECTION_TITLES["pareto"])
     points = tables.pareto_points(df)
     if points.empty:
@@ -230,7 +231,7 @@ def _pareto_section(df: pd.DataFrame, colors: dict) -> Section:
                "||f|| to the exact-cone optimum (the error a user sees against the true friction cone), over "
                "feasible problems of n contacts. The line joins the Pareto-optimal points (none faster and more "
                "accurate). At most four sizes are drawn; the table lists the front for every size."))
-    s.add(Figure("pareto", figures.render_png(figures.pareto, points, colors),
+    s.add(Figure("pareto", figures.render_png(figures.pareto, points, styles),
                  "Accuracy against time per problem size n"))
     front = points[points["pareto"]].drop(columns="pareto").rename(columns={"label": "method"})
     s.add(Table("pareto-front", front.sort_values(["n", "time_s"]), formats={"time_s": _us, "error": _sci},
@@ -238,7 +239,7 @@ def _pareto_section(df: pd.DataFrame, colors: dict) -> Section:
     return s
 
 
-def _realtime_section(df: pd.DataFrame, colors: dict) -> Section:
+def _realtime_section(df: pd.DataFrame, styles: dict) -> Section:
     s = Section("realtime", SECTION_TITLES["realtime"])
     traj = tables.trajectory_rows(df)
     if traj.empty:
@@ -246,7 +247,7 @@ def _realtime_section(df: pd.DataFrame, colors: dict) -> Section:
     s.add(Text("Trajectory families, solved step by step in order, warm-started from the previous step where the "
                "method supports it. Latency is setup plus solve time per step (what a controller waits for); a "
                "failed step misses every deadline."))
-    s.add(Figure("trajectory-latency", figures.render_png(figures.trajectory_latency, traj, colors),
+    s.add(Figure("trajectory-latency", figures.render_png(figures.trajectory_latency, traj, styles),
                  "Per-step latency along trajectories, with 1 ms and 10 ms deadlines"))
     table = tables.realtime_table(df)
     formats = {c: _us for c in ("p50_s", "p99_s", "max_s", "solve_p50_s")}
@@ -269,7 +270,8 @@ def _paper_section(manifest: Mapping[str, Any]) -> Section:
     s.add(Text(f"Cornella et al. (2006), m = {paper.get('faces')} {paper.get('pyramid', 'outer')} pyramid, "
                f"mu = {paper.get('mu')}, step alpha = {paper.get('alpha')}, stop eps = {paper.get('eps')}. Example "
                "3 is a 100-step rotation warm-started from the previous step; its steps are the mean (and max) over "
-               "the steps, and its starting pose is not given in the paper, so no match is claimed."))
+               "the steps, its ||f|| the largest over the steps, and its starting pose is not given in the paper, "
+               "so no match is claimed."))
     s.add(Table("paper", table, formats={
         "steps": _steps, "paper_steps": _steps, "max_steps": _steps, "paper_max_steps": _steps,
         "objective": _fixed(4), "paper_objective": _fixed(4), "pyramid_optimum": _fixed(5),
@@ -281,8 +283,9 @@ def _paper_section(manifest: Mapping[str, Any]) -> Section:
     if len(forces):
         s.add(Text("Contact forces [fn ft1 ft2], ours against the paper's:"), Table("paper-forces", forces))
     for ex in paper.get("examples", []):
-        if ex.get("starting_pose"):
-            s.add(Text(f"Example {ex.get('example')}: {ex['starting_pose']}"))
+        pose = str(ex.get("starting_pose") or "")
+        if pose:
+            s.add(Text(pose if pose.startswith("Example") else f"Example {ex.get('example')}: {pose}"))
     return s
 
 
@@ -360,15 +363,15 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
     labels = tables.method_labels(df)
     if other is not None:
         labels = sorted(set(labels) | set(tables.method_labels(tables.prepare(other.results))))
-    colors = figures.color_map(labels)
-    summary_section, summary = _summary_section(df, run.manifest, colors)
+    styles = figures.method_styles(labels)
+    summary_section, summary = _summary_section(df, run.manifest, styles)
     sections = [
         summary_section,
         _accuracy_section(df),
-        _timing_section(df, colors),
-        _profile_section(df, colors),
-        _pareto_section(df, colors),
-        _realtime_section(df, colors),
+        _timing_section(df, styles),
+        _profile_section(df, styles),
+        _pareto_section(df, styles),
+        _realtime_section(df, styles),
         _paper_section(run.manifest),
         _environment_section(run.manifest, run.name),
         _comparison_section(df, summary, other, run),
@@ -396,9 +399,12 @@ def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> Rep
     figure_dir.mkdir(parents=True, exist_ok=True)
     table_dir.mkdir(parents=True, exist_ok=True)
     sections, _ = build_sections(run, other)
-    figure_paths, table_paths = [], []
+    figure_paths, table_paths, regressions = [], [], []
     for section in sections:
         for block in section.blocks:
+            if isinstance(block, Table) and block.name == "comparison":
+                flagged = block.data[block.data["flag"].str.contains("REGRESSION")]
+                regressions += [f"{m}: {why}" for m, why in zip(flagged["method"], flagged["flag"], strict=True)]
             if isinstance(block, Figure):
                 path = figure_dir / f"{block.name}.png"
                 path.write_bytes(block.png)
@@ -416,7 +422,7 @@ def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> Rep
     html_path, md_path = out / "report.html", out / "report.md"
     html_path.write_text(to_html(title, intro, sections), encoding="utf-8")
     md_path.write_text(to_markdown(title, intro, sections, FIGURE_DIR), encoding="utf-8")
-    return ReportFiles(html_path, md_path, figure_paths, table_paths)
+    return ReportFiles(html_path, md_path, figure_paths, table_paths, regressions)
 
 
 __all__ = ["SECTION_TITLES", "ReportFiles", "Run", "build_sections", "write_report"]

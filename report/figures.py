@@ -31,17 +31,28 @@ STYLE = {
     "axes.spines.right": False,
 }
 LABEL_CHARS = 40
+LEGEND_ROWS = 14  # legend entries per column beside a figure
 PYRAMID_STYLE = {"outer": "-", "inner": "--"}
 
 
+LINESTYLES = ("-", "--", ":", "-.")
+MARKERS = ("o", "s", "^", "D")
+
+
 def color_map(labels: Sequence[str]) -> dict[str, tuple[float, ...]]:
-    """A stable color per method: its position in the sorted list of the run's methods."""
-    ordered = sorted(set(labels))
-    palette = colormaps["tab10"].colors if len(ordered) <= 10 else colormaps["tab20"].colors
-    if len(ordered) > len(palette):
-        hsv = colormaps["hsv"]
-        palette = [hsv(i / len(ordered)) for i in range(len(ordered))]
-    return {label: tuple(palette[i % len(palette)]) for i, label in enumerate(ordered)}
+    """A stable color per method: its position in the sorted list of the run's methods (tab10,
+    repeating after ten methods, when the line style and marker tell them apart)."""
+    palette = colormaps["tab10"].colors
+    return {label: tuple(palette[i % len(palette)]) for i, label in enumerate(sorted(set(labels)))}
+
+
+def method_styles(labels: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Color, line style and marker per method, the same in every figure of a report."""
+    colors = color_map(labels)
+    return {
+        label: {"color": colors[label], "linestyle": LINESTYLES[(i // 10) % 4], "marker": MARKERS[(i // 10) % 4]}
+        for i, label in enumerate(sorted(colors))
+    }
 
 
 def plot_text(label: str) -> str:
@@ -84,7 +95,11 @@ def _legend_outside(fig: Figure, axes: list) -> None:
                 handles.append(h)
                 labels.append(lab)
     if handles:
-        fig.legend(handles, labels, loc="outside right upper", frameon=False)
+        ncols = 1 + (len(handles) - 1) // LEGEND_ROWS
+        rows = -(-len(handles) // ncols)
+        width, height = fig.get_size_inches()
+        fig.set_size_inches(width + 1.6 * (ncols - 1), max(height, 0.17 * rows + 0.9))  # room for every entry
+        fig.legend(handles, labels, loc="outside right upper", frameon=False, ncols=ncols)
 
 
 def _value_ticks(ax, values: Sequence[float]) -> None:
@@ -103,11 +118,10 @@ def _empty(ax, text: str) -> None:
     ax.set_yticks([])
 
 
-def success_vs_faces(success: pd.DataFrame, colors: dict) -> Figure:
+def success_vs_faces(success: pd.DataFrame, styles: dict) -> Figure:
     fig, (ax,) = _figure(8, 3.6)
     for label, row in success.iterrows():
-        ax.plot(row.index.astype(float), row.to_numpy() * 100, marker="o", ms=3, color=colors[label],
-                label=plot_text(label))
+        ax.plot(row.index.astype(float), row.to_numpy() * 100, ms=3, **styles[label], label=plot_text(label))
     _value_ticks(ax, success.columns.astype(float))
     ax.set_xlabel("pyramid face count m")
     ax.set_ylabel("feasible cells solved (%)")
@@ -173,22 +187,23 @@ def accuracy_vs_faces(errors: pd.DataFrame, violation: pd.DataFrame, tolerance: 
     return fig
 
 
-def _median_band(ax, q: pd.DataFrame, by: str, colors: dict) -> None:
+def _median_band(ax, q: pd.DataFrame, by: str, styles: dict) -> None:
+    band_alpha = 0.18 if q["label"].nunique() <= 6 else 0.07  # many methods: bands must not bury lines
     for label, g in q.groupby("label", sort=True):
         g = g.sort_values(by)
         x = g[by].to_numpy(float)
-        ax.fill_between(x, g["q25"], g["q75"], color=colors[label], alpha=0.18, lw=0)
-        ax.plot(x, g["median"], "o-", ms=3, color=colors[label], label=plot_text(label))
+        ax.fill_between(x, g["q25"], g["q75"], color=styles[label]["color"], alpha=band_alpha, lw=0)
+        ax.plot(x, g["median"], ms=3, **styles[label], label=plot_text(label))
 
 
-def time_growth(by_faces: pd.DataFrame, by_n: pd.DataFrame, colors: dict) -> Figure:
+def time_growth(by_faces: pd.DataFrame, by_n: pd.DataFrame, styles: dict) -> Figure:
     fig, (ax, bx) = _figure(11, 4.2, ncols=2)
     for axis, q, by, xlabel in ((ax, by_faces, "faces", "pyramid face count m"), (bx, by_n, "n", "contacts n")):
         if q.empty:
             _empty(axis, "no solved cells")
             continue
         scaled = q.assign(median=q["median"] * 1e6, q25=q["q25"] * 1e6, q75=q["q75"] * 1e6)
-        _median_band(axis, scaled, by, colors)
+        _median_band(axis, scaled, by, styles)
         _value_ticks(axis, q[by])
         axis.set_yscale("log")
         _lean_log(axis.yaxis)
@@ -200,12 +215,12 @@ def time_growth(by_faces: pd.DataFrame, by_n: pd.DataFrame, colors: dict) -> Fig
     return fig
 
 
-def iterations_vs_faces(q: pd.DataFrame, colors: dict) -> Figure:
+def iterations_vs_faces(q: pd.DataFrame, styles: dict) -> Figure:
     fig, (ax,) = _figure(8, 3.6)
     if q.empty:
         _empty(ax, "no iterative method in this run")
     else:
-        _median_band(ax, q, "faces", colors)
+        _median_band(ax, q, "faces", styles)
         _value_ticks(ax, q["faces"])
         ax.set_yscale("log")
         _lean_log(ax.yaxis)
@@ -216,7 +231,7 @@ def iterations_vs_faces(q: pd.DataFrame, colors: dict) -> Figure:
     return fig
 
 
-def performance_profile(ratios: pd.DataFrame, colors: dict) -> Figure:
+def performance_profile(ratios: pd.DataFrame, styles: dict) -> Figure:
     fig, (ax,) = _figure(8, 4)
     if ratios.empty:
         _empty(ax, "no instance solved by any method")
@@ -229,7 +244,8 @@ def performance_profile(ratios: pd.DataFrame, colors: dict) -> Figure:
         share = np.arange(1, len(r) + 1) / len(ratios)
         x = np.concatenate([[1.0], r, [tau_max]])
         y = np.concatenate([[0.0], share, [share[-1] if len(share) else 0.0]])
-        ax.step(x, y, where="post", color=colors[label], label=plot_text(label), lw=1.4)
+        style = {k: v for k, v in styles[label].items() if k != "marker"}
+        ax.step(x, y, where="post", **style, label=plot_text(label), lw=1.4)
     ax.set_xscale("log", base=2)
     ax.set_xlim(1.0, tau_max)
     ax.set_ylim(-0.02, 1.02)
@@ -240,7 +256,7 @@ def performance_profile(ratios: pd.DataFrame, colors: dict) -> Figure:
     return fig
 
 
-def pareto(points: pd.DataFrame, colors: dict) -> Figure:
+def pareto(points: pd.DataFrame, styles: dict) -> Figure:
     sizes = sorted(points["n"].dropna().unique()) if len(points) else []
     ncols = max(1, min(len(sizes), 4))
     fig, axes = _figure(3.0 * ncols + 2.5, 3.6, ncols=ncols)
@@ -252,7 +268,8 @@ def pareto(points: pd.DataFrame, colors: dict) -> Figure:
     for ax, n in zip(axes, shown, strict=False):
         p = points[points["n"] == n]
         for label, g in p.groupby("label", sort=True):
-            ax.scatter(g["time_s"] * 1e6, np.maximum(g["error"], floor), s=14, color=colors[label],
+            ax.scatter(g["time_s"] * 1e6, np.maximum(g["error"], floor), s=14, color=styles[label]["color"],
+                       marker=styles[label]["marker"],
                        label=plot_text(label), alpha=0.85, lw=0)
         front = p[p["pareto"]].sort_values("time_s")
         ax.step(front["time_s"] * 1e6, np.maximum(front["error"], floor), where="post", color="0.2", lw=0.9,
@@ -270,7 +287,7 @@ def pareto(points: pd.DataFrame, colors: dict) -> Figure:
     return fig
 
 
-def trajectory_latency(traj: pd.DataFrame, colors: dict) -> Figure:
+def trajectory_latency(traj: pd.DataFrame, styles: dict) -> Figure:
     fig, (ax,) = _figure(8, 3.6)
     if traj.empty:
         _empty(ax, "no trajectory rows")
@@ -279,11 +296,12 @@ def trajectory_latency(traj: pd.DataFrame, colors: dict) -> Figure:
     for label, g in traj.groupby("label", sort=True):
         # several trajectories per method: the median over them at each step
         solved = g[g["solved"]].groupby("trajectory_step")["latency_us"].median()
-        ax.plot(solved.index, solved.to_numpy(), "-", lw=1, color=colors[label], label=plot_text(label))
+        style = {k: v for k, v in styles[label].items() if k != "marker"}
+        ax.plot(solved.index, solved.to_numpy(), lw=1, **style, label=plot_text(label))
         failed = g[~g["solved"]].groupby("trajectory_step")["latency_us"].median()
         if len(failed):
             top = float(np.nanmax(traj["latency_us"])) if traj["latency_us"].notna().any() else 1.0
-            ax.plot(failed.index, failed.fillna(top).to_numpy(), "x", color=colors[label], ms=5)
+            ax.plot(failed.index, failed.fillna(top).to_numpy(), "x", color=styles[label]["color"], ms=5)
     for deadline in tables.DEADLINES_S:
         ax.axhline(deadline * 1e6, color="0.3", ls="--", lw=0.8)
         ax.annotate(f"{deadline * 1e3:g} ms deadline", (0.01, deadline * 1e6), xycoords=("axes fraction", "data"),

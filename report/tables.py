@@ -120,16 +120,22 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     df["label"] = [labels[(m, o)] for m, o in zip(df["method"], df["options"], strict=True)]
     if several_accuracies:
         df["label"] = df["label"] + " @" + df["accuracy"]
-    feasible = df["expected_status"] != "infeasible"
+    # expected_status is "unknown" where the references failed: such cells count in neither the
+    # success rate nor the infeasible detection, and a checked optimal answer on them is solved.
+    feasible = df["expected_status"].isin(["feasible", ""])
+    infeasible = df["expected_status"] == "infeasible"
     df["feasible"] = feasible
-    df["solved"] = (feasible & (df["status"] == "optimal")) | (~feasible & (df["status"] == "infeasible"))
+    df["infeasible"] = infeasible
+    optimal = df["status"] == "optimal"
+    df["solved"] = (~infeasible & optimal) | (infeasible & (df["status"] == "infeasible"))
     claimed = df["claimed_status"].where(df["claimed_status"] != "", df["status"])
     df["claimed_status"] = claimed
-    # An optimal claim is true when the independent check kept it and the problem is feasible; an
-    # infeasible claim when the problem is infeasible; an admitted failure claims nothing false.
+    # An optimal claim is true when the independent check kept it and the problem is not
+    # infeasible; an infeasible claim when the problem is infeasible (unknown: not counted against
+    # it); an admitted failure claims nothing false.
     df["claim_true"] = np.where(
         claimed == "optimal",
-        feasible & (df["status"] == "optimal"),
+        ~infeasible & optimal,
         np.where(claimed == "infeasible", ~feasible, True),
     )
     gap = np.where(df["cone"] == "exact", df["cone_gap"], df["pyramid_gap"])
@@ -170,7 +176,7 @@ def summary_table(df: pd.DataFrame, manifest: Mapping[str, Any]) -> pd.DataFrame
     rows = []
     for label, g in df.groupby("label", sort=True):
         feasible = g[g["feasible"]]
-        infeasible = g[~g["feasible"]]
+        infeasible = g[g["infeasible"]]
         solved_times = g.loc[g["solved"], "solve_time_median_s"].dropna()
         sgm_times = np.where(g["solved"] & g["solve_time_median_s"].notna(), g["solve_time_median_s"], penalty)
         errors = g.loc[(g["status"] == "optimal"), "objective_error"].dropna()

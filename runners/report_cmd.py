@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:  # pandas and matplotlib load only when the command runs, not with every CLI call
+    import pandas as pd
 
 
 def add_parser(sub: Any) -> None:
@@ -51,9 +52,6 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.run) / "report"
     files = write_report(this, out, other)
     print(f"wrote {files.html} and {files.markdown} ({len(files.figures)} figures, {len(files.tables)} CSV tables)")
-    if other is not None:
-        compared = pd.read_csv(out / "tables" / "comparison.csv")
-        flagged = compared[compared["flag"].str.contains("REGRESSION", na=False)]
-        for method, flag in zip(flagged["method"], flagged["flag"], strict=True):
-            print(f"regression: {method}: {flag}")
+    for regression in files.regressions:
+        print(f"regression: {' '.join(regression.split())}")  # one line, whatever a plugin named itself
     return 0

@@ -241,6 +241,8 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
             frame[name] = pd.to_numeric(frame[name], errors="coerce").astype(float)
     for name in ("n", "faces"):
         frame[name] = frame[name].astype("int64")
+    for name in ("iterations", "repeats", "worker_jobs"):  # NA where a fault left no count
+        frame[name] = frame[name].astype("Int64")
     frame["trajectory_step"] = frame["trajectory_step"].where(frame["trajectory_step"] != NO_STEP)
     frame["warm"] = frame["warm"].fillna(0).astype(bool)
     frame["status_correct"] = frame["status_correct"].map({1: True, 0: False}).astype(object)

@@ -12,6 +12,7 @@ import hashlib
 import importlib
 import importlib.util
 import json
+import os
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -42,6 +43,7 @@ DEFAULTS: dict[str, Any] = {
     "repeats": 5,
     "time_limit": 10.0,  # seconds per solve
     "max_timing_s": 1.0,  # stop timed repeats once this much solving time has accumulated
+    "kill_grace_s": 10.0,  # a worker past every solve's limit plus this is killed (hangs in C code)
     "warm_start": True,  # trajectories: warm-start each step from the previous one
     "jobs": 1,
     "memory_limit_mb": 4096,  # per worker (RLIMIT_AS); 0 for none
@@ -132,7 +134,7 @@ def validate_config(data: Mapping[str, Any]) -> dict[str, Any]:
         value = config[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError(f"{key} must be an integer >= 0, got {value!r}")
-    for key in ("time_limit", "max_timing_s"):
+    for key in ("time_limit", "max_timing_s", "kill_grace_s"):
         value = config[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise ConfigError(f"{key} must be a number > 0, got {value!r}")
@@ -235,6 +237,8 @@ def _import_plugin(spec: str) -> Any:
             sys.modules[name] = module
             loader_spec.loader.exec_module(module)
             return module
+        if importlib.util.find_spec(spec.split(".")[0]) is None and os.getcwd() not in sys.path:
+            sys.path.append(os.getcwd())  # plugins named relative to the working folder (like pytest)
         return importlib.import_module(spec)
     except Exception as err:
         raise ConfigError(f"plugin {spec!r} cannot be imported: {type(err).__name__}: {err}") from None
@@ -354,6 +358,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                             "repeats": config["repeats"],
                             "time_limit": config["time_limit"],
                             "max_timing_s": config["max_timing_s"],
+                            "kill_grace_s": config["kill_grace_s"],
                         }
                     )
     return tasks

@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 EXIT_AFTER_MEMORY_ERROR = 3
-GRACE_S = 2.0
+GRACE_S = 10.0
 PREPARE_TIMEOUT_S = 120.0  # before a task's first heartbeat: imports, prepare (e.g. a JIT compile)
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -56,9 +56,15 @@ def initialize(worker_config: Mapping[str, Any], own_process: bool = True) -> No
         from threadpoolctl import threadpool_limits
 
         _state["limits"] = threadpool_limits(limits=int(worker_config.get("blas_threads", 1)))
+    from problems import build_formulation
+    from problems.paper import paper_example
+
     from .sweep import load_plugins
 
     load_plugins(list(worker_config.get("plugins", [])))
+    # Lazy first-use work of the shared setup (e.g. a compiled kernel loading) is never timed.
+    for pyramid in ("outer", "inner"):
+        build_formulation(paper_example(1), 4, pyramid)
     _state["initialized"] = True
 
 
@@ -316,7 +322,8 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
         try:
             result = execute_task(task, lambda: conn.send(("beat", task["key"])))
         except MemoryError as err:
-            conn.send(("done", task["key"], {"fault": ("error", f"MemoryError: {err} (worker memory limit)")}))
+            fault = {"fault": ("error", f"MemoryError: {err} (worker memory limit)"), "worker_exits": True}
+            conn.send(("done", task["key"], fault))
             os._exit(EXIT_AFTER_MEMORY_ERROR)
         except Exception as err:  # a harness bug in one task must not lose the others
             result = {"fault": ("error", f"harness: {type(err).__name__}: {err}")}
@@ -359,8 +366,10 @@ class _Worker:
 
 
 def step_budget(task: Mapping[str, Any]) -> float:
-    """Seconds one step of a task may take before its worker is killed."""
-    return task["time_limit"] * (task["repeats"] + 1) + max(GRACE_S, task["time_limit"])
+    """Seconds one step of a task may take before its worker is killed: every solve at its limit,
+    plus a grace for what is not a solve (a first import, scoring). The per-solve alarm is the
+    usual stop; this kill is the backstop for hangs no signal handler can reach."""
+    return task["time_limit"] * (task["repeats"] + 1) + max(task.get("kill_grace_s", GRACE_S), task["time_limit"])
 
 
 ResultHandler = Callable[[Mapping[str, Any], dict[str, Any]], None]
@@ -406,8 +415,11 @@ class LocalPool:
         pending = iter(tasks)
         exhausted = False
         while True:
-            for worker in self.workers:
+            for index, worker in enumerate(self.workers):
                 if worker.task is None and not exhausted:
+                    if not worker.process.is_alive():
+                        self._replace(index)
+                        worker = self.workers[index]
                     task = next(pending, None)
                     if task is None:
                         exhausted = True
@@ -426,9 +438,11 @@ class LocalPool:
                 if worker.task is not None and (worker.process.sentinel in ready or not worker.process.is_alive()):
                     # Messages may still be buffered behind the death; drain them first.
                     while worker.task is not None and worker.conn.poll():
-                        self._receive(index, worker, on_result)
+                        if not self._receive(index, worker, on_result):
+                            break
                     if worker.task is not None:
                         task = worker.task
+                        worker.process.join(1.0)
                         how = _signal_name(worker.process.exitcode)
                         on_result(task, {"fault": (CRASHED, f"the worker died ({how})")})
                     self._replace(index)
@@ -438,16 +452,20 @@ class LocalPool:
                     on_result(task, {"fault": ("time_limit", message)})
                     self._replace(index)
 
-    def _receive(self, index: int, worker: _Worker, on_result: ResultHandler) -> None:
+    def _receive(self, index: int, worker: _Worker, on_result: ResultHandler) -> bool:
+        """Handle one message; False when the pipe is closed (the worker is gone)."""
         try:
             message = worker.conn.recv()
         except (EOFError, OSError):
-            return
+            return False
         if message[0] == "beat":
             worker.deadline = time.monotonic() + step_budget(worker.task)
         elif message[0] == "done":
             task, worker.task, worker.deadline = worker.task, None, math.inf
             on_result(task, message[2])
+            if message[2].get("worker_exits"):  # it leaves after a MemoryError: never hand it more
+                self._replace(index)
+        return True
 
     def close(self) -> None:
         for worker in self.workers:

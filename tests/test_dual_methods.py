@@ -122,17 +122,39 @@ def test_paper_numba_same_iterates(prepared: dict, example: int) -> None:
 
 
 def test_numpy_backend_never_imports_numba() -> None:
-    code = (
+    """Without numba (hidden: sys.modules['numba'] = None) backend=numpy runs the paper's steps,
+    backend=numba is an OptionError, and the other dual methods fall back to their Python code.
+    With numba, backend=numpy does not even import the kernels module."""
+    without_numba = (
+        "import sys\n"
+        "sys.modules['numba'] = None\n"
+        "from methods import OptionError, get_method\n"
+        "from problems import build_formulation\n"
+        "from problems.paper import paper_example\n"
+        "f = build_formulation(paper_example(1), 12)\n"
+        "cls = get_method('paper-dual'); m = cls(); o = cls.resolve_options({'backend': 'numpy'}); m.prepare(o)\n"
+        "assert m.solve(f, o).iterations == 732\n"
+        "try:\n"
+        "    cls.resolve_options({'backend': 'numba'})\n"
+        "    raise SystemExit('backend=numba accepted without numba')\n"
+        "except OptionError as err:\n"
+        "    assert 'numba' in str(err)\n"
+        "for name in ('dual-fista', 'dual-active-set', 'kkt-enum'):\n"
+        "    cls = get_method(name); m = cls(); o = cls.resolve_options(); m.prepare(o)\n"
+        "    assert m.solve(f, o).status == 'optimal', name\n"
+    )
+    subprocess.run([sys.executable, "-c", without_numba], check=True, timeout=120)
+    numpy_only = (
         "import sys\n"
         "from methods.paper_dual import PaperDual\n"
         "from problems import build_formulation\n"
         "from problems.paper import paper_example\n"
+        "f = build_formulation(paper_example(1), 12)\n"
         "m = PaperDual(); o = m.resolve_options({'backend': 'numpy'}); m.prepare(o)\n"
-        "r = m.solve(build_formulation(paper_example(1), 12), o)\n"
-        "assert r.iterations == 732, r.iterations\n"
-        "assert 'numba' not in sys.modules\n"
+        "assert m.solve(f, o).iterations == 732\n"
+        "assert 'methods._kernels' not in sys.modules\n"
     )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    subprocess.run([sys.executable, "-c", numpy_only], check=True, timeout=60)
 
 
 def test_numba_backend_without_numba_is_an_option_error(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -329,6 +351,14 @@ def test_kkt_enum_budget_exhausted(prepared: dict) -> None:
     assert result.iterations == 5
 
 
+def test_dual_active_set_cycle_guard(prepared: dict) -> None:
+    formulation = build_formulation(GRASPS[2], 16, "outer")
+    assert solve(prepared, "dual-active-set", formulation).iterations > 2
+    result = solve(prepared, "dual-active-set", formulation, max_iter=2)
+    assert result.status is Status.ITERATION_LIMIT and result.forces is None
+    assert result.iterations == 2
+
+
 def test_dual_active_set_warm_start_along_a_trajectory(prepared: dict) -> None:
     problem = GRASPS[1]
     rng = np.random.default_rng(5)
@@ -399,3 +429,25 @@ def test_deterministic(prepared: dict) -> None:
         a, b = solve(prepared, name, formulation), solve(prepared, name, formulation)
         assert a.iterations == b.iterations
         np.testing.assert_array_equal(a.forces, b.forces)
+
+
+@needs_numba
+def test_no_compile_inside_a_solve() -> None:
+    """prepare() compiles every kernel a solve uses: solving adds no numba signature."""
+    from methods import _kernels
+
+    methods = []
+    for name in ALL_METHODS:
+        cls = get_method(name)
+        options = cls.resolve_options({"backend": "numba"})
+        method = cls()
+        method.prepare(options)
+        methods.append((method, options))
+    dispatchers = [k for k in vars(_kernels).values() if hasattr(k, "signatures")]
+    before = [len(k.signatures) for k in dispatchers]
+    for problem, m in ((GRASPS[0], 4), (GRASPS[1], 8), (infeasible_grasp(), 4)):
+        formulation = build_formulation(problem, m, "outer")
+        for method, options in methods:
+            result = method.solve(formulation, options)
+            method.solve(formulation, options, result.warm_state)
+    assert [len(k.signatures) for k in dispatchers] == before

@@ -114,6 +114,13 @@ def test_summary_csv_matches_the_fixture(report_dir, results):
     assert summary.loc["paper-dual", "success_rate"] < 1.0
     assert summary.loc["qp-daqp", "sgm_ratio"] == pytest.approx(1.0)
     assert (summary["sgm_ratio"] >= 1.0 - 1e-12).all()
+    paper = pd.read_csv(report_dir / "tables" / "paper.csv")
+    assert paper["example"].tolist() == [1, 2, 3]
+    assert paper["steps"].tolist() == [732, 890, 180.5] and paper["paper_steps"].tolist() == [730, 888, 216]
+    realtime = pd.read_csv(report_dir / "tables" / "realtime.csv")
+    assert set(realtime["method"]) == {"qp-daqp", "paper-dual", "socp-clarabel"}
+    assert ((realtime["miss_1ms"] >= 0) & (realtime["miss_1ms"] <= 1)).all()
+    assert (realtime["p50_s"] <= realtime["p99_s"]).all() and (realtime["p99_s"] <= realtime["max_s"]).all()
     for name in ("accuracy-vs-m", "growth", "profile", "realtime", "paper", "environment", "versions"):
         assert (report_dir / "tables" / f"{name}.csv").stat().st_size > 0
 
@@ -225,6 +232,7 @@ def test_summary_statistics_by_hand():
         _cell("a", "optimal", 40e-6, problem="p2"),
         _cell("a", "inaccurate", 5e-6, claimed="optimal", problem="p3"),  # a false optimal claim
         _cell("a", "infeasible", 3e-6, expected="infeasible", problem="p4"),
+        _cell("a", "optimal", 7e-6, expected="unknown", problem="p5"),  # references failed: no verdict
         _cell("b", "optimal", 20e-6, problem="p1"),
         _cell("b", "optimal", 20e-6, problem="p2"),
         _cell("b", "optimal", 20e-6, problem="p3"),
@@ -234,18 +242,18 @@ def test_summary_statistics_by_hand():
     summary = tables.summary_table(df, {"config": {"time_limit": 1e-3}}).set_index("method")
     assert summary.loc["a", "success_rate"] == pytest.approx(2 / 3)
     assert summary.loc["a", "infeasible_detected"] == 1.0
-    assert summary.loc["a", "claims_true"] == pytest.approx(3 / 4)
+    assert summary.loc["a", "claims_true"] == pytest.approx(4 / 5)
     assert summary.loc["a", "false_optimal"] == 1
     assert summary.loc["b", "infeasible_detected"] == 0.0
     assert summary.loc["b", "claims_true"] == 1.0  # an admitted failure is not a false claim
     shift = tables.TIME_SHIFT_S
-    expected_a = math.exp(np.mean(np.log(np.array([10e-6, 40e-6, 1e-3, 3e-6]) + shift))) - shift
+    expected_a = math.exp(np.mean(np.log(np.array([10e-6, 40e-6, 1e-3, 3e-6, 7e-6]) + shift))) - shift
     assert summary.loc["a", "sgm_time_s"] == pytest.approx(expected_a)
-    assert summary.loc["a", "median_time_s"] == pytest.approx(10e-6)  # over solved cells: 10, 40, 3 us
+    assert summary.loc["a", "median_time_s"] == pytest.approx(8.5e-6)  # over solved cells: 10, 40, 3, 7 us
     ratios = tables.performance_ratios(df)
     assert ratios.loc[:, "a"].tolist()[:3] == pytest.approx([1.0, 2.0, math.inf])
     assert ratios.loc[:, "b"].tolist()[:3] == pytest.approx([2.0, 1.0, 1.0])
-    assert len(ratios) == 4  # p4 was solved (called infeasible) by a only
+    assert len(ratios) == 5  # p4 (called infeasible) and p5 were solved by a only
 
 
 def test_worst_case_bounds_and_threshold_m():

@@ -121,10 +121,13 @@ def cannot_hold() -> list[GraspProblem]:
     for angle in (0.3, 2.4, 4.4):
         p = np.array([0.5 * np.cos(angle), 0.5 * np.sin(angle), -np.sqrt(0.75)])
         cap.append(Contact.create(p, -p, 0.5))
+    # Three fingers pushing up on a plate that is pushed up further (structured zeros in R).
+    plate = [Contact.create([np.cos(a), np.sin(a), 0.0], [0, 0, 1.0], 0.5) for a in (0.0, 2.1, 4.2)]
     up = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     return [
         GraspProblem.create(Grasp.from_contacts(same_way), up, "same-way"),
         GraspProblem.create(Grasp.from_contacts(cap), up, "lower-cap"),
+        GraspProblem.create(Grasp.from_contacts(plate), up, "plate"),
     ]
 
 
@@ -250,6 +253,8 @@ def test_grasps_that_cannot_hold_are_never_optimal(name: str) -> None:
     for problem in [*cannot_hold(), outside]:
         for faces in (4, 16):
             f = build_formulation(problem, faces)
+            # Only the last wrench lies outside range(G): the others need the solver to see it.
+            assert f.equilibrium_feasible is (problem is not outside)
             # The references agree that these grasps cannot hold their wrench.
             assert solve("qp-clarabel", f).status is Status.INFEASIBLE
             assert solve("socp-clarabel", f).status is Status.INFEASIBLE

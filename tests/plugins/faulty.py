@@ -5,7 +5,6 @@ Each solves nothing useful; the runner must record each failure and finish the s
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import time
@@ -52,12 +51,13 @@ class Hangs(_Faulty):
 
 class HangsInC(_Faulty):
     name = "test-hang-c"
-    description = "sleeps forever inside C code (only a kill stops it)"
+    description = "hangs where no Python signal handler runs (only a kill stops it)"
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
-        libc = ctypes.CDLL(None)
+        # Like a C loop holding the GIL: blocked signals reach no handler, so only the parent's kill works.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
         while True:
-            libc.sleep(3600)
+            time.sleep(3600)
 
 
 class Hogs(_Faulty):
