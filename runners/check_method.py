@@ -71,6 +71,9 @@ def default_rtol(options: dict[str, Any]) -> float:
     accuracy = options.get("accuracy")
     if accuracy in ACCURACY:
         return max(1e-6, 100.0 * ACCURACY[accuracy])
+    eps = options.get("eps")
+    if isinstance(eps, float):  # paper-dual: its stop ||dlam|| < eps bounds what it promises
+        return max(1e-6, 10.0 * eps)
     return 1e-6
 
 

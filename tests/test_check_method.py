@@ -5,13 +5,13 @@ import pytest
 from methods import all_methods
 from runners.check_method import run_battery
 
-# Options under which a method promises the battery's accuracy; the defaults elsewhere.
-BATTERY_OPTIONS = {"paper-dual": {"eps": "1e-10", "alpha": "0.5"}}
+# Every method at its defaults (paper-dual's tolerance follows its eps), plus paper-dual run tight.
+BATTERY_OPTIONS = {"paper-dual": {}, "paper-dual-tight": {"eps": "1e-10", "alpha": "0.5"}}
 
 
-@pytest.mark.parametrize("name", sorted(all_methods()))
+@pytest.mark.parametrize("name", [*sorted(all_methods()), "paper-dual-tight"])
 def test_every_shipped_method_passes_the_battery(name):
-    cls = all_methods()[name]
+    cls = all_methods()[name.removesuffix("-tight")]
     if not cls.available():
         pytest.skip(f"{name}: solver not installed")
     options = cls.resolve_options(BATTERY_OPTIONS.get(name, {}))
