@@ -41,8 +41,7 @@ def _add(method: type[Method]) -> type[Method]:
 
 
 def builtin_methods() -> list[type[Method]]:
-    """Every public Method subclass with a name defined in a module of this package, in module
-    order; a module is a solver's adapter (qpsolvers style), so adding one needs no registration."""
+    """Every public Method subclass with a name defined in a module of this package, by name; a module is a solver's adapter (qpsolvers style), so adding one needs no registration."""
     package = __name__.rpartition(".")[0]
     found: list[type[Method]] = []
     for info in sorted(pkgutil.iter_modules(importlib.import_module(package).__path__), key=lambda m: m.name):
@@ -57,7 +56,7 @@ def builtin_methods() -> list[type[Method]]:
                 and getattr(obj, "name", "")
             ):
                 found.append(obj)
-    return found
+    return sorted(found, key=lambda m: m.name)
 
 
 def _load() -> dict[str, type[Method]]:
