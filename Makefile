@@ -16,7 +16,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/graspbench reproduce-paper
+	$(BIN)/graspbench run --config quick.toml --out results/latest --overwrite
+	$(BIN)/graspbench report results/latest
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

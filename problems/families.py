@@ -208,9 +208,7 @@ def _fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any
     spread = np.radians(p["spread_deg"])
     jitter = np.radians(p["jitter_deg"])
     fingers = n - 1
-    azimuths = [np.pi] + [
-        (0.0 if fingers == 1 else -spread / 2 + spread * k / (fingers - 1)) for k in range(fingers)
-    ]
+    azimuths = [np.pi] + [(0.0 if fingers == 1 else -spread / 2 + spread * k / (fingers - 1)) for k in range(fingers)]
     contacts = []
     for az in azimuths:
         az = az + rng.uniform(-jitter, jitter)
@@ -312,8 +310,13 @@ _RADIUS = {"radius": (1.0, "object radius")}
 FAMILIES: dict[str, Family] = {
     f.name: f
     for f in [
-        Family("paper", "The paper's Examples 1 and 2 (3 contacts, mu 0.3); ignores n, mu and the count", None,
-               fixed_n=3, fixed_mu=PAPER_MU),
+        Family(
+            "paper",
+            "The paper's Examples 1 and 2 (3 contacts, mu 0.3); ignores n, mu and the count",
+            None,
+            fixed_n=3,
+            fixed_mu=PAPER_MU,
+        ),
         Family(
             "paper-rotation",
             "The paper's Example 3: the Fig. 3 grasp under a weight turning 2 pi (a trajectory)",
@@ -323,8 +326,12 @@ FAMILIES: dict[str, Family] = {
             fixed_n=3,
             fixed_mu=PAPER_MU,
         ),
-        Family("sphere", "n contacts uniform on a sphere, inward normals, random tangent frames",
-               _surface_family(_on_sphere, "radius"), {**_RADIUS, **WRENCH_PARAMS}),
+        Family(
+            "sphere",
+            "n contacts uniform on a sphere, inward normals, random tangent frames",
+            _surface_family(_on_sphere, "radius"),
+            {**_RADIUS, **WRENCH_PARAMS},
+        ),
         Family(
             "cylinder",
             "n contacts on a cylinder (side and caps, uniform by area), inward normals",
@@ -347,16 +354,23 @@ FAMILIES: dict[str, Family] = {
             "fingertips",
             "Precision grasps like the paper's Fig. 3: a thumb opposing n-1 fingertips (n = 2..5)",
             _fingertips,
-            {**_RADIUS, "spread_deg": (90.0, "angular spread of the fingers"),
-             "jitter_deg": (12.0, "random jitter of each fingertip"), **WRENCH_PARAMS},
+            {
+                **_RADIUS,
+                "spread_deg": (90.0, "angular spread of the fingers"),
+                "jitter_deg": (12.0, "random jitter of each fingertip"),
+                **WRENCH_PARAMS,
+            },
             n_range=(2, 5),
         ),
         Family(
             "pinch",
             "Two antipodal contacts: a rank-deficient G (rank 5); ignores the n grid",
             _pinch,
-            {**_RADIUS, "offset": (0.0, "centre-of-mass offset (times radius); > 0 adds torque"),
-             "scale": (1.0, "weight magnitude")},
+            {
+                **_RADIUS,
+                "offset": (0.0, "centre-of-mass offset (times radius); > 0 adds torque"),
+                "scale": (1.0, "weight magnitude"),
+            },
             fixed_n=2,
         ),
         Family(
@@ -364,23 +378,34 @@ FAMILIES: dict[str, Family] = {
             "Grasps that cannot hold their wrench by construction (one-sided contacts; contacts on a line "
             "under torque about it), labeled infeasible",
             _infeasible,
-            {**_RADIUS, "kind": ("alternate", "alternate, one-sided or out-of-range"),
-             "scale": (1.0, "wrench magnitude")},
+            {
+                **_RADIUS,
+                "kind": ("alternate", "alternate, one-sided or out-of-range"),
+                "scale": (1.0, "wrench magnitude"),
+            },
         ),
         Family(
             "ill-conditioned",
             "Near-degenerate grasps: nearly coplanar normals, small mu (mu * mu_scale), long lever arms",
             _ill_conditioned,
-            {"lever": (25.0, "contact distance from the centre"), "flatness": (1e-3, "normal elevation spread (rad)"),
-             "mu_scale": (0.25, "friction scale"), "scale": (1.0, "weight magnitude")},
+            {
+                "lever": (25.0, "contact distance from the centre"),
+                "flatness": (1e-3, "normal elevation spread (rad)"),
+                "mu_scale": (0.25, "friction scale"),
+                "scale": (1.0, "weight magnitude"),
+            },
             n_range=(3, 64),
         ),
         Family(
             "trajectory",
             "A fixed grasp under a slowly turning weight, solved in order with warm starts",
             _trajectory,
-            {**_RADIUS, "steps": (20, "trajectory steps"), "turn_deg": (45.0, "total turn of the weight"),
-             "scale": (1.0, "weight magnitude")},
+            {
+                **_RADIUS,
+                "steps": (20, "trajectory steps"),
+                "turn_deg": (45.0, "total turn of the weight"),
+                "scale": (1.0, "weight magnitude"),
+            },
             trajectory=True,
             n_range=(3, 64),
         ),
@@ -409,8 +434,13 @@ def generate_cases(
     resolved = spec.resolve_params(params)
     if family == "paper":
         return [
-            (_label(paper_example(k), f"paper-example-{k}",
-                    {"family": family, "params": {"example": k}, "expected": FEASIBLE, "case": f"paper-example-{k}"}),)
+            (
+                _label(
+                    paper_example(k),
+                    f"paper-example-{k}",
+                    {"family": family, "params": {"example": k}, "expected": FEASIBLE, "case": f"paper-example-{k}"},
+                ),
+            )
             for k in (1, 2)
         ]
     if family == "paper-rotation":

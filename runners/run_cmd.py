@@ -47,7 +47,7 @@ from .sweep import (
     validate_config,
 )
 from .timing import harness_overhead
-from .worker import LocalPool, result_rows, run_dask
+from .worker import DaskUnavailable, LocalPool, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
 FAILURE_STATUSES = ("error", "crashed", "time_limit", "inaccurate")
@@ -73,7 +73,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--time-limit", type=float, dest="time_limit", help="seconds per solve")
     p.add_argument("--jobs", type=int, help="local worker processes")
     p.add_argument("--dask", metavar="ADDRESS", help="run the cells on an existing Dask scheduler")
-    p.add_argument("--out", help="run folder (default results/run-<date>-<time>)")
+    p.add_argument("--out", help="run folder (default results/runs/run-<date>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out, skipping finished cells")
     p.add_argument("--overwrite", action="store_true", help="discard what --out holds and start again")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -203,7 +203,7 @@ OVERRIDE_KEYS = (
 
 
 def _default_out() -> Path:
-    return Path("results") / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
+    return Path("results") / "runs" / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
 
 
 def _resolve_config(args: argparse.Namespace, stored: Mapping[str, Any]) -> dict[str, Any]:
@@ -212,7 +212,9 @@ def _resolve_config(args: argparse.Namespace, stored: Mapping[str, Any]) -> dict
         base = load_config(args.config) if args.config else validate_config(stored["config"])
         config = apply_overrides(base, overrides)
         if sweep_part(config) != sweep_part(validate_config(stored["config"])):
-            raise ConfigError("the sweep differs from the stored run's; resume with the same settings or use a new --out")
+            raise ConfigError(
+                "the sweep differs from the stored run's; resume with the same settings or use a new --out"
+            )
         return config
     return apply_overrides(load_config(args.config), overrides)
 
@@ -231,7 +233,7 @@ def _with_refs(tasks: list[dict[str, Any]], store: Store) -> Iterator[dict[str, 
 def run(args: argparse.Namespace) -> int:
     try:
         return _run(args)
-    except (ConfigError, StoreError, FamilyError) as err:
+    except (ConfigError, StoreError, FamilyError, DaskUnavailable) as err:
         raise _usage(str(err)) from None
 
 
@@ -241,7 +243,12 @@ def _run(args: argparse.Namespace) -> int:
     store: Store | None = None
     try:
         if args.overwrite:
-            for name in (store_mod.DB_NAME, f"{store_mod.DB_NAME}-wal", f"{store_mod.DB_NAME}-shm", store_mod.MANIFEST_NAME):
+            for name in (
+                store_mod.DB_NAME,
+                f"{store_mod.DB_NAME}-wal",
+                f"{store_mod.DB_NAME}-shm",
+                store_mod.MANIFEST_NAME,
+            ):
                 (out_dir / name).unlink(missing_ok=True)
         store = Store(out_dir)
         stored = read_manifest(out_dir)
@@ -310,7 +317,11 @@ def _dumps(document: Mapping[str, Any]) -> str:
 
 
 def _manifest(
-    config: Mapping[str, Any], methods: list[str], notes: list[str], jobs: int, dask: str | None,
+    config: Mapping[str, Any],
+    methods: list[str],
+    notes: list[str],
+    jobs: int,
+    dask: str | None,
     stored: Mapping[str, Any],
 ) -> dict[str, Any]:
     git = git_commit()

@@ -66,7 +66,14 @@ RESULT_COLUMNS: list[tuple[str, str]] = [
 EXTRA_COLUMNS: list[tuple[str, str]] = [("status_correct", "INTEGER"), ("case", "TEXT"), ("task_key", "TEXT")]
 CONTRACT = [name for name, _ in RESULT_COLUMNS]
 ALL_COLUMNS = CONTRACT + [name for name, _ in EXTRA_COLUMNS]
-TIMING_COLUMNS = ["setup_time_s", "solve_time_min_s", "solve_time_median_s", "solve_time_p90_s", "repeats", "worker_jobs"]
+TIMING_COLUMNS = [
+    "setup_time_s",
+    "solve_time_min_s",
+    "solve_time_median_s",
+    "solve_time_p90_s",
+    "repeats",
+    "worker_jobs",
+]
 NO_STEP = -1  # trajectory_step in the database for static problems (NULLs would not be unique)
 
 
@@ -105,7 +112,9 @@ class RunLock:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             handle.close()
-            raise StoreError(f"another graspbench run is writing {self.path.parent}; wait for it or use another --out")
+            raise StoreError(
+                f"another graspbench run is writing {self.path.parent}; wait for it or use another --out"
+            ) from None
         self.handle = handle
         return self
 

@@ -254,9 +254,7 @@ def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
         matched = [
             name
             for name, cls in registry.items()
-            if name == pattern
-            or cls.family == pattern
-            or (name != NULL_METHOD and fnmatch.fnmatchcase(name, pattern))
+            if name == pattern or cls.family == pattern or (name != NULL_METHOD and fnmatch.fnmatchcase(name, pattern))
         ]
         if not matched:
             raise ConfigError(f"no method matches {pattern!r} (known: {', '.join(registry)})")
@@ -311,8 +309,13 @@ def expand_cases(config: Mapping[str, Any]) -> list[CaseSpec]:
                 for case in generate_cases(family, n, mu, config["problems_per_cell"], config["seed"], params):
                     cases.append(
                         CaseSpec(
-                            family, n, float(mu), str(case[0].metadata.get("case", case[0].name)), case,
-                            tuple(problem_id(p) for p in case), spec.trajectory,
+                            family,
+                            n,
+                            float(mu),
+                            str(case[0].metadata.get("case", case[0].name)),
+                            case,
+                            tuple(problem_id(p) for p in case),
+                            spec.trajectory,
                         )
                     )
     return cases

@@ -16,6 +16,7 @@ import math
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
@@ -45,6 +46,7 @@ def initialize(worker_config: Mapping[str, Any], own_process: bool = True) -> No
         return
     if own_process:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _die_with_parent(worker_config.get("parent_pid"))
         limit_mb = int(worker_config.get("memory_limit_mb", 0))
         if limit_mb > 0:
             import resource
@@ -66,6 +68,22 @@ def initialize(worker_config: Mapping[str, Any], own_process: bool = True) -> No
     for pyramid in ("outer", "inner"):
         build_formulation(paper_example(1), 4, pyramid)
     _state["initialized"] = True
+
+
+def _die_with_parent(parent_pid: int | None) -> None:
+    """Linux: the kernel kills this worker when the parent dies (even by SIGKILL), so a worker stuck
+    in a hang never outlives its run. Elsewhere the closed pipe ends idle workers."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if parent_pid is not None and os.getppid() != parent_pid:  # it died before the request took effect
+        os._exit(1)
 
 
 def _prepared(name: str, options: Mapping[str, Any], options_key: str) -> Any:
@@ -115,7 +133,9 @@ def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
     if task["exact"]:
         out.append({"problem_id": task["id"], "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
     for faces, pyramid in task["grid"]:
-        out.append({"problem_id": task["id"], "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)})
+        out.append(
+            {"problem_id": task["id"], "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)}
+        )
     return out
 
 
@@ -319,8 +339,9 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
             return
         if task is None:
             return
+        key = task["key"]
         try:
-            result = execute_task(task, lambda: conn.send(("beat", task["key"])))
+            result = execute_task(task, lambda key=key: conn.send(("beat", key)))
         except MemoryError as err:
             fault = {"fault": ("error", f"MemoryError: {err} (worker memory limit)"), "worker_exits": True}
             conn.send(("done", task["key"], fault))
@@ -380,7 +401,7 @@ class LocalPool:
 
     def __init__(self, jobs: int, worker_config: Mapping[str, Any]) -> None:
         self.context = multiprocessing.get_context("spawn")
-        self.worker_config = dict(worker_config)
+        self.worker_config = {**worker_config, "parent_pid": os.getpid()}
         self.jobs = jobs
         saved = {key: os.environ.get(key) for key in BLAS_ENV}
         # Children read these at import, before threadpoolctl could act (e.g. OpenBLAS buffers).
@@ -510,6 +531,21 @@ def dask_execute(task: Mapping[str, Any], worker_config: Mapping[str, Any]) -> d
             return {"fault": ("error", f"{type(err).__name__}: {err}")}
 
 
+class DaskUnavailable(RuntimeError):
+    """No Dask cluster to run on; one line."""
+
+
+def _restart_worker_of(client: Any, future: Any) -> None:
+    """A hung task holds its worker thread forever: restart that worker where a nanny can (process
+    workers); an in-process worker cannot be restarted, so its slot stays lost."""
+    try:
+        holders = [addr for addr, keys in client.processing().items() if future.key in keys]
+        if holders:
+            client.restart_workers(holders, timeout=30)
+    except Exception:
+        pass
+
+
 def run_dask(
     address: Any, tasks: list[Mapping[str, Any]], worker_config: Mapping[str, Any], on_result: ResultHandler
 ) -> None:
@@ -519,9 +555,14 @@ def run_dask(
     submission; one past it is recorded ``time_limit`` and cancelled. A task whose worker died
     (segfault) comes back as ``KilledWorker`` and is recorded ``crashed``.
     """
-    from distributed import Client, wait
-
-    client = address if isinstance(address, Client) else Client(address, timeout=30)
+    try:
+        from distributed import Client, wait
+    except ImportError:
+        raise DaskUnavailable("--dask needs the distributed package (pip install 'graspbench[dask]')") from None
+    try:
+        client = address if isinstance(address, Client) else Client(address, timeout=30)
+    except (OSError, TimeoutError) as err:
+        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address}: {err}") from None
     try:
         slots = max(1, sum(client.nthreads().values()))
         queue = list(tasks)
@@ -532,7 +573,10 @@ def run_dask(
                 future = client.submit(dask_execute, task, dict(worker_config), pure=False)
                 budget = PREPARE_TIMEOUT_S + step_budget(task) * max(1, len(task.get("ids", [0])))
                 in_flight[future] = (task, time.monotonic() + budget)
-            done, _ = wait(list(in_flight), timeout=0.5, return_when="FIRST_COMPLETED")
+            try:
+                done, _ = wait(list(in_flight), timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # distributed raises when nothing finished in time
+                done = set()
             for future in done:
                 task, _ = in_flight.pop(future)
                 try:
@@ -540,12 +584,13 @@ def run_dask(
                 except Exception as err:
                     name = type(err).__name__
                     status = CRASHED if name == "KilledWorker" else "error"
-                    result = {"fault": (status, f"dask: {name}: {err}")}
+                    result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}")}
                 on_result(task, result)
             now = time.monotonic()
             for future, (task, deadline) in list(in_flight.items()):
                 if now > deadline:
                     in_flight.pop(future)
+                    _restart_worker_of(client, future)
                     future.cancel()
                     on_result(task, {"fault": ("time_limit", "dask task ran past its deadline and was cancelled")})
     finally:

@@ -85,6 +85,6 @@ class Slow(_Faulty):
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         from methods import get_method
 
-        time.sleep(0.01)
+        time.sleep(0.03)
         cls = get_method("qp-clarabel")
         return cls().solve(formulation, cls.resolve_options())

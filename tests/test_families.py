@@ -1,0 +1,142 @@
+"""Generated grasp families: determinism, stable ids, labels and the properties each family promises."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from methods import Status, get_method
+from problems import build_formulation
+from problems.families import (
+    FAMILIES,
+    FEASIBLE,
+    INFEASIBLE,
+    UNKNOWN,
+    FamilyError,
+    describe_families,
+    generate_cases,
+    problem_id,
+)
+from runners.cli import main
+
+
+def _ids(family: str, n: int = 3, mu: float = 0.5, count: int = 3, seed: int = 0) -> list[str]:
+    return [problem_id(p) for case in generate_cases(family, n, mu, count, seed) for p in case]
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_same_seed_same_ids_and_metadata(family: str) -> None:
+    n = 2 if family in ("pinch",) else 3
+    first, second = generate_cases(family, n, 0.5, 2, seed=7), generate_cases(family, n, 0.5, 2, seed=7)
+    assert [[problem_id(p) for p in c] for c in first] == [[problem_id(p) for p in c] for c in second]
+    for case in first:
+        for problem in case:
+            meta = problem.metadata
+            assert meta["family"] == family
+            assert meta["expected"] in (FEASIBLE, INFEASIBLE, UNKNOWN)
+            assert isinstance(meta["params"], dict)
+            if FAMILIES[family].trajectory:
+                assert "step" in meta
+
+
+@pytest.mark.parametrize("family", ["sphere", "cylinder", "box", "ellipsoid", "infeasible", "ill-conditioned"])
+def test_seed_and_index_change_the_problems(family: str) -> None:
+    ids = _ids(family, seed=0)
+    assert len(set(ids)) == len(ids)  # cases differ from each other
+    assert set(ids).isdisjoint(_ids(family, seed=1))  # and from another seed's
+    # case i depends only on its index: a longer list starts with the shorter one
+    assert _ids(family, count=5)[:3] == ids
+
+
+def test_problem_id_is_a_hash_of_the_data_only() -> None:
+    problem = generate_cases("sphere", 3, 0.5, 1)[0][0]
+    renamed = type(problem).create(problem.grasp, problem.wrench, "another-name", {"other": 1})
+    assert problem_id(renamed) == problem_id(problem)
+    assert problem_id(problem.with_wrench(problem.wrench * 2.0)) != problem_id(problem)
+    assert len(problem_id(problem)) == 16 and int(problem_id(problem), 16) >= 0
+
+
+def test_contact_frames_are_orthonormal_and_normals_inward() -> None:
+    for family in ("sphere", "cylinder", "box", "ellipsoid", "fingertips"):
+        for case in generate_cases(family, 4, 0.5, 3):
+            for c in case[0].grasp.contacts:
+                frame = c.frame
+                assert np.allclose(frame.T @ frame, np.eye(3), atol=1e-9)
+                # on these convex objects centred at 0, the inward normal points back towards the centre
+                assert float(c.normal @ c.position) < 0.0
+
+
+def _solve(name: str, problem, faces: int = 8, pyramid: str = "outer"):
+    cls = get_method(name)
+    return cls().solve(build_formulation(problem, faces, pyramid), cls.resolve_options())
+
+
+def test_infeasible_family_is_infeasible_for_every_cone() -> None:
+    cases = generate_cases("infeasible", 4, 0.6, 4) + generate_cases("infeasible", 3, 1.5, 2)
+    kinds = {case[0].metadata["params"]["kind"] for case in cases}
+    assert kinds == {"one-sided", "out-of-range"}
+    for case in cases:
+        problem = case[0]
+        assert problem.metadata["expected"] == INFEASIBLE
+        assert _solve("socp-clarabel", problem).status is Status.INFEASIBLE
+        for faces in (3, 8):
+            for pyramid in ("outer", "inner"):
+                assert _solve("qp-clarabel", problem, faces, pyramid).status is Status.INFEASIBLE
+
+
+def test_pinch_is_rank_deficient_yet_holds_a_weight_through_its_centre() -> None:
+    for case in generate_cases("pinch", 2, 0.5, 3):
+        problem = case[0]
+        assert problem.n_contacts == 2
+        assert np.linalg.matrix_rank(problem.grasp.grasp_matrix) == 5
+        assert _solve("socp-clarabel", problem).status is Status.OPTIMAL
+
+
+def test_ill_conditioned_grasps_are_near_degenerate() -> None:
+    sphere = generate_cases("sphere", 4, 0.5, 1)[0][0]
+    ill = generate_cases("ill-conditioned", 4, 0.5, 1)[0][0]
+    assert np.linalg.cond(ill.grasp.grasp_matrix) > 10 * np.linalg.cond(sphere.grasp.grasp_matrix)
+    assert float(ill.grasp.mu.max()) == pytest.approx(0.5 * 0.25)
+    normals = np.array([c.normal for c in ill.grasp.contacts])
+    assert np.max(np.abs(normals[:, 2])) < 1e-2  # nearly coplanar
+
+
+def test_trajectory_turns_slowly_on_a_fixed_grasp() -> None:
+    (case,) = generate_cases("trajectory", 3, 0.5, 1, params={"steps": 6, "turn_deg": 30.0})
+    assert len(case) == 6
+    assert all(np.array_equal(p.grasp.grasp_matrix, case[0].grasp.grasp_matrix) for p in case)
+    forces = np.array([p.wrench[:3] for p in case])
+    angles = [
+        np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1)))
+        for a, b in itertools.pairwise(forces)
+    ]
+    # equal turns, each at most 30/5 degrees (less when the random axis is not normal to the force)
+    assert np.allclose(angles, angles[0], atol=1e-9) and 0.0 < angles[0] <= 6.0 + 1e-9
+    assert [p.metadata["step"] for p in case] == list(range(6))
+
+
+def test_paper_families_reuse_the_paper() -> None:
+    examples = generate_cases("paper", 3, 0.3, 1)
+    assert [c[0].name for c in examples] == ["paper-example-1", "paper-example-2"]
+    assert all(c[0].metadata["expected"] == FEASIBLE for c in examples)
+    (rotation,) = generate_cases("paper-rotation", 3, 0.3, 1)
+    assert len(rotation) == 100
+
+
+def test_bad_family_input_is_a_clear_error() -> None:
+    with pytest.raises(FamilyError, match="unknown family"):
+        generate_cases("nope", 3, 0.5, 1)
+    with pytest.raises(FamilyError, match="takes n in"):
+        generate_cases("fingertips", 6, 0.5, 1)
+    with pytest.raises(FamilyError, match="no parameter"):
+        generate_cases("sphere", 3, 0.5, 1, params={"radiuss": 2.0})
+
+
+def test_list_families(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["list", "families"]) == 0
+    out = capsys.readouterr().out
+    for row in describe_families():
+        assert row["name"] in out
+    assert "turn_deg" in out
