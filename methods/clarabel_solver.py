@@ -59,19 +59,27 @@ def clarabel_solve(
     options: Mapping[str, Any],
     to_forces: Any,
 ) -> MethodResult:
-    """min ||x||^2 s.t. constraint x + s = rhs, s in cones; forces from x by ``to_forces``."""
+    """min ||x||^2 s.t. constraint x + s = rhs, s in cones; forces from x by ``to_forces``.
+
+    The cones are homogeneous, so the solution scales with rhs: solving with rhs / c and scaling
+    x back by c makes Clarabel's absolute tolerances relative to the wrench (a wrench of 1e6 is
+    not called infeasible, nor one of 1e-3 solved loosely).
+    """
     import clarabel
 
+    rhs = np.asarray(rhs, float)
+    c = float(np.max(np.abs(rhs))) if rhs.size else 0.0
+    c = c if c > 0.0 else 1.0
     p = sp.identity(objective_dim, format="csc") * 2.0
     q = np.zeros(objective_dim)
     settings = clarabel_settings(options["accuracy"], options["max_iter"])
-    solver = clarabel.DefaultSolver(p, q, sp.csc_matrix(constraint), np.asarray(rhs, float), cones, settings)
+    solver = clarabel.DefaultSolver(p, q, sp.csc_matrix(constraint), rhs / c, cones, settings)
     solution = solver.solve()
     status, message = clarabel_status(solution)
     iterations = int(solution.iterations)
     if status is not Status.OPTIMAL:
         return MethodResult.failure(status, message, iterations)
-    return MethodResult(status, to_forces(np.array(solution.x)), iterations, message)
+    return MethodResult(status, to_forces(np.array(solution.x) * c), iterations, message)
 
 
 class _ClarabelMethod(Method):

@@ -132,15 +132,18 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
                 for c in range(d):
                     reduced[row, c] += coef * basis[3 * ci + t, c]
             offset[row] = s
-    # ||G f_p + w|| / max(1, ||w||): zero when w lies in range(G).
-    res2, w2 = 0.0, 0.0
+    # ||G f_p + w|| / max(1, ||w||, ||G||_F ||f_p||): zero (to round-off) when w lies in range(G).
+    res2, w2, g2, fp2 = 0.0, 0.0, 0.0, 0.0
     for row in range(6):
         s = w[row]
         for i in range(k):
             s += g[row, i] * f_p[i]
+            g2 += g[row, i] * g[row, i]
         res2 += s * s
         w2 += w[row] * w[row]
-    residual = np.sqrt(res2) / max(1.0, np.sqrt(w2))
+    for i in range(k):
+        fp2 += f_p[i] * f_p[i]
+    residual = np.sqrt(res2) / max(1.0, np.sqrt(w2), np.sqrt(g2 * fp2))
     return rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual
 
 

@@ -79,7 +79,7 @@ class Formulation:
     particular: np.ndarray  # f_p
     reduced_matrix: np.ndarray  # R = F N
     reduced_offset: np.ndarray  # b = F f_p
-    range_residual: float  # ||G f_p + w|| / max(1, ||w||)
+    range_residual: float  # ||G f_p + w|| / max(1, ||w||, ||G||_F ||f_p||)
 
     @property
     def n_contacts(self) -> int:
@@ -110,15 +110,20 @@ class Formulation:
         s.setflags(write=False)
         return s
 
+    def same_grasp(self, problem: GraspProblem) -> bool:
+        """Whether ``problem`` has this formulation's grasp (G and mu), so :meth:`with_wrench` applies."""
+        grasp = problem.grasp
+        return grasp is self.problem.grasp or (
+            np.array_equal(grasp.grasp_matrix, self.grasp_matrix) and np.array_equal(grasp.mu, self.mu)
+        )
+
     def with_wrench(self, problem: GraspProblem) -> Formulation:
         """The formulation of ``problem``, which must have this one's grasp, under its own wrench.
 
         Along a trajectory G is fixed, so only f_p and b change: two matrix-vector products,
         no decomposition.
         """
-        if problem.grasp is not self.problem.grasp and not np.array_equal(
-            problem.grasp.grasp_matrix, self.grasp_matrix
-        ):
+        if not self.same_grasp(problem):
             raise ValueError("with_wrench needs a problem with the same grasp")
         w = problem.wrench
         f_p = self.null_space.particular_solution(w)
@@ -150,8 +155,11 @@ class Formulation:
 
 
 def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray) -> float:
+    """||G f_p + w|| relative to max(1, ||w||, ||G||_F ||f_p||): round-off in G f_p grows with the
+    size of G and f_p (a large object), not only with ||w||."""
     r = g @ f_p + w
-    return float(np.sqrt(r @ r) / max(1.0, float(np.sqrt(w @ w))))
+    scale = max(1.0, float(np.sqrt(w @ w)), float(np.linalg.norm(g) * np.sqrt(f_p @ f_p)))
+    return float(np.sqrt(r @ r)) / scale
 
 
 @lru_cache(maxsize=256)

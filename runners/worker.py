@@ -272,11 +272,16 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
         return fault_rows(task, "error", f"prepare failed: {type(err).__name__}: {err}")
     rows = []
     warm_state = None
+    formulation = None
     for step, document in enumerate(task["problems"]):
         beat()
         problem = problem_from_dict(document)
         start = time.perf_counter_ns()
-        formulation = build_formulation(problem, task["faces"], task["pyramid"])
+        if formulation is not None and formulation.same_grasp(problem):
+            # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
+            formulation = formulation.with_wrench(problem)
+        else:
+            formulation = build_formulation(problem, task["faces"], task["pyramid"])
         setup_s = (time.perf_counter_ns() - start) * 1e-9
         timed = timed_solves(
             method,

@@ -120,11 +120,8 @@ def test_rigid_motion_leaves_the_optimum_unchanged(seed: int, reference: tuple[s
     assert_same_forces(solve(make_problem(moved, moved_wrench), method, pyramid), original)
 
 
-CLARABEL_SCALING = (
-    "methods/clarabel_solver.py hands Clarabel the unscaled data, whose tolerances are absolute: forces drift "
-    "with the wrench's scale (3e-3 relative at s = 1e-3) and a wrench of 1e5-1e6 is called infeasible; fix: "
-    "solve with rhs / max|rhs| and scale x back (the problem is positively homogeneous)"
-)
+# Clarabel's tolerances are absolute; the adapter solves with the rhs scaled to 1 and scales
+# back, which these tests guard (they failed before: 3e-3 drift at s = 1e-3, 1e6 "infeasible").
 
 
 def check_scaling(seed: int, reference: tuple[str, str], s: float, tolerance: float) -> None:
@@ -143,7 +140,6 @@ def test_scaling_the_wrench_scales_the_forces(seed: int, reference: tuple[str, s
     check_scaling(seed, reference, 10.0**log_scale, 1e-5)
 
 
-@pytest.mark.xfail(strict=True, reason=CLARABEL_SCALING)
 @SETTINGS
 @given(seed=seeds, reference=st.sampled_from(REFERENCES), log_scale=st.floats(-3.0, 6.0))
 def test_scaling_the_wrench_scales_the_forces_exactly(seed: int, reference: tuple[str, str], log_scale: float) -> None:
@@ -174,7 +170,6 @@ def test_a_turned_grasp_is_really_a_different_problem() -> None:
     assert result.status is not Status.OPTIMAL or not np.allclose(result.forces, original, atol=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason=CLARABEL_SCALING)
 @pytest.mark.parametrize("method", ["socp-clarabel", "qp-clarabel"])
 def test_a_large_wrench_is_not_called_infeasible(method: str) -> None:
     contacts, wrench = feasible_grasp(3)
@@ -184,12 +179,6 @@ def test_a_large_wrench_is_not_called_infeasible(method: str) -> None:
         np.testing.assert_allclose(scaled / s, original, rtol=0, atol=1e-5 * max(1.0, np.linalg.norm(original)))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="problems/formulation.py measures the range residual ||G f_p + w|| against max(1, ||w||) only: "
-    "an object of size 1e8 (round-off ~1e-8 * ||G|| ||f_p||) is called unbalanceable; fix: scale by "
-    "max(1, ||w||, s_max ||f_p||)",
-)
 def test_large_objects_are_not_called_infeasible() -> None:
     contacts, wrench = feasible_grasp(0)
     wrench = np.concatenate([wrench[:3], np.zeros(3)])  # a pure force: ||w|| stays small
