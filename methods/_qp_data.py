@@ -150,12 +150,10 @@ def warm_vectors(warm_start: Any, key: tuple, sizes: tuple[int, ...]) -> tuple[n
     return vectors
 
 
-class _QpMethod(Method):
-    """Template of a pyramid-QP adapter: shared options, early infeasibility, the two forms."""
+class SolverAdapter(Method):
+    """Base of the direct solver adapters: the options accuracy, form and max_iter, checked alike,
+    and the solver's import in ``prepare`` (never inside a timed solve)."""
 
-    family = "qp"
-    cone = Cone.PYRAMID
-    objective = Objective.L2
     options = {"accuracy": "high", "form": "reduced", "max_iter": 10000}
 
     @classmethod
@@ -166,6 +164,14 @@ class _QpMethod(Method):
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         import_required(self.requires)
+
+
+class _QpMethod(SolverAdapter):
+    """Template of a pyramid-QP adapter: shared options, early infeasibility, the two forms."""
+
+    family = "qp"
+    cone = Cone.PYRAMID
+    objective = Objective.L2
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)

@@ -17,25 +17,16 @@ import scipy.sparse as sp
 
 from problems import Formulation
 
-from ._qp_data import FORMS, cone_data, import_required, to_csc
-from .base import ACCURACY, Cone, Method, MethodResult, Objective, Status, check_choice, check_positive, unbalanceable
+from ._qp_data import SolverAdapter, cone_data, to_csc
+from .base import Cone, MethodResult, Objective, Status, unbalanceable
 from .clarabel_solver import clarabel_settings, clarabel_status
 
 
-class _ExactConeLinear(Method):
+class _ExactConeLinear(SolverAdapter):
     family = "socp"
     cone = Cone.EXACT
     requires = ("clarabel",)
     options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "form", FORMS)
-        check_positive(options, "max_iter")
-
-    def prepare(self, options: Mapping[str, Any]) -> None:
-        import_required(self.requires)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         import clarabel

@@ -15,9 +15,8 @@ import scipy.sparse as sp
 
 from problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-
-FORMS = ("reduced", "full")
+from ._qp_data import SolverAdapter, cone_data, qp_data, trivial_reduced
+from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 
 def clarabel_settings(accuracy: str, max_iter: int) -> Any:
@@ -51,7 +50,6 @@ def clarabel_status(solution: Any) -> tuple[Status, str]:
 
 
 def clarabel_solve(
-    formulation: Formulation,
     objective_dim: int,
     constraint: np.ndarray,
     rhs: np.ndarray,
@@ -82,16 +80,10 @@ def clarabel_solve(
     return MethodResult(status, to_forces(np.array(solution.x) * c), iterations, message)
 
 
-class _ClarabelMethod(Method):
+class _ClarabelMethod(SolverAdapter):
     family = "interior-point"
     requires = ("clarabel",)
     options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "form", FORMS)
-        check_positive(options, "max_iter")
 
 
 class SocpClarabel(_ClarabelMethod):
@@ -105,20 +97,14 @@ class SocpClarabel(_ClarabelMethod):
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        n = formulation.n_contacts
-        # s_i = diag(mu_i, 1, 1) f_i must lie in the 3-d second-order cone.
-        scale = np.ones(3 * n)
-        scale[0::3] = formulation.mu
-        socs = [clarabel.SecondOrderConeT(3) for _ in range(n)]
-        if options["form"] == "full":
-            g = formulation.grasp_matrix
-            a = np.vstack([g, -np.diag(scale)])
-            rhs = np.concatenate([-formulation.wrench, np.zeros(3 * n)])
-            return clarabel_solve(formulation, 3 * n, a, rhs, [clarabel.ZeroConeT(6), *socs], options, lambda x: x)
-        basis = formulation.null_space.basis
-        a = -(scale[:, None] * basis)
-        rhs = scale * formulation.particular
-        return clarabel_solve(formulation, basis.shape[1], a, rhs, socs, options, formulation.forces_from_reduced)
+        cd = cone_data(formulation, options["form"])
+        # The cone slack is scale * f = scale * (offset + basis x): diag(mu_i, 1, 1) f_i in SOC(3).
+        a = np.vstack([cd.eq_matrix, -(cd.scale[:, None] * cd.basis)])
+        rhs = np.concatenate([cd.eq_rhs, cd.scale * cd.offset])
+        n_eq = cd.eq_matrix.shape[0]
+        cones = [clarabel.ZeroConeT(n_eq)] if n_eq else []
+        cones += [clarabel.SecondOrderConeT(3) for _ in range(formulation.n_contacts)]
+        return clarabel_solve(cd.dim, a, rhs, cones, options, cd.to_forces)
 
 
 class QpClarabel(_ClarabelMethod):
@@ -132,19 +118,10 @@ class QpClarabel(_ClarabelMethod):
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        rows = formulation.face_matrix.shape[0]
-        if options["form"] == "full":
-            a = np.vstack([formulation.grasp_matrix, formulation.face_matrix])
-            rhs = np.concatenate([-formulation.wrench, np.zeros(rows)])
-            cones = [clarabel.ZeroConeT(6), clarabel.NonnegativeConeT(rows)]
-            return clarabel_solve(formulation, formulation.n_vars, a, rhs, cones, options, lambda x: x)
-        cones = [clarabel.NonnegativeConeT(rows)]
-        return clarabel_solve(
-            formulation,
-            formulation.null_dim,
-            formulation.reduced_matrix,
-            -formulation.reduced_offset,
-            cones,
-            options,
-            formulation.forces_from_reduced,
-        )
+        if options["form"] == "reduced" and formulation.null_dim == 0:
+            return trivial_reduced(formulation)
+        data = qp_data(formulation, options["form"])
+        a = np.vstack([data.eq_matrix, data.in_matrix])
+        rhs = np.concatenate([data.eq_rhs, data.in_upper])
+        cones = ([clarabel.ZeroConeT(data.n_eq)] if data.n_eq else []) + [clarabel.NonnegativeConeT(data.n_in)]
+        return clarabel_solve(data.n, a, rhs, cones, options, data.to_forces)

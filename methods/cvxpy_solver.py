@@ -17,8 +17,8 @@ import numpy as np
 
 from problems import Formulation
 
-from ._qp_data import FORMS, equilibrium_rows, import_required
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ._qp_data import SolverAdapter, equilibrium_rows
+from .base import Cone, MethodResult, Status, unbalanceable
 from .clarabel_solver import clarabel_settings
 
 CACHE_SIZE = 64
@@ -95,19 +95,10 @@ def _cone_problem(form: str, n: int, dim: int, eq_rows: int) -> tuple[Any, dict[
     return cp.Problem(cp.Minimize(cp.sum_squares(x)), constraints), params, x
 
 
-class _CvxpyMethod(Method):
+class _CvxpyMethod(SolverAdapter):
     family = "modelling-layer"
     requires = ("cvxpy", "clarabel")
     options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "form", FORMS)
-        check_positive(options, "max_iter")
-
-    def prepare(self, options: Mapping[str, Any]) -> None:
-        import_required(self.requires)
 
     @staticmethod
     def _run(

@@ -41,7 +41,8 @@ def _add(method: type[Method]) -> type[Method]:
 
 
 def builtin_methods() -> list[type[Method]]:
-    """Every public Method subclass with a name defined in a module of this package, by name; a module is a solver's adapter (qpsolvers style), so adding one needs no registration."""
+    """Every public Method subclass with a name defined in a module of this package, by name;
+    a module is a solver's adapter (qpsolvers style), so adding one needs no registration."""
     package = __name__.rpartition(".")[0]
     found: list[type[Method]] = []
     for info in sorted(pkgutil.iter_modules(importlib.import_module(package).__path__), key=lambda m: m.name):

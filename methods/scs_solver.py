@@ -16,8 +16,8 @@ import numpy as np
 
 from problems import Formulation
 
-from ._qp_data import FORMS, cone_data, diagonal_csc, import_required, to_csc, warm_vectors
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ._qp_data import SolverAdapter, cone_data, diagonal_csc, to_csc, warm_vectors
+from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 # SCS status values (scs/include/glbopts.h).
 SCS_STATUS = {
@@ -28,7 +28,7 @@ SCS_STATUS = {
 }
 
 
-class SocpScs(Method):
+class SocpScs(SolverAdapter):
     name = "socp-scs"
     description = "Exact friction cones, min ||f||^2, through SCS's own API (ADMM conic solver)"
     family = "first-order"
@@ -36,15 +36,6 @@ class SocpScs(Method):
     requires = ("scs",)
     supports_warm_start = True
     options = {"accuracy": "high", "form": "reduced", "max_iter": 100000}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "form", FORMS)
-        check_positive(options, "max_iter")
-
-    def prepare(self, options: Mapping[str, Any]) -> None:
-        import_required(self.requires)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         import scs

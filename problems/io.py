@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .model import Contact, Grasp, GraspProblem, ProblemError, _check_mu
+from .model import Contact, Grasp, GraspProblem, ProblemError, check_mu
 
 TOP_LEVEL_KEYS = {"name", "mu", "contacts", "grasp_matrix", "wrench", "metadata"}
 CONTACT_KEYS = {"position", "normal", "tangents", "mu"}
@@ -94,7 +94,7 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
                 raise ProblemError(f"{where}.tangents", "must be two vectors (or left out for the default)")
             contacts.append(Contact.create(raw["position"], raw["normal"], mu, raw.get("tangents"), where))
         if "mu" in data and all("mu" in raw for raw in raw_contacts):
-            _check_mu(data["mu"], "mu")  # unused by every contact, but a bad value is still an error
+            check_mu(data["mu"], "mu")  # unused by every contact, but a bad value is still an error
         grasp = Grasp.from_contacts(contacts)
     else:
         if "mu" not in data:

@@ -91,7 +91,7 @@ def _frozen_array(value: Any, shape: tuple[int, ...], field_name: str) -> np.nda
     return arr
 
 
-def _check_mu(mu: Any, field_name: str) -> float:
+def check_mu(mu: Any, field_name: str) -> float:
     if not _only_numbers(mu, 0):
         raise ProblemError(field_name, "friction coefficient must be a number")
     try:
@@ -148,7 +148,7 @@ class Contact:
         n = _frozen_array(normal, (3,), f"{field_name}.normal")
         if abs(np.linalg.norm(n) - 1.0) > FRAME_TOLERANCE:
             raise ProblemError(f"{field_name}.normal", f"must be a unit vector (norm {np.linalg.norm(n):.6g})")
-        mu_value = _check_mu(mu, f"{field_name}.mu")
+        mu_value = check_mu(mu, f"{field_name}.mu")
         if tangents is None:
             t1, t2 = default_tangents(n)
             t1.setflags(write=False)
@@ -214,12 +214,12 @@ class Grasp:
         if n > MAX_CONTACTS:
             raise ProblemError("grasp_matrix", f"at most {MAX_CONTACTS} contacts (3n columns), got {n}")
         g = _frozen_array(raw, raw.shape, "grasp_matrix")
-        if isinstance(mu, (list, tuple, np.ndarray)):
+        if isinstance(mu, (list, tuple)) or (isinstance(mu, np.ndarray) and mu.ndim > 0):
             if len(mu) != n:
                 raise ProblemError("mu", f"expected {n} friction coefficients, got {len(mu)}")
-            mus = [_check_mu(v, f"mu[{i}]") for i, v in enumerate(mu)]
+            mus = [check_mu(v, f"mu[{i}]") for i, v in enumerate(mu)]
         else:
-            mus = [_check_mu(mu, "mu")] * n
+            mus = [check_mu(mu, "mu")] * n
         mu_arr = np.array(mus)
         mu_arr.setflags(write=False)
         return cls(g, mu_arr, None)

@@ -44,6 +44,8 @@ GOOD: dict[str, Any] = {
     ],
     "wrench": [0.0, 0.0, -1.0, 0.0, 0.0, 0.0],
 }
+# ||f|| optima of GOOD at m = 12, outer pyramid (checked facts about the paper's Example 1, 6 digits).
+EXAMPLE_1_OPTIMA = {"socp-clarabel": 2.53817, "qp-clarabel": 2.48723}
 # Scorer tolerances for a claimed optimum (the references run at accuracy=high).
 RESIDUAL_TOL = 1e-6
 VIOLATION_TOL = 1e-6
@@ -131,7 +133,7 @@ json_values = st.recursive(
 # Wrong-but-plausible values: right-length vectors with one bad entry, wrong lengths, ragged matrices.
 vectors = st.lists(hostile_numbers, min_size=0, max_size=7)
 matrices = st.lists(st.lists(hostile_numbers, min_size=0, max_size=4), min_size=0, max_size=7)
-hostile_values = st.one_of(json_values, vectors, matrices)
+hostile_values = st.one_of(hostile_numbers, vectors, matrices, json_values)
 
 
 def leaf_paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
@@ -194,7 +196,7 @@ def test_random_documents_with_the_real_keys_fail_naming_a_real_field(keys: dict
 # --- one field made hostile, through the command line ------------------------------------------
 
 
-@SETTINGS
+@settings(SETTINGS, max_examples=150)
 @given(path=st.sampled_from(GOOD_PATHS), value=hostile_values, method=st.sampled_from(METHODS))
 def test_one_hostile_field_is_named_or_solved_correctly(tmp_path: Path, capsys: pytest.CaptureFixture,
                                                         path: tuple, value: Any, method: str) -> None:
@@ -230,7 +232,11 @@ def test_huge_and_tiny_magnitudes_are_refused_or_solved_correctly(
     elif scale_w > MAX_MAGNITUDE:
         assert_bad_input(result, f"{file}: wrench: ")
     else:
-        assert_correct_result(result, file, method)
+        record = assert_correct_result(result, file, method)
+        # A pure force: the same forces, scaled, balance it at every object size.
+        assert record["status"] == Status.OPTIMAL
+        if scale_p >= 1e-6:  # far smaller objects lose their torque rows to G's rank tolerance
+            assert record["objective"] / scale_w == pytest.approx(EXAMPLE_1_OPTIMA[method], abs=6e-6)
 
 
 def test_positions_of_1e300_are_a_clear_error_not_inf_in_the_grasp_matrix(tmp_path, capsys):

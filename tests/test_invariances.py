@@ -124,26 +124,15 @@ def test_rigid_motion_leaves_the_optimum_unchanged(seed: int, reference: tuple[s
 # back, which these tests guard (they failed before: 3e-3 drift at s = 1e-3, 1e6 "infeasible").
 
 
-def check_scaling(seed: int, reference: tuple[str, str], s: float, tolerance: float) -> None:
+@SETTINGS
+@given(seed=seeds, reference=st.sampled_from(REFERENCES), log_scale=st.floats(-3.0, 6.0))
+def test_scaling_the_wrench_scales_the_forces(seed: int, reference: tuple[str, str], log_scale: float) -> None:
+    s = 10.0**log_scale
     contacts, wrench = feasible_grasp(seed)
     method, pyramid = reference
     original = solve(make_problem(contacts, wrench), method, pyramid)
     scaled = solve(make_problem(contacts, s * wrench), method, pyramid)
-    norm = max(1.0, float(np.linalg.norm(original)))
-    np.testing.assert_allclose(scaled / s, original, rtol=0, atol=tolerance * norm)
-
-
-@SETTINGS
-@given(seed=seeds, reference=st.sampled_from(REFERENCES), log_scale=st.floats(-0.5, 4.0))
-def test_scaling_the_wrench_scales_the_forces(seed: int, reference: tuple[str, str], log_scale: float) -> None:
-    # Where the references hold today: 1e-5 relative over s in [0.3, 1e4].
-    check_scaling(seed, reference, 10.0**log_scale, 1e-5)
-
-
-@SETTINGS
-@given(seed=seeds, reference=st.sampled_from(REFERENCES), log_scale=st.floats(-3.0, 6.0))
-def test_scaling_the_wrench_scales_the_forces_exactly(seed: int, reference: tuple[str, str], log_scale: float) -> None:
-    check_scaling(seed, reference, 10.0**log_scale, FORCE_TOL)
+    assert_same_forces(scaled / s, original)
 
 
 @SETTINGS
