@@ -26,7 +26,7 @@ def run_batch(g_all, w_all, blocks_all, accuracy, max_iter, dep_tol, rank_tol, r
     empty = np.zeros(0, dtype=np.int64)
     for i in range(count):
         g, w = g_all[i], w_all[i]
-        _, basis, _, _, _, f_p, r, b, residual = _setup(g, w, blocks_all[i], rank_tol)
+        _, basis, _, _, _, f_p, r, b, residual, _ = _setup(g, w, blocks_all[i], rank_tol)
         if residual > range_tol:
             codes[i] = 4
             continue

@@ -19,7 +19,8 @@ QR_RANK_RTOL = 1e-12
 
 
 def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
-    """(rank, N, M, E, T, f_p, R, b, range residual) for G (6 x 3n), w (6), face blocks (n x m x 3)."""
+    """(rank, N, M, E, T, f_p, R, b, range residual, ||G||_F) for G (6 x 3n), w (6) and face
+    blocks (n x m x 3)."""
     k = g.shape[1]
     a = np.ascontiguousarray(g.T)  # k x 6, reduced in place to R
     q = np.eye(k)
@@ -144,7 +145,7 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
     for i in range(k):
         fp2 += f_p[i] * f_p[i]
     residual = np.sqrt(res2) / max(1.0, np.sqrt(w2), np.sqrt(g2 * fp2))
-    return rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual
+    return rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual, np.sqrt(g2)
 
 
 python_null_space_setup = _null_space_setup  # the same code, interpreted (for tests)

@@ -15,6 +15,7 @@ answer ``infeasible``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
@@ -40,6 +41,7 @@ class NullSpace:
     """
 
     rank: int
+    grasp_norm: float  # ||G||_F, the scale of round-off in G f
     basis: np.ndarray  # N, 3n x (3n - rank), orthonormal columns
     pseudo_inverse: np.ndarray  # M, 3n x 6
     equality_matrix: np.ndarray  # E, rank x 3n
@@ -51,13 +53,16 @@ class NullSpace:
         u, s, vt = np.linalg.svd(grasp_matrix, full_matrices=True)
         rank = int(np.count_nonzero(s > RANK_RTOL * (s[0] if s.size else 0.0)))
         v_r, u_r, s_r = vt[:rank].T, u[:, :rank], s[:rank]
-        return cls.from_parts(rank, vt[rank:].T.copy(), (v_r / s_r) @ u_r.T, s_r[:, None] * v_r.T, u_r.T.copy())
+        grasp_norm = float(np.sqrt(s @ s))
+        return cls.from_parts(
+            rank, grasp_norm, vt[rank:].T.copy(), (v_r / s_r) @ u_r.T, s_r[:, None] * v_r.T, u_r.T.copy()
+        )
 
     @classmethod
-    def from_parts(cls, rank: int, *arrays: np.ndarray) -> NullSpace:
+    def from_parts(cls, rank: int, grasp_norm: float, *arrays: np.ndarray) -> NullSpace:
         for arr in arrays:
             arr.setflags(write=False)
-        return cls(rank, *arrays)
+        return cls(rank, grasp_norm, *arrays)
 
     def particular_solution(self, wrench: np.ndarray) -> np.ndarray:
         """f_p = -pinv(G) w."""
@@ -142,7 +147,7 @@ class Formulation:
             f_p,
             self.reduced_matrix,
             offset,
-            _range_residual(self.grasp_matrix, f_p, w),
+            _range_residual(self.grasp_matrix, f_p, w, self.null_space.grasp_norm),
         )
 
     def forces_from_reduced(self, h: np.ndarray) -> np.ndarray:
@@ -154,12 +159,11 @@ class Formulation:
         return self.forces_from_reduced(-(self.reduced_matrix.T @ lam) / 2.0)
 
 
-def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray) -> float:
+def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray, grasp_norm: float) -> float:
     """||G f_p + w|| relative to max(1, ||w||, ||G||_F ||f_p||): round-off in G f_p grows with the
     size of G and f_p (a large object), not only with ||w||."""
     r = g @ f_p + w
-    scale = max(1.0, float(np.sqrt(w @ w)), float(np.linalg.norm(g) * np.sqrt(f_p @ f_p)))
-    return float(np.sqrt(r @ r)) / scale
+    return math.sqrt(r @ r) / max(1.0, math.sqrt(w @ w), grasp_norm * math.sqrt(f_p @ f_p))
 
 
 @lru_cache(maxsize=256)
@@ -185,14 +189,14 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer",
     face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind)
     kernel = compiled_setup() if compiled else None
     if kernel is not None:
-        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual = kernel(g, w, blocks, RANK_RTOL)
-        null_space = NullSpace.from_parts(rank, basis, pinv, eq_matrix, eq_map)
+        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual, g_norm = kernel(g, w, blocks, RANK_RTOL)
+        null_space = NullSpace.from_parts(rank, g_norm, basis, pinv, eq_matrix, eq_map)
     else:
         null_space = NullSpace.of(g)
         f_p = null_space.particular_solution(w)
         reduced = face_matrix @ null_space.basis
         offset = face_matrix @ f_p
-        residual = _range_residual(g, f_p, w)
+        residual = _range_residual(g, f_p, w, null_space.grasp_norm)
     for arr in (f_p, reduced, offset):
         arr.setflags(write=False)
     return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)
