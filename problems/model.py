@@ -19,8 +19,12 @@ import numpy as np
 FRAME_TOLERANCE = 1e-6
 # Positions, wrench components, grasp-matrix entries and mu must not exceed this magnitude: far
 # below the overflow of the squares and products the formulations and solvers form, so a huge
-# number is a clear error here rather than inf or a false status later. Tiny values are allowed.
+# number is a clear error here rather than inf or a false status later.
 MAX_MAGNITUDE = 1e12
+# A field whose largest magnitude is below this (but not 0) is refused: its squares would underflow
+# (norms of 1e-160 vectors are 0, an SVD of 1e-155 lever arms returns NaN). Tiny entries beside
+# larger ones, such as 6e-17 for cos(pi/2) in a normal, are ordinary round-off and allowed.
+MIN_MAGNITUDE = 1e-100
 # A grasp's formulations hold dense (3n)^2 and (n m) x 3n matrices: beyond this, memory blows up.
 MAX_CONTACTS = 1000
 
@@ -71,6 +75,10 @@ def _check_magnitude(arr: np.ndarray, field_name: str) -> None:
         raise ProblemError(
             field_name, f"magnitude {largest:.3g} is out of range (at most {MAX_MAGNITUDE:g}; rescale the units)"
         )
+    if 0.0 < largest < MIN_MAGNITUDE:
+        raise ProblemError(
+            field_name, f"magnitude {largest:.3g} is out of range (0 or at least {MIN_MAGNITUDE:g}; rescale the units)"
+        )
 
 
 def _frozen_array(value: Any, shape: tuple[int, ...], field_name: str) -> np.ndarray:
@@ -98,9 +106,10 @@ def check_mu(mu: Any, field_name: str) -> float:
         value = float(mu)
     except (TypeError, ValueError, OverflowError):
         raise ProblemError(field_name, f"friction coefficient is out of range (at most {MAX_MAGNITUDE:g})") from None
-    if not np.isfinite(value) or value <= 0.0 or value > MAX_MAGNITUDE:
+    if not np.isfinite(value) or value <= 0.0 or not MIN_MAGNITUDE <= value <= MAX_MAGNITUDE:
         raise ProblemError(
-            field_name, f"friction coefficient must be finite, > 0 and at most {MAX_MAGNITUDE:g}, got {value:g}"
+            field_name,
+            f"friction coefficient must be > 0, in [{MIN_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {value:g}",
         )
     return value
 

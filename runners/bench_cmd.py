@@ -176,11 +176,26 @@ def solve_median_options(name: str, f: Formulation, options: dict[str, Any], rep
     return float(np.median(timed.times_ns)) * 1e-9, timed.result
 
 
+def raw_daqp_median(f: Formulation, repeats: int) -> float:
+    """DAQP's own solve on prebuilt arrays of the reduced QP: no adapter, the strictest baseline."""
+    from ctypes import c_int
+
+    import daqp
+
+    dim = f.null_dim
+    h, q = 2.0 * np.eye(dim), np.zeros(dim)
+    a = np.array(f.reduced_matrix)
+    upper = -np.array(f.reduced_offset)
+    lower = np.full_like(upper, -1e30)
+    sense = np.zeros(upper.size, dtype=c_int)
+    return median_time(lambda: daqp.solve(h, q, a, upper, lower, sense), repeats)
+
+
 def target_dual_vs_daqp(cells: list[tuple[int, int]], repeats: int, problems_per_cell: int) -> Iterator[Target]:
     for mode in ("cold", "warm"):
-        ratios, unverified, details = [], 0, []
+        ratios, raw_ratios, unverified, details = [], [], 0, []
         for n, m in cells:
-            cell_ratios = []
+            cell_ratios, cell_raw = [], []
             for problem in feasible(random_grasps(3 * problems_per_cell, n, seed=7 * n + m), m)[:problems_per_cell]:
                 f = build_formulation(problem, m)
                 times = {}
@@ -193,16 +208,24 @@ def target_dual_vs_daqp(cells: list[tuple[int, int]], repeats: int, problems_per
                     unverified += not verified(result, f)
                     times[name] = seconds
                 cell_ratios.append(times["dual-active-set"] / times["qp-daqp"])
+                if mode == "cold":
+                    cell_raw.append(times["dual-active-set"] / raw_daqp_median(f, repeats))
             ratios.append(float(np.median(cell_ratios)))
-            details.append(f"n={n} m={m}: {ratios[-1]:.2f}")
-        worst = max(ratios)
+            text = f"n={n} m={m}: {ratios[-1]:.2f}"
+            if cell_raw:
+                raw_ratios.append(float(np.median(cell_raw)))
+                text += f" (vs DAQP's bare solve {raw_ratios[-1]:.2f})"
+            details.append(text)
+        worst = max(ratios + raw_ratios)
         yield Target(
             f"dual-active-set / DAQP median solve time, {mode} (n <= 5, m <= 16, worst cell)",
             worst,
             2.0,
             worst <= 2.0 and unverified == 0,
             "x",
-            "; ".join(details) + f"; answers not verified against qp-clarabel: {unverified}",
+            "; ".join(details)
+            + f"; against qp-daqp (DAQP through graspbench's adapter){' and its bare solve' if raw_ratios else ''}; "
+            f"answers not verified against qp-clarabel: {unverified}",
         )
 
 

@@ -22,9 +22,9 @@ from hypothesis import strategies as st
 import problems.io as problems_io
 from methods import Status
 from problems import GraspProblem, ProblemError, build_formulation, load_problem, loads_problem
-from problems.model import MAX_CONTACTS, MAX_MAGNITUDE
+from problems.model import MAX_CONTACTS, MAX_MAGNITUDE, MIN_MAGNITUDE
 from runners.cli import main
-from runners.scoring import score
+from runners.scoring import score, wrench_scale
 
 SETTINGS = settings(
     max_examples=40,
@@ -107,7 +107,9 @@ def assert_correct_result(result: tuple[int, str, str], path: str, method: str, 
         forces = np.asarray(record["forces"], float).ravel()
         assert np.all(np.isfinite(forces))
         metrics = score(formulation, forces)
-        assert metrics.equilibrium_residual <= RESIDUAL_TOL, metrics
+        # G f is exact only to round-off ~ eps ||G|| ||f||: lever arms of 1e10 leave 1e-5 at best.
+        attainable = np.linalg.norm(formulation.grasp_matrix, 2) * np.linalg.norm(forces) / wrench_scale(formulation)
+        assert metrics.equilibrium_residual <= RESIDUAL_TOL * max(1.0, attainable), metrics
         if method == "socp-clarabel":
             assert metrics.cone_violation <= VIOLATION_TOL, metrics
         else:
@@ -227,9 +229,9 @@ def test_huge_and_tiny_magnitudes_are_refused_or_solved_correctly(
         contact["position"] = [scale_p * x for x in contact["position"]]
     file = write(tmp_path / "p.json", doc)
     result = solve(capsys, file, "--method", method)
-    if scale_p * 3 > MAX_MAGNITUDE:  # the largest coordinate is 1.5 sqrt(3) scale_p
+    if not MIN_MAGNITUDE <= scale_p <= MAX_MAGNITUDE / 3:  # the largest coordinate is 1.5 sqrt(3) scale_p
         assert_bad_input(result, f"{file}: contacts[0].position: ")
-    elif scale_w > MAX_MAGNITUDE:
+    elif not MIN_MAGNITUDE <= scale_w <= MAX_MAGNITUDE:
         assert_bad_input(result, f"{file}: wrench: ")
     else:
         record = assert_correct_result(result, file, method)
@@ -248,6 +250,24 @@ def test_positions_of_1e300_are_a_clear_error_not_inf_in_the_grasp_matrix(tmp_pa
     with pytest.raises(ProblemError) as caught:
         loads_problem(json.dumps(doc))
     assert caught.value.field == "contacts[1].position"
+
+
+@pytest.mark.parametrize("tiny", [1e-155, 1e-300, 5e-324])
+def test_vanishing_positions_and_wrenches_are_a_clear_error(tmp_path, capsys, tiny):
+    """Below 1e-100 squares underflow: the SVD gave NaN and a false 'infeasible' (positions of 1e-155),
+    the norms 0 and so objective 0 (a wrench of 1e-300). Zero itself and round-off entries stay valid."""
+    doc = good()
+    doc["contacts"][2]["position"] = [tiny, 0.0, -tiny]
+    file = write(tmp_path / "p.json", doc)
+    assert_bad_input(solve(capsys, file, "--method", "socp-clarabel"), f"{file}: contacts[2].position: ")
+    file = write(tmp_path / "w.json", good(wrench=[0.0, 0.0, -tiny, 0.0, 0.0, 0.0]))
+    assert_bad_input(solve(capsys, file, "--method", "socp-clarabel"), f"{file}: wrench: ")
+    doc = good(wrench=[tiny, 0.0, -1.0, 0.0, 0.0, 0.0])
+    doc["contacts"][1]["normal"] = [1.0, tiny, 0.0]
+    doc["contacts"][1]["position"] = [-1.0, 0.0, 0.0]
+    file = write(tmp_path / "ok.json", doc)
+    assert assert_correct_result(solve(capsys, file, "--method", "socp-clarabel"), file, "socp-clarabel")[
+        "objective"] == pytest.approx(EXAMPLE_1_OPTIMA["socp-clarabel"], abs=6e-6)
 
 
 @pytest.mark.parametrize(
@@ -372,7 +392,7 @@ def test_one_duplicated_contact_gives_a_correct_status(tmp_path, capsys, index: 
     [
         [{"position": [0, 0, 0], "normal": [0, 0, 1]}] * 3,  # one point: rank 3, no torque
         [{"position": [1, 0, 0], "normal": [-1, 0, 0]}, {"position": [-1, 0, 0], "normal": [1, 0, 0]}],  # pinch
-        [{"position": [1e-300, 0, 0], "normal": [-1, 0, 0]}, {"position": [-1e-300, 0, 0], "normal": [1, 0, 0]}],
+        [{"position": [1e-90, 0, 0], "normal": [-1, 0, 0]}, {"position": [-1e-90, 0, 0], "normal": [1, 0, 0]}],
     ],
 )
 @pytest.mark.parametrize("wrench", [[0, 0, 0, 0, 0, 0], [0, 0, -0.1, 0, 0, 0], [0, 0, 0, 1, 0, 0]])

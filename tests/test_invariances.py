@@ -24,11 +24,13 @@ from problems import Contact, Grasp, GraspProblem, build_formulation
 from runners.scoring import score
 
 SETTINGS = settings(
-    max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
-# Interior-point answers at accuracy=high: the objective to ~1e-8, forces (unique optimum) to ~1e-6.
+# Interior-point answers at accuracy=high (gap 1e-9 on ||f||^2): the objective to ~1e-9 relative; the
+# forces, the unique optimum of a 2-strongly convex objective, only to sqrt(gap) ~ 3e-5 in the worst
+# case (seen: up to 3e-6 relative where a contact ends near the cone's apex).
 OBJECTIVE_RTOL = 1e-7
-FORCE_TOL = 2e-6
+FORCE_TOL = 1e-5
 # (method, pyramid) pairs: the exact cone ignores the pyramid.
 REFERENCES = [("socp-clarabel", "outer"), ("qp-clarabel", "outer"), ("qp-clarabel", "inner")]
 
