@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import time
 from typing import Any
@@ -27,11 +28,17 @@ from .scoring import relative_gap, score
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("solve", help="solve grasp problem files with one method and print the forces")
     p.add_argument("files", nargs="+", metavar="FILE", help="problem files (JSON)")
-    p.add_argument("--method", required=True, help="method name (see 'graspbench list methods')")
+    p.add_argument("--method", help="method name (see 'graspbench list methods'); required without --batch")
     p.add_argument("--faces", type=int, default=12, help="pyramid face count m (default 12)")
     p.add_argument("--pyramid", default="outer", help="outer (circumscribed, default) or inner (inscribed)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="a method option (repeatable)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument(
+        "--batch",
+        action="store_true",
+        help="solve all files at once with the compiled batched dual active set (one n for all); "
+        "solve_time_s is the batch time per grasp, and gaps to the references are not computed",
+    )
     p.set_defaults(handler=run)
 
 
@@ -130,25 +137,75 @@ def format_record(record: dict) -> str:
     return "\n".join(lines)
 
 
+def batch_records(
+    problems: list[GraspProblem], formulations: list[Formulation], faces: int, pyramid: str, options: dict[str, Any]
+) -> list[dict]:
+    """Records of one batched solve (``methods.batched``), scored like any other solve."""
+    from methods.batched import prepare_batch, solve_stacked, stack_problems
+
+    prepare_batch()  # compile or load the kernel before the clock starts
+    data = stack_problems(problems, faces, pyramid)
+    start = time.perf_counter_ns()
+    result = solve_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    per_grasp = (time.perf_counter_ns() - start) * 1e-9 / len(problems)
+    records = []
+    for k, (problem, formulation, status) in enumerate(zip(problems, formulations, result.statuses, strict=True)):
+        forces = result.forces[k] if status is Status.OPTIMAL else None
+        record = {
+            "problem": problem.name,
+            "method": "dual-active-set",
+            "batched": True,
+            "faces": faces,
+            "pyramid": pyramid,
+            "status": str(status),
+            "message": "batched dual active set",
+            "objective": None,
+            "forces": None,
+            "iterations": int(result.iterations[k]),
+            "solve_time_s": per_grasp,
+            "metrics": None,
+        }
+        if forces is not None:
+            metrics = {**score(formulation, forces).as_dict(), "pyramid_gap": None, "cone_gap": None}
+            record.update(objective=metrics["objective"], forces=forces.reshape(-1, 3).tolist(), metrics=metrics)
+        records.append(record)
+    return records
+
+
 def run(args: argparse.Namespace) -> int:
+    from .cli import UsageError
+
+    if args.batch:
+        if args.method not in (None, "dual-active-set"):
+            raise UsageError("--batch solves with the compiled batched dual active set: leave out --method")
+        args.method = "dual-active-set"
+    elif args.method is None:
+        raise UsageError("the following arguments are required: --method")
     method_cls = get_method(args.method)
     faces = check_faces(args.faces)
     pyramid = str(check_pyramid(args.pyramid))
     options = method_cls.resolve_options(parse_key_values(args.option))
     if not method_cls.available():
-        from .cli import UsageError
-
         raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
+    if args.batch and importlib.util.find_spec("numba") is None:
+        raise UsageError("--batch needs numba (the extra graspbench[fast]), not installed")
     # Validate every file and build every formulation before solving any: on bad input nothing is printed.
     problems = [load_problem(path) for path in args.files]
     formulations = [
         file_formulation(path, problem, faces, pyramid) for path, problem in zip(args.files, problems, strict=True)
     ]
-    method = method_cls()
-    method.prepare(options)
+    if args.batch:
+        if len({p.n_contacts for p in problems}) > 1:
+            raise UsageError("--batch needs problems with one number of contacts")
+        records = batch_records(problems, formulations, faces, pyramid, options)
+    else:
+        method = method_cls()
+        method.prepare(options)
+        records = (
+            solve_record(p, method, faces, pyramid, options, f) for p, f in zip(problems, formulations, strict=True)
+        )
     failed = False
-    for problem, formulation in zip(problems, formulations, strict=True):
-        record = solve_record(problem, method, faces, pyramid, options, formulation)
+    for record in records:
         failed |= record["status"] == Status.ERROR
         print(json.dumps(record) if args.json else format_record(record), flush=True)
     return 1 if failed else 0

@@ -10,7 +10,7 @@ from runners.scoring import score
 from .grasps import cannot_hold_problem, pinch_problem, sphere_problem
 
 pytest.importorskip("numba")
-from methods.batched import prepare_batch, solve_batch  # noqa: E402
+from methods.batched import prepare_batch, solve_batch
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -50,3 +50,29 @@ def test_batch_handles_rank_deficiency_and_infeasibility():
 def test_batch_needs_one_size():
     with pytest.raises(ValueError, match="one size"):
         solve_batch([sphere_problem(0, n=3), sphere_problem(0, n=4)], 8)
+
+
+def test_solve_batch_cli_matches_single_solves(tmp_path, capsys):
+    import json
+
+    from problems import save_problem
+    from runners.cli import main
+
+    paths = []
+    for seed in range(6):
+        path = tmp_path / f"p{seed}.json"
+        save_problem(sphere_problem(seed, n=4), path)
+        paths.append(str(path))
+    assert main(["solve", *paths, "--batch", "--faces", "8", "--json"]) == 0
+    batched = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert main(["solve", *paths, "--method", "qp-clarabel", "--faces", "8", "--json"]) == 0
+    single = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["status"] for r in batched] == [r["status"] for r in single]
+    for b, s in zip(batched, single, strict=True):
+        if s["status"] == "optimal":
+            assert b["objective"] == pytest.approx(s["objective"], rel=1e-7)
+            assert b["metrics"]["equilibrium_residual"] < 1e-9
+    mixed = tmp_path / "n3.json"
+    save_problem(sphere_problem(0, n=3), mixed)
+    assert main(["solve", paths[0], str(mixed), "--batch"]) == 2
+    assert "one number of contacts" in capsys.readouterr().err
