@@ -10,7 +10,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -555,14 +554,18 @@ def test_missing_files_and_directories_are_one_line_errors(tmp_path, capsys):
     assert "directory" in assert_bad_input(solve(capsys, str(tmp_path), "--method", "qp-clarabel"), f"{tmp_path}: ")
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root reads unreadable files")
-def test_unreadable_files_are_one_line_errors(tmp_path, capsys):
+def test_unreadable_files_are_one_line_errors(tmp_path, capsys, monkeypatch):
+    """A permission error (simulated: CI runs as root, which reads any file) is one line."""
     file = write(tmp_path / "p.json", GOOD)
-    os.chmod(file, 0)
-    try:
-        assert "ermission" in assert_bad_input(solve(capsys, file, "--method", "qp-clarabel"), f"{file}: ")
-    finally:
-        os.chmod(file, 0o600)
+    real_open = Path.open
+
+    def refuse(self, *args, **kwargs):
+        if self == Path(file):
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_open(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "open", refuse)
+    assert "ermission" in assert_bad_input(solve(capsys, file, "--method", "qp-clarabel"), f"{file}: ")
 
 
 def test_endless_and_oversized_files_are_refused(tmp_path, capsys, monkeypatch):
