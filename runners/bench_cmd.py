@@ -117,19 +117,43 @@ def target_harness(repeats: int) -> Target:
     )
 
 
+def interleaved_ratio(first: Callable[[], Any], second: Callable[[], Any], rounds: int, block: int = 20) -> tuple:
+    """Median over rounds of (time of ``first`` / time of ``second``), each round timing a block of
+    calls of one right after a block of the other, so that drifts of the machine cancel."""
+    first(), second()
+    ratios, a_times, b_times = [], [], []
+    for _ in range(rounds):
+        start = time.perf_counter_ns()
+        for _ in range(block):
+            first()
+        a = (time.perf_counter_ns() - start) / block
+        start = time.perf_counter_ns()
+        for _ in range(block):
+            second()
+        b = (time.perf_counter_ns() - start) / block
+        ratios.append(a / b)
+        a_times.append(a)
+        b_times.append(b)
+    return float(np.median(ratios)), float(np.median(a_times)) * 1e-9, float(np.median(b_times)) * 1e-9
+
+
 def target_setup(cells: list[tuple[int, int]], repeats: int, fast: tuple[str, ...]) -> Iterator[Target]:
     worst, details = 0.0, []
     for n, m in cells:
         problem = feasible(random_grasps(20, n, seed=n * 100 + m), m)[0]
-        setup = median_time(lambda p=problem, m=m: build_formulation(p, m), repeats)
         f = build_formulation(problem, m)
-        best = min(solve_median(name, f, repeats)[0] for name in fast)
-        step = f.with_wrench(problem.with_wrench(problem.wrench * 0.9))
-        along = median_time(lambda f=f, q=step.problem: f.with_wrench(q), repeats)
-        ratio = setup / best
+        name = min(fast, key=lambda name: solve_median(name, f, repeats)[0])  # the fastest solver here
+        method, options = solver(name)
+        ratio, setup, solve = interleaved_ratio(
+            lambda p=problem, m=m: build_formulation(p, m),
+            lambda s=method, f=f, o=options: s.solve(f, o),
+            max(10, repeats // 10),
+        )
+        step = problem.with_wrench(problem.wrench * 0.9)
+        along = median_time(lambda f=f, q=step: f.with_wrench(q), repeats)
         worst = max(worst, ratio)
         details.append(
-            f"n={n} m={m}: setup {setup * 1e6:.1f} us, fastest solve {best * 1e6:.1f} us, "
+            f"n={n} m={m}: setup {setup * 1e6:.1f} us, {name} {solve * 1e6:.1f} us, ratio {ratio:.2f}, "
             f"trajectory step {along * 1e6:.1f} us"
         )
     yield Target(
@@ -138,7 +162,7 @@ def target_setup(cells: list[tuple[int, int]], repeats: int, fast: tuple[str, ..
         2.0,
         worst <= 2.0,
         "x",
-        "; ".join(details) + f" (fastest of {', '.join(fast)})",
+        "; ".join(details) + f" (fastest of {', '.join(fast)}, timed in alternating blocks)",
     )
 
 
