@@ -15,7 +15,7 @@ import scipy.sparse as sp
 
 from problems import Formulation
 
-from ._qp_data import SolverAdapter, cone_data, qp_data, trivial_reduced
+from ._qp_data import QpData, SolverAdapter, _QpMethod, cone_data
 from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 
@@ -107,20 +107,16 @@ class SocpClarabel(_ClarabelMethod):
         return clarabel_solve(cd.dim, a, rhs, cones, options, cd.to_forces)
 
 
-class QpClarabel(_ClarabelMethod):
+class QpClarabel(_QpMethod):
     name = "qp-clarabel"
     description = "The pyramid QP through Clarabel's own API (the pyramid reference)"
-    cone = Cone.PYRAMID
+    family = "interior-point"
+    requires = ("clarabel",)
+    options = _ClarabelMethod.options
 
-    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+    def solve_qp(self, data: QpData, options: Mapping[str, Any], warm_start: Any) -> MethodResult:
         import clarabel
 
-        early = unbalanceable(formulation)
-        if early is not None:
-            return early
-        if options["form"] == "reduced" and formulation.null_dim == 0:
-            return trivial_reduced(formulation)
-        data = qp_data(formulation, options["form"])
         a = np.vstack([data.eq_matrix, data.in_matrix])
         rhs = np.concatenate([data.eq_rhs, data.in_upper])
         cones = ([clarabel.ZeroConeT(data.n_eq)] if data.n_eq else []) + [clarabel.NonnegativeConeT(data.n_in)]
