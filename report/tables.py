@@ -460,8 +460,9 @@ def paper_forces(paper: Mapping[str, Any] | None) -> pd.DataFrame:
         if not ours or not theirs:
             continue
         for i, (f, p) in enumerate(zip(ours, theirs, strict=False), 1):
-            rows.append({"example": ex.get("example"), "contact": i,
-                         "ours": " ".join(f"{v:.2f}" for v in f), "paper": " ".join(f"{v:.2f}" for v in p)})
+            ours_text = " ".join(f"{round(v, 2) + 0.0:.2f}" for v in f)  # no "-0.00"
+            rows.append({"example": ex.get("example"), "contact": i, "ours": ours_text,
+                         "paper": " ".join(f"{v:.2f}" for v in p)})
     return pd.DataFrame(rows)
 
 

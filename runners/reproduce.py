@@ -89,7 +89,7 @@ def format_report(data: dict[str, Any]) -> str:
             f"{ex['exact_optimum']:>18.5f}"
         )
     for ex in data["examples"][:2]:
-        ours = "  ".join("[" + " ".join(f"{v:5.2f}" for v in f) + "]" for f in ex["forces"])
+        ours = "  ".join("[" + " ".join(f"{round(v, 2) + 0.0:5.2f}" for v in f) + "]" for f in ex["forces"])
         paper = "  ".join("[" + " ".join(f"{v:5.2f}" for v in f) + "]" for f in ex["paper"]["forces"])
         lines += ["", f"Example {ex['example']} forces [fn ft1 ft2]", f"  ours : {ours}", f"  paper: {paper}"]
     ex3 = data["examples"][2]
