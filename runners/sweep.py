@@ -11,6 +11,7 @@ import fnmatch
 import hashlib
 import importlib
 import importlib.util
+import itertools
 import json
 import os
 import sys
@@ -269,14 +270,17 @@ def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
     return selected, notes
 
 
-def method_options(name: str, config: Mapping[str, Any]) -> dict[str, Any]:
-    """The method's resolved options: the config's, plus the sweep's accuracy where the method has
-    an ``accuracy`` option and the config does not set it."""
+def method_settings(name: str, config: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The method's resolved option settings. Config options are grids (benchopt style): a list
+    value gives one setting per element, several lists their product. The sweep's accuracy is
+    added where the method has an ``accuracy`` option and the config does not set it."""
     cls = all_methods()[name]
     given = dict(config["options"].get(name, {}))
     if "accuracy" in cls.options and "accuracy" not in given:
         given["accuracy"] = config["accuracy"]
-    return cls.resolve_options(given)
+    keys = list(given)
+    grids = [value if isinstance(value, list) else [value] for value in given.values()]
+    return [cls.resolve_options(dict(zip(keys, combo, strict=True))) for combo in itertools.product(*grids)]
 
 
 # --- expansion -------------------------------------------------------------------------------------
@@ -332,19 +336,19 @@ def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str
 
 def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[str]) -> list[dict[str, Any]]:
     """One task per (case, method, faces, pyramid): what a worker runs (payload without references)."""
-    resolved = {name: options_json(method_options(name, config)) for name in methods}
+    settings = [(name, options_json(options)) for name in methods for options in method_settings(name, config)]
     warm_capable = {name: bool(all_methods()[name].supports_warm_start) for name in methods}
     tasks = []
     for case in cases:
         documents = [problem_to_dict(p) for p in case.problems]
         for faces in config["faces"]:
             for pyramid in config["pyramids"]:
-                for name in methods:
+                for name, options in settings:
                     warm = case.trajectory and config["warm_start"] and warm_capable[name]
                     tasks.append(
                         {
                             "kind": "cell",
-                            "key": task_key(case, name, resolved[name], faces, pyramid, warm),
+                            "key": task_key(case, name, options, faces, pyramid, warm),
                             "case": case.name,
                             "family": case.family,
                             "n": case.n,
@@ -353,7 +357,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                             "problems": documents,
                             "ids": list(case.ids),
                             "method": name,
-                            "options": resolved[name],
+                            "options": options,
                             "faces": faces,
                             "pyramid": pyramid,
                             "warm": warm,

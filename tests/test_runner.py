@@ -8,6 +8,7 @@ the registry reset afterwards, so no test method leaks into other tests.
 from __future__ import annotations
 
 import gc
+import json
 import os
 import signal
 import sqlite3
@@ -446,3 +447,20 @@ def test_independent_check_tolerance() -> None:
     assert worker.independent_check(exact, 1.0)[0] == "inaccurate"
     assert worker.independent_check({**row, "claimed_status": "infeasible"}, 1.0) == ("infeasible", "")
     assert worker.independent_check({**row, "objective": None}, 1.0)[0] == "inaccurate"
+
+
+def test_option_lists_are_grids_of_settings() -> None:
+    """benchopt style: a list of option values gives one setting per value (their product)."""
+    config = validate_config(
+        {
+            "methods": ["paper-dual"],
+            "families": ["paper"],
+            "faces": [4],
+            "pyramids": ["outer"],
+            "options": {"paper-dual": {"eps": [1e-4, 1e-8], "alpha": [0.5, 0.7], "backend": "numpy"}},
+        }
+    )
+    tasks = cell_tasks(config, expand_cases(config), ["paper-dual"])
+    settings = {(json.loads(t["options"])["eps"], json.loads(t["options"])["alpha"]) for t in tasks}
+    assert settings == {(1e-4, 0.5), (1e-4, 0.7), (1e-8, 0.5), (1e-8, 0.7)}
+    assert len({t["key"] for t in tasks}) == len(tasks)  # each setting is its own cell
