@@ -197,6 +197,21 @@ def ray_radius(r: np.ndarray, b: np.ndarray, direction: np.ndarray) -> float:
     return bv / rv
 
 
+GOING_ON = -1  # a check window that found neither a blow-up nor a ray
+
+
+@njit(cache=True, nogil=True)
+def _window_check(
+    r: np.ndarray, b: np.ndarray, lam: np.ndarray, anchor: np.ndarray, blowup: float, certify_radius: float
+) -> tuple[int, float]:
+    """At the end of a check window of the first-order kernels: (BLOWUP, 0) when lam ran away,
+    (RAY, radius) when its growth since ``anchor`` may be a Farkas ray, else (GOING_ON, radius)."""
+    if not np.sqrt(np.dot(lam, lam)) <= blowup:
+        return BLOWUP, 0.0
+    radius = ray_radius(r, b, lam - anchor)
+    return (RAY if radius > certify_radius else GOING_ON), radius
+
+
 @njit(cache=True, nogil=True)
 def dual_projected_gradient(
     r: np.ndarray,
@@ -226,12 +241,9 @@ def dual_projected_gradient(
         if dual_stop(lam, g, u, tol_viol, tol_gap, fp2):
             return lam, lam - anchor, t, CONVERGED
         if t % check_every == 0:
-            direction = lam - anchor
-            size = np.sqrt(np.dot(lam, lam))
-            if not size <= blowup:
-                return lam, direction, t, BLOWUP
-            if ray_radius(r, b, direction) > certify_radius:
-                return lam, direction, t, RAY
+            code, _ = _window_check(r, b, lam, anchor, blowup, certify_radius)
+            if code != GOING_ON:
+                return lam, lam - anchor, t, code
             anchor = lam.copy()
     return lam, lam - anchor, max_iter, CAPPED
 
@@ -283,12 +295,9 @@ def dual_fista(
         lam = new
         g = gnew
         if t % check_every == 0:
-            direction = lam - anchor
-            size = np.sqrt(np.dot(lam, lam))
-            if not size <= blowup:
-                return lam, direction, t, BLOWUP
-            if ray_radius(r, b, direction) > certify_radius:
-                return lam, direction, t, RAY
+            code, _ = _window_check(r, b, lam, anchor, blowup, certify_radius)
+            if code != GOING_ON:
+                return lam, lam - anchor, t, code
             anchor = lam.copy()
     return lam, lam - anchor, max_iter, CAPPED
 
@@ -353,13 +362,9 @@ def dual_barzilai_borwein(
             a = a_max if curvature <= 0.0 else np.dot(d, d) / curvature
             a = min(a_max, max(a_min, a))
         if t % check_every == 0:
-            direction = lam - anchor
-            size = np.sqrt(np.dot(lam, lam))
-            if not size <= blowup:
-                return lam, direction, t, BLOWUP
-            radius = ray_radius(r, b, direction)
-            if radius > certify_radius:
-                return lam, direction, t, RAY
+            code, radius = _window_check(r, b, lam, anchor, blowup, certify_radius)
+            if code != GOING_ON:
+                return lam, lam - anchor, t, code
             if radius > BB_SUSPECT * certify_radius:
                 # The dual grows along a likely ray: the BB steps keep h from settling, so the
                 # ray would never show; fall back to the safe step, whose h converges (the ray

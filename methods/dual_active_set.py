@@ -75,6 +75,29 @@ def formulation_arrays(formulation: Formulation, readonly_arrays: bool = False) 
     return tuple(_readonly_view(a) for a in arrays) if readonly_arrays else arrays
 
 
+def compile_for_formulations(kernel: Callable[..., tuple], *extra: Any) -> None:
+    """Compile (or load from numba's cache) ``kernel(R, b, N, f_p, w, *extra)`` for the array types
+    of a built formulation and for all-read-only arrays, then forbid compiling, so that no timed
+    solve ever compiles (other array types raise TypeError: :func:`call_kernel` retries read-only)."""
+    from problems import build_formulation
+    from problems.paper import paper_example
+
+    built = build_formulation(paper_example(1), 4)
+    for readonly_arrays in (False, True):
+        kernel(*formulation_arrays(built, readonly_arrays), *extra)
+    if hasattr(kernel, "disable_compile"):
+        kernel.disable_compile()
+
+
+def call_kernel(kernel: Callable[..., tuple], formulation: Formulation, *extra: Any) -> tuple:
+    """``kernel(R, b, N, f_p, w, *extra)``; arrays of types it was not compiled for go as
+    read-only views (no copy)."""
+    try:
+        return kernel(*formulation_arrays(formulation), *extra)
+    except TypeError:
+        return kernel(*formulation_arrays(formulation, True), *extra)
+
+
 @functools.cache
 def _kernel(backend: str) -> Callable[..., tuple]:
     from . import _kernels
@@ -102,29 +125,7 @@ class DualActiveSet(Method):
         return _kernel(resolve_backend(options["backend"]))
 
     def prepare(self, options: Mapping[str, Any]) -> None:
-        # Compile (or load from numba's cache) for the array types of a built formulation and for
-        # all-read-only arrays (what any other formulation is turned into); then forbid compiling,
-        # so that no timed solve ever compiles: unknown array types take the read-only path.
-        from problems import build_formulation
-        from problems.paper import paper_example
-
-        kernel = self.kernel(options)
-        built = build_formulation(paper_example(1), 4)
-        self._call(kernel, built, NO_ACTIVE_SET, 1e-9, 10)
-        self._call(kernel, built, NO_ACTIVE_SET, 1e-9, 10, readonly_arrays=True)
-        if hasattr(kernel, "disable_compile"):
-            kernel.disable_compile()
-
-    @staticmethod
-    def _call(
-        kernel: Callable[..., tuple],
-        formulation: Formulation,
-        warm: np.ndarray,
-        accuracy: float,
-        max_iter: int,
-        readonly_arrays: bool = False,
-    ) -> tuple:
-        return kernel(*formulation_arrays(formulation, readonly_arrays), warm, accuracy, max_iter, DEPENDENCE_TOLERANCE)
+        compile_for_formulations(self.kernel(options), NO_ACTIVE_SET, 1e-9, 10, DEPENDENCE_TOLERANCE)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -136,12 +137,9 @@ class DualActiveSet(Method):
         else:
             warm = warm_active_set(formulation, warm_start)
         accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
-        try:
-            forces, dual, active, iterations, code = self._call(kernel, formulation, warm, accuracy, max_iter)
-        except TypeError:  # array types it was not compiled for: read-only views (no copy)
-            forces, dual, active, iterations, code = self._call(
-                kernel, formulation, np.ascontiguousarray(warm), accuracy, max_iter, readonly_arrays=True
-            )
+        forces, dual, active, iterations, code = call_kernel(
+            kernel, formulation, np.ascontiguousarray(warm), accuracy, max_iter, DEPENDENCE_TOLERANCE
+        )
         if code == 0:
             return MethodResult(
                 Status.OPTIMAL,

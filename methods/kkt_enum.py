@@ -25,7 +25,7 @@ from typing import Any
 from problems import Formulation
 
 from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from .dual_active_set import formulation_arrays
+from .dual_active_set import call_kernel, compile_for_formulations
 from .dual_first_order import BACKENDS, resolve_backend
 from .paper_dual import check_backend
 
@@ -59,17 +59,7 @@ class KktEnumeration(Method):
         return _kernel(resolve_backend(options["backend"]))
 
     def prepare(self, options: Mapping[str, Any]) -> None:
-        # Compile (or load from numba's cache) for a built formulation's array types and for
-        # all-read-only arrays; then forbid compiling, so that no timed solve compiles.
-        from problems import build_formulation
-        from problems.paper import paper_example
-
-        kernel = self.kernel(options)
-        built = build_formulation(paper_example(1), 4)
-        for readonly_arrays in (False, True):
-            kernel(*formulation_arrays(built, readonly_arrays), 1e-9, 10, DEPENDENCE_TOLERANCE)
-        if hasattr(kernel, "disable_compile"):
-            kernel.disable_compile()
+        compile_for_formulations(self.kernel(options), 1e-9, 10, DEPENDENCE_TOLERANCE)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -77,11 +67,9 @@ class KktEnumeration(Method):
             return early
         kernel = self.kernel(options)
         accuracy, budget = ACCURACY[options["accuracy"]], int(options["budget"])
-        try:
-            out = kernel(*formulation_arrays(formulation), accuracy, budget, DEPENDENCE_TOLERANCE)
-        except TypeError:  # array types it was not compiled for: read-only views (no copy)
-            out = kernel(*formulation_arrays(formulation, True), accuracy, budget, DEPENDENCE_TOLERANCE)
-        forces, lam, active, solved, skipped, code = out
+        forces, lam, active, solved, skipped, code = call_kernel(
+            kernel, formulation, accuracy, budget, DEPENDENCE_TOLERANCE
+        )
         info = {"systems_solved": solved, "dependent_sets_skipped": skipped}
         if code == 0:
             return MethodResult(
