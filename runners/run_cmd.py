@@ -41,6 +41,7 @@ from .sweep import (
     expand_cases,
     load_config,
     load_plugins,
+    method_settings,
     reference_tasks,
     select_methods,
     sweep_part,
@@ -230,8 +231,22 @@ def _with_refs(tasks: list[dict[str, Any]], store: Store) -> Iterator[dict[str, 
         yield {**task, "refs": wanted}
 
 
+def _preflight(args: argparse.Namespace) -> None:
+    """A new run's configuration, method selection and options, checked before anything is
+    created on disk: bad input leaves no run folder behind."""
+    config = _resolve_config(args, {})
+    load_plugins(config["plugins"])
+    methods, _ = select_methods(config["methods"])
+    if not methods:
+        raise ConfigError("no available method selected")
+    for name in methods:
+        method_settings(name, config)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
+        if not args.resume:
+            _preflight(args)
         return _run(args)
     except (ConfigError, StoreError, FamilyError, DaskUnavailable) as err:
         raise _usage(str(err)) from None

@@ -464,3 +464,13 @@ def test_option_lists_are_grids_of_settings() -> None:
     settings = {(json.loads(t["options"])["eps"], json.loads(t["options"])["alpha"]) for t in tasks}
     assert settings == {(1e-4, 0.5), (1e-4, 0.7), (1e-8, 0.5), (1e-8, 0.7)}
     assert len({t["key"] for t in tasks}) == len(tasks)  # each setting is its own cell
+
+
+def test_bad_run_input_leaves_no_run_folder(tmp_path, capsys) -> None:
+    from runners.cli import main
+
+    for flags in (["--faces", "2"], ["--methods", "nope"], ["--methods", "paper-dual", "--n", "0"]):
+        out = tmp_path / "run"
+        assert main(["run", "--out", str(out), "--quiet", *flags]) == 2
+        assert not out.exists()
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
