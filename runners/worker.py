@@ -408,12 +408,16 @@ class LocalPool:
         self.context = multiprocessing.get_context("spawn")
         self.worker_config = {**worker_config, "parent_pid": os.getpid()}
         self.jobs = jobs
+        self.workers = [self._start() for _ in range(jobs)]
+
+    def _start(self) -> _Worker:
+        """A new worker, started with the BLAS/OpenMP thread variables set: children read them at
+        import, before threadpoolctl could act (e.g. OpenBLAS buffers). The parent's stay as they were."""
         saved = {key: os.environ.get(key) for key in BLAS_ENV}
-        # Children read these at import, before threadpoolctl could act (e.g. OpenBLAS buffers).
         for key in BLAS_ENV:
-            os.environ[key] = str(worker_config.get("blas_threads", 1))
+            os.environ[key] = str(self.worker_config.get("blas_threads", 1))
         try:
-            self.workers = [_Worker(self.context, self.worker_config) for _ in range(jobs)]
+            return _Worker(self.context, self.worker_config)
         finally:
             for key, value in saved.items():
                 if value is None:
@@ -423,17 +427,7 @@ class LocalPool:
 
     def _replace(self, index: int) -> None:
         self.workers[index].kill()
-        saved = {key: os.environ.get(key) for key in BLAS_ENV}
-        for key in BLAS_ENV:
-            os.environ[key] = str(self.worker_config.get("blas_threads", 1))
-        try:
-            self.workers[index] = _Worker(self.context, self.worker_config)
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = value
+        self.workers[index] = self._start()
 
     def run(self, tasks: Iterable[Mapping[str, Any]], on_result: ResultHandler) -> None:
         from multiprocessing.connection import wait
