@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +53,11 @@ class QpData:
     eq_rhs: np.ndarray
     in_matrix: np.ndarray  # n_in x n
     in_upper: np.ndarray
-    to_forces: Callable[[np.ndarray], np.ndarray]
+    basis: np.ndarray  # forces f = offset + basis x: the identity (full form) or N (reduced)
+    offset: np.ndarray  # 0 (full form) or f_p (reduced)
+
+    def to_forces(self, x: np.ndarray) -> np.ndarray:
+        return self.offset + self.basis @ x
 
     @property
     def n(self) -> int:
@@ -116,7 +120,8 @@ def qp_data(formulation: Formulation, form: str) -> QpData:
     if form == "full":
         eq, rhs = equilibrium_rows(formulation)
         faces = np.array(formulation.face_matrix)
-        return QpData(form, eq, rhs, faces, np.zeros(faces.shape[0]), np.array)
+        k = formulation.n_vars
+        return QpData(form, eq, rhs, faces, np.zeros(faces.shape[0]), np.eye(k), np.zeros(k))
     k = formulation.null_dim
     return QpData(
         form,
@@ -124,7 +129,8 @@ def qp_data(formulation: Formulation, form: str) -> QpData:
         np.zeros(0),
         np.array(formulation.reduced_matrix),
         -np.array(formulation.reduced_offset),
-        formulation.forces_from_reduced,
+        formulation.null_space.basis,
+        formulation.particular,
     )
 
 

@@ -16,10 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from problems import Formulation
-
-from ._qp_data import QpData, QuietStdout, _QpMethod, csc_parts, equilibrium_rows, trivial_reduced
-from .base import ACCURACY, MethodResult, Objective, Status, unbalanceable
+from ._qp_data import QpData, QuietStdout, _QpMethod, csc_parts
+from .base import ACCURACY, MethodResult, Objective, Status
 
 _banner_silenced = False
 
@@ -139,33 +137,16 @@ class _NormalForceLp(_QpMethod):
     def prepare(self, options: Mapping[str, Any]) -> None:
         new_highs()  # the first instance of a process prints a banner (swallowed): not in a timing
 
-    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
-        early = unbalanceable(formulation)
-        if early is not None:
-            return early
-        if options["form"] == "reduced" and formulation.null_dim == 0:
-            return trivial_reduced(formulation)
-        n = formulation.n_contacts
-        rows_in = formulation.face_matrix.shape[0]
-        if options["form"] == "full":
-            eq, rhs = equilibrium_rows(formulation)
-            normal_rows = np.eye(3 * n)[0::3]  # fn_i = e_{3i}^T f
-            normal_offset = np.zeros(n)
-            matrix = np.vstack([eq, formulation.face_matrix])
-            lower = np.concatenate([rhs, np.full(rows_in, -np.inf)])
-            upper = np.concatenate([rhs, np.zeros(rows_in)])
-            to_forces = np.array
-        else:
-            basis = formulation.null_space.basis
-            normal_rows = basis[0::3]  # fn = fn_p + N[0::3] h
-            normal_offset = formulation.particular[0::3]
-            matrix = np.array(formulation.reduced_matrix)
-            lower = np.full(rows_in, -np.inf)
-            upper = -np.array(formulation.reduced_offset)
-            to_forces = formulation.forces_from_reduced
+    def solve_qp(self, data: QpData, options: Mapping[str, Any], warm_start: Any) -> MethodResult:
+        # fn_i = offset[3i] + basis[3i] x in either form.
+        normal_rows, normal_offset = data.basis[0::3], data.offset[0::3]
+        n = normal_rows.shape[0]
+        matrix = np.vstack([data.eq_matrix, data.in_matrix])
+        lower = np.concatenate([data.eq_rhs, np.full(data.n_in, -np.inf)])
+        upper = np.concatenate([data.eq_rhs, data.in_upper])
         dim = matrix.shape[1]
         if self.objective is Objective.SUM_NORMAL:
-            cost = normal_rows.sum(axis=0)
+            cost = normal_rows.sum(axis=0)  # the offsets' sum is a constant
         else:
             # Epigraph: x = [vars, t], min t s.t. normal_rows vars - t <= -normal_offset.
             cost = np.zeros(dim + 1)
@@ -176,7 +157,7 @@ class _NormalForceLp(_QpMethod):
         status, message, x, iterations = highs_solve(cost, matrix, lower, upper, options)
         if x is None:
             return MethodResult.failure(status, message, iterations)
-        return MethodResult(status, to_forces(x[:dim]), iterations, message)
+        return MethodResult(status, data.to_forces(x[:dim]), iterations, message)
 
 
 class LpSumNormal(_NormalForceLp):
