@@ -17,7 +17,7 @@ import numpy as np
 
 from problems import Formulation
 
-from ._qp_data import SolverAdapter, equilibrium_rows
+from ._qp_data import SolverAdapter, cone_data, qp_data
 from .base import Cone, MethodResult, Status, unbalanceable
 from .clarabel_solver import clarabel_settings
 
@@ -134,21 +134,16 @@ class QpCvxpy(_CvxpyMethod):
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        form = "full" if options["form"] == "full" or formulation.null_dim == 0 else "reduced"
-        rows = formulation.face_matrix.shape[0]
-        if form == "full":
-            eq, rhs = equilibrium_rows(formulation)
-            values = {"eq_matrix": eq, "eq_rhs": rhs, "in_matrix": formulation.face_matrix, "in_upper": np.zeros(rows)}
-            dim, to_forces = formulation.n_vars, np.array
-        else:
-            eq = np.zeros((0, formulation.null_dim))
-            values = {"in_matrix": formulation.reduced_matrix, "in_upper": -formulation.reduced_offset}
-            dim, to_forces = formulation.null_dim, formulation.forces_from_reduced
-        key = ("qp", form, dim, eq.shape[0], rows)
-        entry, compiled = _cached(key, lambda: _pyramid_problem(form, dim, eq.shape[0], rows))
+        # A zero-dimensional reduced problem has no variable for cvxpy: solve it in f.
+        data = qp_data(formulation, "full" if formulation.null_dim == 0 else options["form"])
+        values = {"in_matrix": data.in_matrix, "in_upper": data.in_upper}
+        if data.form == "full":
+            values.update(eq_matrix=data.eq_matrix, eq_rhs=data.eq_rhs)
+        key = ("qp", data.form, data.n, data.n_eq, data.n_in)
+        entry, compiled = _cached(key, lambda: _pyramid_problem(data.form, data.n, data.n_eq, data.n_in))
         for name, value in values.items():
             entry[1][name].value = np.array(value)
-        return self._run(entry, compiled, options, to_forces)
+        return self._run(entry, compiled, options, data.to_forces)
 
 
 class SocpCvxpy(_CvxpyMethod):
@@ -161,26 +156,18 @@ class SocpCvxpy(_CvxpyMethod):
         if early is not None:
             return early
         n = formulation.n_contacts
-        form = "full" if options["form"] == "full" or formulation.null_dim == 0 else "reduced"
-        if form == "full":
-            eq, rhs = equilibrium_rows(formulation)
-            values = {"mu": formulation.mu, "eq_matrix": eq, "eq_rhs": rhs}
-            dim, to_forces = formulation.n_vars, np.array
+        cd = cone_data(formulation, options["form"])  # the full form when the null space is empty
+        if cd.form == "full":
+            values = {"mu": formulation.mu, "eq_matrix": cd.eq_matrix, "eq_rhs": cd.eq_rhs}
         else:
-            basis, offset = formulation.null_space.basis, formulation.particular
-            mu = formulation.mu
-            eq = np.zeros((0, formulation.null_dim))
-            values = {
-                "normal_basis": mu[:, None] * basis[0::3],
-                "normal_offset": mu * offset[0::3],
-                "t1_basis": basis[1::3],
-                "t1_offset": offset[1::3],
-                "t2_basis": basis[2::3],
-                "t2_offset": offset[2::3],
-            }
-            dim, to_forces = formulation.null_dim, formulation.forces_from_reduced
-        key = ("socp", form, n, dim, eq.shape[0])
-        entry, compiled = _cached(key, lambda: _cone_problem(form, n, dim, eq.shape[0]))
+            basis, offset = cd.scale[:, None] * cd.basis, cd.scale * cd.offset  # mu folded into fn
+            values = {}
+            for k, part in enumerate(("normal", "t1", "t2")):
+                values[f"{part}_basis"] = basis[k::3]
+                values[f"{part}_offset"] = offset[k::3]
+        n_eq = cd.eq_matrix.shape[0]
+        key = ("socp", cd.form, n, cd.dim, n_eq)
+        entry, compiled = _cached(key, lambda: _cone_problem(cd.form, n, cd.dim, n_eq))
         for name, value in values.items():
             entry[1][name].value = np.array(value)
-        return self._run(entry, compiled, options, to_forces)
+        return self._run(entry, compiled, options, cd.to_forces)
