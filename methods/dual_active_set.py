@@ -22,7 +22,6 @@ than tol * max(1, ||w||) and no multiplier below -tol (tol from ``accuracy``, de
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -31,7 +30,7 @@ import numpy as np
 from problems import Formulation
 
 from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from .dual_first_order import BACKENDS, resolve_backend
+from .dual_first_order import BACKENDS, backend_kernel
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
@@ -98,14 +97,6 @@ def call_kernel(kernel: Callable[..., tuple], formulation: Formulation, *extra: 
         return kernel(*formulation_arrays(formulation, True), *extra)
 
 
-@functools.cache
-def _kernel(backend: str) -> Callable[..., tuple]:
-    from . import _kernels
-
-    compiled = _kernels.dual_active_set
-    return compiled if backend == "numba" else _kernels.interpreted(compiled)
-
-
 class DualActiveSet(Method):
     name = "dual-active-set"
     description = "Goldfarb-Idnani dual active set on the paper's dual QP, compiled (numba), exact KKT"
@@ -122,7 +113,7 @@ class DualActiveSet(Method):
 
     @staticmethod
     def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:
-        return _kernel(resolve_backend(options["backend"]))
+        return backend_kernel("dual_active_set", options["backend"])
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         compile_for_formulations(self.kernel(options), NO_ACTIVE_SET, 1e-9, 10, DEPENDENCE_TOLERANCE)

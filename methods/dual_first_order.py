@@ -25,6 +25,7 @@ the same kernels run as numpy code.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
@@ -58,6 +59,16 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
+@functools.cache
+def backend_kernel(name: str, backend: str) -> Callable[..., tuple]:
+    """``methods._kernels.<name>`` compiled (backend numba, or auto with numba installed), or the
+    same code interpreted (numpy); the kernels module is imported only here, on first use."""
+    from . import _kernels
+
+    compiled = getattr(_kernels, name)
+    return compiled if resolve_backend(backend) == "numba" else _kernels.interpreted(compiled)
+
+
 def lipschitz(r: np.ndarray) -> float:
     """L = lambda_max(R R^T) / 2 = lambda_max(R^T R) / 2 (the small Gram matrix, dim h square)."""
     if r.size == 0:
@@ -85,10 +96,7 @@ class _DualFirstOrder(Method):
         check_backend(options, BACKENDS)
 
     def kernel(self, options: Mapping[str, Any]) -> Callable[..., tuple[np.ndarray, np.ndarray, int, int]]:
-        from . import _kernels
-
-        compiled = getattr(_kernels, self.kernel_name)
-        return compiled if resolve_backend(options["backend"]) == "numba" else _kernels.interpreted(compiled)
+        return backend_kernel(self.kernel_name, options["backend"])
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         # One tiny solve compiles the kernel (or loads it from numba's cache) for the array types

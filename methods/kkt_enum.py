@@ -18,7 +18,6 @@ as Python. Warm starts are meaningless for an enumeration and are ignored.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -26,19 +25,11 @@ from problems import Formulation
 
 from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from .dual_active_set import call_kernel, compile_for_formulations
-from .dual_first_order import BACKENDS, resolve_backend
+from .dual_first_order import BACKENDS, backend_kernel
 from .paper_dual import check_backend
 
 # A row within this relative distance of the span of the rows chosen before it is dependent.
 DEPENDENCE_TOLERANCE = 1e-9
-
-
-@functools.cache
-def _kernel(backend: str) -> Callable[..., tuple]:
-    from . import _kernels
-
-    compiled = _kernels.kkt_enumerate
-    return compiled if backend == "numba" else _kernels.interpreted(compiled)
 
 
 class KktEnumeration(Method):
@@ -56,7 +47,7 @@ class KktEnumeration(Method):
 
     @staticmethod
     def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:
-        return _kernel(resolve_backend(options["backend"]))
+        return backend_kernel("kkt_enumerate", options["backend"])
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         compile_for_formulations(self.kernel(options), 1e-9, 10, DEPENDENCE_TOLERANCE)
