@@ -77,6 +77,40 @@ def file_formulation(path: str, problem: GraspProblem, faces: int, pyramid: str)
     return formulation
 
 
+def result_record(
+    problem: GraspProblem,
+    formulation: Formulation,
+    method: str,
+    result: MethodResult,
+    seconds: float,
+    with_gaps: bool = True,
+) -> dict:
+    """One printed record, scored here from the returned forces (gaps to the references when asked)."""
+    record: dict[str, Any] = {
+        "problem": problem.name,
+        "method": method,
+        "faces": formulation.faces,
+        "pyramid": str(formulation.pyramid),
+        "status": str(result.status),
+        "message": result.message,
+        "objective": None,
+        "forces": None,
+        "iterations": int(result.iterations),
+        "solve_time_s": seconds,
+        "metrics": None,
+    }
+    if result.forces is not None:
+        metrics = score(formulation, result.forces).as_dict()
+        metrics["pyramid_gap"] = metrics["cone_gap"] = None
+        if with_gaps:
+            metrics["pyramid_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=False))
+            metrics["cone_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=True))
+        record["objective"] = metrics["objective"]
+        record["forces"] = np.asarray(result.forces).reshape(-1, 3).tolist()
+        record["metrics"] = metrics
+    return record
+
+
 def solve_record(
     problem: GraspProblem,
     method: Method,
@@ -85,31 +119,11 @@ def solve_record(
     options: dict[str, Any],
     formulation: Formulation | None = None,
 ) -> dict:
-    """One result record; ``formulation`` (of this problem, m and pyramid) is built when not given."""
+    """One solve's record; ``formulation`` (of this problem, m and pyramid) is built when not given."""
     if formulation is None:
         formulation = build_formulation(problem, faces, pyramid)
     result, seconds = run_method(method, formulation, options)
-    record: dict[str, Any] = {
-        "problem": problem.name,
-        "method": method.name,
-        "faces": faces,
-        "pyramid": pyramid,
-        "status": str(result.status),
-        "message": result.message,
-        "objective": None,
-        "forces": None,
-        "iterations": result.iterations,
-        "solve_time_s": seconds,
-        "metrics": None,
-    }
-    if result.forces is not None:
-        metrics = score(formulation, result.forces).as_dict()
-        metrics["pyramid_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=False))
-        metrics["cone_gap"] = relative_gap(metrics["objective"], reference_objective(formulation, exact=True))
-        record["objective"] = metrics["objective"]
-        record["forces"] = np.asarray(result.forces).reshape(-1, 3).tolist()
-        record["metrics"] = metrics
-    return record
+    return result_record(problem, formulation, method.name, result, seconds)
 
 
 def format_record(record: dict) -> str:
@@ -151,24 +165,9 @@ def batch_records(
     records = []
     for k, (problem, formulation, status) in enumerate(zip(problems, formulations, result.statuses, strict=True)):
         forces = result.forces[k] if status is Status.OPTIMAL else None
-        record = {
-            "problem": problem.name,
-            "method": "dual-active-set",
-            "batched": True,
-            "faces": faces,
-            "pyramid": pyramid,
-            "status": str(status),
-            "message": "batched dual active set",
-            "objective": None,
-            "forces": None,
-            "iterations": int(result.iterations[k]),
-            "solve_time_s": per_grasp,
-            "metrics": None,
-        }
-        if forces is not None:
-            metrics = {**score(formulation, forces).as_dict(), "pyramid_gap": None, "cone_gap": None}
-            record.update(objective=metrics["objective"], forces=forces.reshape(-1, 3).tolist(), metrics=metrics)
-        records.append(record)
+        outcome = MethodResult(status, forces, int(result.iterations[k]), "batched dual active set")
+        record = result_record(problem, formulation, "dual-active-set", outcome, per_grasp, with_gaps=False)
+        records.append({**record, "batched": True})
     return records
 
 
