@@ -82,16 +82,20 @@ def feasible(problems: list[GraspProblem], faces: int) -> list[GraspProblem]:
     return [p for p in problems if ref().solve(build_formulation(p, faces), ref.resolve_options()).status == "optimal"]
 
 
-def solver(name: str) -> tuple[Any, dict[str, Any]]:
+def solver(name: str, given: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    """A prepared method (JIT compiles done) and its resolved options."""
     cls = get_method(name)
-    options = cls.resolve_options()
+    options = cls.resolve_options(given)
     method = cls()
     method.prepare(options)
     return method, options
 
 
-def solve_median(name: str, formulation: Formulation, repeats: int, warm: Any = None) -> tuple[float, Any]:
-    method, options = solver(name)
+def solve_median(
+    name: str, formulation: Formulation, repeats: int, warm: Any = None, options: dict[str, Any] | None = None
+) -> tuple[float, Any]:
+    """Median seconds of a solve through the runner's timing loop, and the last result."""
+    method, options = solver(name, options)
     timed = timed_solves(method, formulation, options, repeats, time_limit=0.0, warm_start=warm)
     return float(np.median(timed.times_ns)) * 1e-9, timed.result
 
@@ -168,8 +172,8 @@ def target_setup(cells: list[tuple[int, int]], repeats: int, fast: tuple[str, ..
 
 def target_paper_numba(repeats: int) -> Iterator[Target]:
     f = build_formulation(paper_example(1), 12)
-    numpy_time, numpy_result = solve_median_options("paper-dual", f, {"backend": "numpy"}, max(3, repeats // 20))
-    numba_time, numba_result = solve_median_options("paper-dual", f, {"backend": "numba"}, repeats)
+    numpy_time, numpy_result = solve_median("paper-dual", f, max(3, repeats // 20), options={"backend": "numpy"})
+    numba_time, numba_result = solve_median("paper-dual", f, repeats, options={"backend": "numba"})
     same = numpy_result.iterations == numba_result.iterations
     speedup = numpy_time / numba_time
     yield Target(
@@ -189,15 +193,6 @@ def target_paper_numba(repeats: int) -> Iterator[Target]:
         "us",
         f"{numba_result.iterations} steps",
     )
-
-
-def solve_median_options(name: str, f: Formulation, options: dict[str, Any], repeats: int) -> tuple[float, Any]:
-    cls = get_method(name)
-    opts = cls.resolve_options(options)
-    method = cls()
-    method.prepare(opts)
-    timed = timed_solves(method, f, opts, repeats, time_limit=0.0)
-    return float(np.median(timed.times_ns)) * 1e-9, timed.result
 
 
 def raw_daqp_median(f: Formulation, repeats: int) -> float:
