@@ -20,6 +20,7 @@ import numpy as np
 
 from methods import Status, get_method
 from problems import Formulation, GraspProblem, build_formulation, warm_up
+from problems.families import generate_cases
 from problems.paper import paper_example
 
 from .timing import harness_overhead, timed_solves
@@ -61,20 +62,9 @@ def quiet_machine() -> Iterator[None]:
 
 
 def random_grasps(count: int, n: int, seed: int = 0, mu: float = 0.7) -> list[GraspProblem]:
-    """Sphere grasps with inward normals and a small random wrench (graspbench's ``sphere`` idea,
-    built here so the benchmark does not depend on a family's parameters)."""
-    from problems import Contact, Grasp
-
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(count):
-        contacts = []
-        for i in range(n):
-            d = rng.normal(size=3)
-            d /= np.linalg.norm(d)
-            contacts.append(Contact.create(d, -d, mu, None, f"c{i}"))
-        out.append(GraspProblem.create(Grasp.from_contacts(contacts), rng.normal(size=6) * 0.3, f"bench-{k}"))
-    return out
+    """Grasps of the ``sphere`` family (n contacts on a sphere, a weight at an offset centre of
+    mass), the same generator as the sweeps'."""
+    return [case[0] for case in generate_cases("sphere", n, mu, count, seed)]
 
 
 def feasible(problems: list[GraspProblem], faces: int) -> list[GraspProblem]:
