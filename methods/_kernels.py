@@ -15,6 +15,7 @@ method's logic; the codes are listed per kernel).
 from __future__ import annotations
 
 import functools
+import math
 import types
 from collections.abc import Callable
 from typing import Any
@@ -377,20 +378,42 @@ def dual_barzilai_borwein(
 # ---------------------------------------------------------------------------------------------
 # Dual active set (Goldfarb-Idnani) for min 1/2 ||h||^2 s.t. a_i.h + b_i <= 0 (a_i = row i of R).
 # Active normals N = [a_A] = Q[:, :k] T with Q orthogonal (dim x dim) and T upper triangular,
-# updated by Givens rotations; the multipliers u of 1/2||h||^2 are half the paper's lam.
+# updated by Givens rotations; the multipliers u of 1/2||h||^2 are half the paper's lam. Q is kept
+# transposed (``q[j]`` is Q's column j), so that every update runs along contiguous rows. Hot
+# loops index 2-D arrays directly instead of taking row views: each view costs a reference-count
+# increment and decrement, which profiling showed to be a quarter of a batched solve.
 
 
 @njit(cache=True, nogil=True)
-def _qr_add(q: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray, dep_tol: float) -> bool:
-    """Append column ``a`` to N = Q T (k columns so far); False, unchanged, if a is in range(N)."""
-    dim = q.shape[0]
+def _times_qt(qt: np.ndarray, a: np.ndarray, v: np.ndarray) -> float:
+    """v = Q^T a; returns ||a||^2."""
+    dim = qt.shape[1]
     anorm2 = 0.0
-    for i in range(dim):
+    for i in range(qt.shape[0]):
         s = 0.0
         for j in range(dim):
-            s += q[j, i] * a[j]
+            s += qt[i, j] * a[j]
         v[i] = s
-        anorm2 += a[i] * a[i]
+    for j in range(dim):
+        anorm2 += a[j] * a[j]
+    return anorm2
+
+
+@njit(cache=True, nogil=True)
+def _rotate_rows(qt: np.ndarray, first: int, cs: float, sn: float) -> None:
+    """Columns ``first`` and ``first + 1`` of Q (rows of qt) through the Givens rotation (cs, sn)."""
+    for i in range(qt.shape[1]):
+        qa = qt[first, i]
+        qb = qt[first + 1, i]
+        qt[first, i] = cs * qa + sn * qb
+        qt[first + 1, i] = -sn * qa + cs * qb
+
+
+@njit(cache=True, nogil=True)
+def _qr_append(qt: np.ndarray, t: np.ndarray, k: int, v: np.ndarray, anorm2: float, dep_tol: float) -> bool:
+    """Append column a to N = Q T (k columns so far), given v = Q^T a and ||a||^2; False,
+    unchanged, if a is in range(N)."""
+    dim = qt.shape[0]
     tail2 = 0.0
     for i in range(k, dim):
         tail2 += v[i] * v[i]
@@ -400,16 +423,10 @@ def _qr_add(q: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray, 
         x = v[j - 1]
         y = v[j]
         if y != 0.0:
-            rad = np.hypot(x, y)
-            cs = x / rad
-            sn = y / rad
+            rad = math.sqrt(x * x + y * y)  # entries of unit-scale rows: no overflow to guard
             v[j - 1] = rad
             v[j] = 0.0
-            for i in range(dim):
-                qa = q[i, j - 1]
-                qb = q[i, j]
-                q[i, j - 1] = cs * qa + sn * qb
-                q[i, j] = -sn * qa + cs * qb
+            _rotate_rows(qt, j - 1, x / rad, y / rad)
     for i in range(k + 1):
         t[i, k] = v[i]
     for i in range(k + 1, dim):
@@ -418,9 +435,15 @@ def _qr_add(q: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray, 
 
 
 @njit(cache=True, nogil=True)
-def _qr_delete(q: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
+def _qr_add(qt: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray, dep_tol: float) -> bool:
+    """Append column ``a`` to N = Q T (k columns so far); False, unchanged, if a is in range(N)."""
+    return _qr_append(qt, t, k, v, _times_qt(qt, a, v), dep_tol)
+
+
+@njit(cache=True, nogil=True)
+def _qr_delete(qt: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
     """Remove column ``position`` of N = Q T (k columns) and restore T's triangle."""
-    dim = q.shape[0]
+    dim = qt.shape[0]
     for c in range(position, k - 1):
         for i in range(k):
             t[i, c] = t[i, c + 1]
@@ -430,7 +453,7 @@ def _qr_delete(q: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
         x = t[c, c]
         y = t[c + 1, c]
         if y != 0.0:
-            rad = np.hypot(x, y)
+            rad = math.sqrt(x * x + y * y)
             cs = x / rad
             sn = y / rad
             for col in range(c, k - 1):
@@ -439,31 +462,33 @@ def _qr_delete(q: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
                 t[c, col] = cs * ta + sn * tb
                 t[c + 1, col] = -sn * ta + cs * tb
             t[c + 1, c] = 0.0
-            for i in range(dim):
-                qa = q[i, c]
-                qb = q[i, c + 1]
-                q[i, c] = cs * qa + sn * qb
-                q[i, c + 1] = -sn * qa + cs * qb
+            _rotate_rows(qt, c, cs, sn)
 
 
 @njit(cache=True, nogil=True)
 def _least_norm(
-    q: np.ndarray, t: np.ndarray, k: int, b: np.ndarray, active: np.ndarray, h: np.ndarray, u: np.ndarray
+    qt: np.ndarray,
+    t: np.ndarray,
+    k: int,
+    b: np.ndarray,
+    active: np.ndarray,
+    h: np.ndarray,
+    u: np.ndarray,
+    w: np.ndarray,
 ) -> None:
     """The exact solution of the active set: min 1/2||h||^2 s.t. a_A.h = -b_A, i.e. h = Q1 w with
-    T^T w = -b_A, and its multipliers u = -T^{-1} w (h + N u = 0)."""
-    dim = q.shape[0]
-    w = np.empty(k)
+    T^T w = -b_A, and its multipliers u = -T^{-1} w (h + N u = 0); ``w`` is scratch (>= k)."""
     for i in range(k):
         s = -b[active[i]]
         for j in range(i):
             s -= t[j, i] * w[j]
         w[i] = s / t[i, i]
-    for i in range(dim):
-        s = 0.0
-        for j in range(k):
-            s += q[i, j] * w[j]
-        h[i] = s
+    for i in range(h.shape[0]):
+        h[i] = 0.0
+    for j in range(k):
+        wj = w[j]
+        for i in range(h.shape[0]):
+            h[i] += wj * qt[j, i]
     for i in range(k - 1, -1, -1):
         s = -w[i]
         for j in range(i + 1, k):
@@ -476,12 +501,21 @@ def _constraint_values(r: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarra
     """c = R h + b; returns the index of the largest value."""
     rows, dim = r.shape
     worst = 0
+    best = -np.inf
     for i in range(rows):
-        s = b[i]
-        for j in range(dim):
-            s += r[i, j] * h[j]
+        s0 = b[i]
+        s1 = 0.0
+        j = 0
+        while j + 1 < dim:  # two partial sums: half the dependency chain
+            s0 += r[i, j] * h[j]
+            s1 += r[i, j + 1] * h[j + 1]
+            j += 2
+        if j < dim:
+            s0 += r[i, j] * h[j]
+        s = s0 + s1
         c[i] = s
-        if s > c[worst]:
+        if s > best:
+            best = s
             worst = i
     return worst
 
@@ -510,35 +544,115 @@ def dual_active_set(
     max_iter: int,
     dep_tol: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
-    """Goldfarb-Idnani dual active set from the active set ``warm`` (row indices; empty: cold).
+    """Goldfarb-Idnani dual active set from the active set ``warm`` (row indices; empty: cold), with
+    tol = accuracy * max(1, ||w||) (see :func:`active_set_core`).
+
+    Returns (forces, dual, active, iterations, code): forces f = f_p + N h (f_p unless optimal);
+    active = the active rows in order; dual = lam = 2u on the active rows (the paper's dual) for
+    AS_OPTIMAL, the certificate v >= 0 with R^T v = 0, b.v > 0 for AS_INFEASIBLE, zero otherwise.
+    Everything is computed here, so that a solve is one call (a few microseconds for n <= 5).
+    """
+    rows, dim = r.shape
+    q, t, vectors, c, dual, active, is_active = active_set_workspace(rows, dim)
+    tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
+    k, iterations, code = active_set_core(
+        r, b, warm, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
+    )
+    forces = _forces(basis, particular, vectors[1]) if code == AS_OPTIMAL else particular.copy()
+    return forces, dual, active[:k].copy(), iterations, code
+
+
+@njit(cache=True, nogil=True)
+def active_set_workspace(rows: int, dim: int) -> tuple[np.ndarray, ...]:
+    """The arrays :func:`active_set_core` works in, for R of ``rows`` x ``dim``: (q, t, vectors,
+    c, dual, active, is_active). The batched solver allocates them once for all its grasps."""
+    size = max(dim, 1)
+    return (
+        np.empty((dim, dim)),
+        np.empty((dim, dim)),
+        np.empty((5, size)),
+        np.empty(rows),
+        np.empty(rows),
+        np.empty(size, np.int64),
+        np.empty(rows, np.bool_),
+    )
+
+
+@njit(cache=True, nogil=True)
+def _drop_active(
+    q: np.ndarray, t: np.ndarray, k: int, position: int, active: np.ndarray, u: np.ndarray, is_active: np.ndarray
+) -> int:
+    """Remove the active row at ``position`` (and its multiplier); returns the new size k - 1."""
+    is_active[active[position]] = False
+    _qr_delete(q, t, k, position)
+    for j in range(position, k - 1):
+        active[j] = active[j + 1]
+        u[j] = u[j + 1]
+    return k - 1
+
+
+@njit(cache=True, nogil=True)
+def _most_negative(u: np.ndarray, k: int) -> int:
+    worst = 0
+    for j in range(k):
+        if u[j] < u[worst]:
+            worst = j
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _exact_solution(
+    q: np.ndarray, t: np.ndarray, k: int, b: np.ndarray, active: np.ndarray, h: np.ndarray, u: np.ndarray, w: np.ndarray
+) -> None:
+    """h and u of the active set (h = 0 for an empty one)."""
+    if k > 0:
+        _least_norm(q, t, k, b, active, h, u, w)
+    else:
+        for i in range(h.shape[0]):
+            h[i] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def active_set_core(
+    r: np.ndarray,
+    b: np.ndarray,
+    warm: np.ndarray,
+    tol: float,
+    max_iter: int,
+    dep_tol: float,
+    q: np.ndarray,
+    t: np.ndarray,
+    vectors: np.ndarray,
+    c: np.ndarray,
+    dual: np.ndarray,
+    active: np.ndarray,
+    is_active: np.ndarray,
+) -> tuple[int, int, int]:
+    """Goldfarb-Idnani on min 1/2||h||^2 s.t. R h + b <= 0, in the arrays of
+    :func:`active_set_workspace` (nothing allocated: the batch calls it grasp after grasp).
 
     The warm set is reduced to linearly independent rows whose least-norm solution has u >= 0
     (the most negative multiplier is dropped until none is), which is a dual feasible start.
     Then the most violated constraint p (a_p.h + b_p > tol) enters: along the step that keeps the
     active constraints at equality, either p's violation reaches 0 (full step: p joins) or an
     active multiplier reaches 0 first (partial step: it leaves). At the end h and u are recomputed
-    from the final active set (exact to rounding) and the KKT conditions are checked, with
-    tol = accuracy * max(1, ||w||) for both the faces and the multipliers.
+    from the final active set (exact to rounding) and the KKT conditions are checked, with ``tol``
+    for both the faces and the multipliers.
 
-    Returns (forces, dual, active, iterations, code): forces f = f_p + N h; active = the active
-    rows in order; dual = lam = 2u on the active rows (the paper's dual) for AS_OPTIMAL, the
-    certificate v >= 0 with R^T v = 0, b.v > 0 for AS_INFEASIBLE; codes AS_OPTIMAL, AS_CAPPED
-    (cycle guard), AS_INFEASIBLE, AS_NUMERICAL (the KKT check failed). Everything is computed
-    here, so that a solve is one call (a few microseconds for n <= 5).
+    Returns (k, iterations, code): the active rows are active[:k]; h = vectors[1] for AS_OPTIMAL;
+    ``dual`` holds lam = 2u (AS_OPTIMAL), the Farkas certificate (AS_INFEASIBLE) or zeros.
     """
-    tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
     rows, dim = r.shape
-    q = np.eye(dim)
-    t = np.zeros((dim, dim))
-    active = np.empty(max(dim, 1), np.int64)
-    u = np.zeros(max(dim, 1))
-    h = np.zeros(dim)
-    v = np.empty(dim)
-    rr = np.empty(max(dim, 1))
-    c = np.empty(rows)
-    lam = np.zeros(rows)
-    certificate = np.zeros(rows)
-    is_active = np.zeros(rows, np.bool_)
+    u, h, v, rr, w = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4]
+    for i in range(dim):
+        for j in range(dim):
+            q[i, j] = 1.0 if i == j else 0.0
+            t[i, j] = 0.0
+        u[i] = 0.0
+        h[i] = 0.0
+    for i in range(rows):
+        dual[i] = 0.0
+        is_active[i] = False
     k = 0
     iterations = 0
 
@@ -549,19 +663,12 @@ def dual_active_set(
             is_active[idx] = True
             k += 1
     while k > 0:
-        _least_norm(q, t, k, b, active, h, u)
-        worst = 0
-        for j in range(k):
-            if u[j] < u[worst]:
-                worst = j
+        _least_norm(q, t, k, b, active, h, u, w)
+        worst = _most_negative(u, k)
         if u[worst] >= 0.0:
             break
         iterations += 1
-        is_active[active[worst]] = False
-        _qr_delete(q, t, k, worst)
-        for j in range(worst, k - 1):
-            active[j] = active[j + 1]
-        k -= 1
+        k = _drop_active(q, t, k, worst, active, u, is_active)
     if k == 0:
         for i in range(dim):
             h[i] = 0.0
@@ -571,36 +678,21 @@ def dual_active_set(
         p = _constraint_values(r, b, h, c)
         if rows == 0 or c[p] <= tol:
             # Recompute the exact solution of the active set and verify the KKT conditions.
-            if k > 0:
-                _least_norm(q, t, k, b, active, h, u)
-            else:
-                for i in range(dim):
-                    h[i] = 0.0
+            _exact_solution(q, t, k, b, active, h, u, w)
             p = _constraint_values(r, b, h, c)
-            worst = 0
-            for j in range(k):
-                if u[j] < u[worst]:
-                    worst = j
+            worst = _most_negative(u, k)
             dual_ok = k == 0 or u[worst] >= -tol
             if (rows == 0 or c[p] <= tol) and dual_ok:
                 for j in range(k):
-                    lam[active[j]] = 2.0 * max(u[j], 0.0)
-                return _forces(basis, particular, h), lam, active[:k].copy(), iterations, AS_OPTIMAL
+                    dual[active[j]] = 2.0 * max(u[j], 0.0)
+                return k, iterations, AS_OPTIMAL
             refinements += 1
             if refinements > MAX_REFINEMENTS:
-                return particular.copy(), lam, active[:k].copy(), iterations, AS_NUMERICAL
+                return k, iterations, AS_NUMERICAL
             if not dual_ok:
                 # Rounding left a negative multiplier: drop it, as in the warm start, and go on.
-                is_active[active[worst]] = False
-                _qr_delete(q, t, k, worst)
-                for j in range(worst, k - 1):
-                    active[j] = active[j + 1]
-                k -= 1
-                if k > 0:
-                    _least_norm(q, t, k, b, active, h, u)
-                else:
-                    for i in range(dim):
-                        h[i] = 0.0
+                k = _drop_active(q, t, k, worst, active, u, is_active)
+                _exact_solution(q, t, k, b, active, h, u, w)
                 for j in range(k):
                     u[j] = max(u[j], 0.0)
                 continue
@@ -609,15 +701,9 @@ def dual_active_set(
         while True:  # partial steps until p joins the active set
             iterations += 1
             if iterations > max_iter:
-                return particular.copy(), lam, active[:k].copy(), iterations - 1, AS_CAPPED
+                return k, iterations - 1, AS_CAPPED
             # v = Q^T a; r = T^{-1} v[:k]; z = Q[:, k:] v[k:] (a's part outside range(N))
-            anorm2 = 0.0
-            for i in range(dim):
-                s = 0.0
-                for j in range(dim):
-                    s += q[j, i] * a[j]
-                v[i] = s
-                anorm2 += a[i] * a[i]
+            anorm2 = _times_qt(q, a, v)
             for i in range(k - 1, -1, -1):
                 s = v[i]
                 for j in range(i + 1, k):
@@ -642,33 +728,27 @@ def dual_active_set(
                         leave = j
             if full == np.inf and partial == np.inf:
                 # a_p = N r with r <= 0: v = e_p - r on the active rows is a Farkas ray.
-                certificate[p] = 1.0
+                dual[p] = 1.0
                 for j in range(k):
-                    certificate[active[j]] = max(-rr[j], 0.0)
-                return particular.copy(), certificate, active[:k].copy(), iterations, AS_INFEASIBLE
+                    dual[active[j]] = max(-rr[j], 0.0)
+                return k, iterations, AS_INFEASIBLE
             step = min(full, partial)
             if step > 0.0:
-                for i in range(dim):
-                    s = 0.0
-                    for j in range(k, dim):
-                        s += q[i, j] * v[j]
-                    h[i] -= step * s
+                for j in range(k, dim):
+                    coef = step * v[j]
+                    for i in range(dim):
+                        h[i] -= coef * q[j, i]
                 for j in range(k):
                     u[j] -= step * rr[j]
                 u_p += step
             if full <= partial:
-                if _qr_add(q, t, k, a, v, dep_tol):
+                if _qr_append(q, t, k, v, anorm2, dep_tol):  # v = Q^T a still: Q has not changed
                     active[k] = p
                     is_active[p] = True
                     u[k] = u_p
                     k += 1
                 break
-            is_active[active[leave]] = False
-            _qr_delete(q, t, k, leave)
-            for j in range(leave, k - 1):
-                active[j] = active[j + 1]
-                u[j] = u[j + 1]
-            k -= 1
+            k = _drop_active(q, t, k, leave, active, u, is_active)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,33 +760,36 @@ KKT_NONE = 2
 
 
 @njit(cache=True, nogil=True)
-def _orthogonalize(q: np.ndarray, t: np.ndarray, p: int, a: np.ndarray, dep_tol: float) -> bool:
-    """Column p of the QR of the chosen rows (R_A^T = Q T): Gram-Schmidt of ``a`` against Q's first
-    p columns, twice (for stability). False if a lies in their span (relative ``dep_tol``)."""
-    dim = q.shape[0]
+def _orthogonalize(qt: np.ndarray, t: np.ndarray, p: int, a: np.ndarray, dep_tol: float) -> bool:
+    """Column p of the QR of the chosen rows (R_A^T = Q T, Q kept transposed: qt[j] is column j):
+    Gram-Schmidt of ``a`` against Q's first p columns, twice (for stability). False if a lies in
+    their span (relative ``dep_tol``)."""
+    dim = qt.shape[1]
+    new = qt[p]
     anorm2 = 0.0
     for i in range(dim):
-        q[i, p] = a[i]
+        new[i] = a[i]
         anorm2 += a[i] * a[i]
     for j in range(p + 1):
         t[j, p] = 0.0
     for _ in range(2):
         for j in range(p):
+            row = qt[j]
             s = 0.0
             for i in range(dim):
-                s += q[i, j] * q[i, p]
+                s += row[i] * new[i]
             t[j, p] += s
             for i in range(dim):
-                q[i, p] -= s * q[i, j]
+                new[i] -= s * row[i]
     norm2 = 0.0
     for i in range(dim):
-        norm2 += q[i, p] * q[i, p]
+        norm2 += new[i] * new[i]
     if not norm2 > dep_tol * dep_tol * anorm2 or norm2 == 0.0:
         return False
     norm = np.sqrt(norm2)
     t[p, p] = norm
     for i in range(dim):
-        q[i, p] /= norm
+        new[i] /= norm
     return True
 
 
@@ -748,10 +831,11 @@ def kkt_enumerate(
     QP has no feasible point)."""
     tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
     rows, dim = r.shape
-    q = np.zeros((dim, max(dim, 1)))
+    q = np.zeros((max(dim, 1), dim))
     t = np.zeros((max(dim, 1), max(dim, 1)))
     h = np.zeros(dim)
     u = np.zeros(max(dim, 1))
+    scratch = np.empty(max(dim, 1))
     lam = np.zeros(rows)
     solved = 0
     skipped = 0
@@ -775,7 +859,7 @@ def kkt_enumerate(
                 if solved > budget:
                     return particular.copy(), lam, idx.copy(), solved - 1, skipped, KKT_BUDGET
                 if k > 0:
-                    _least_norm(q, t, k, b, idx, h, u)
+                    _least_norm(q, t, k, b, idx, h, u, scratch)
                 worst = -np.inf
                 for i in range(rows):
                     s = b[i]

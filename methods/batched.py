@@ -7,7 +7,10 @@ pivoted QR of G^T, R = F N, b = F f_p) and the compiled dual active set of ``dua
 certificate (or a wrench outside range(G)); ``iteration_limit`` and ``numerical_error`` otherwise.
 
 This is the throughput path for many independent grasps (a grasp planner scoring candidates);
-``graspbench solve --batch`` and ``graspbench bench`` use it.
+``graspbench solve --batch`` and ``graspbench bench`` use it. The grasps are split into
+contiguous shares that the threads take as they come free (numba's ``prange``; by default every
+core), each solved in a workspace allocated once, so that a grasp costs its arithmetic and nothing
+else.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from .base import ACCURACY, Status
 from .dual_active_set import DEPENDENCE_TOLERANCE
 from .paper_dual import CERTIFICATE_RADIUS
 
+# Grasps are split into this many shares per thread (see solve_stacked).
+SHARES_PER_THREAD = 16
 # Per-grasp codes of the batch kernel.
 BATCH_OPTIMAL, BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_UNBALANCEABLE = 0, 1, 2, 3, 4
 STATUS_OF_CODE = {
@@ -75,33 +80,76 @@ def stack_problems(problems: Sequence[GraspProblem], faces: int, pyramid: str) -
     return g, w, blocks
 
 
+def max_threads() -> int:
+    """The most threads a batch may use: numba's thread pool (every core, unless NUMBA_NUM_THREADS
+    says fewer)."""
+    from numba import config
+
+    return int(config.NUMBA_NUM_THREADS)
+
+
+def check_threads(threads: int) -> int:
+    """``threads`` as an int in 1..max_threads(); ValueError (one line) otherwise."""
+    most = max_threads()
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or not 1 <= threads <= most:
+        raise ValueError(f"threads must be an integer in [1, {most}] (the cores numba may use), got {threads!r}")
+    return int(threads)
+
+
 def solve_stacked(
-    g: np.ndarray, w: np.ndarray, blocks: np.ndarray, accuracy: str = "high", max_iter: int = 10_000
+    g: np.ndarray,
+    w: np.ndarray,
+    blocks: np.ndarray,
+    accuracy: str = "high",
+    max_iter: int = 10_000,
+    threads: int | None = None,
 ) -> BatchResult:
-    """Solve stacked data (see :func:`stack_problems`) in one compiled loop."""
-    forces, codes, iterations = batch_kernel()(
-        np.ascontiguousarray(g, dtype=np.float64),
-        np.ascontiguousarray(w, dtype=np.float64),
-        np.ascontiguousarray(blocks, dtype=np.float64),
-        ACCURACY[accuracy],
-        int(max_iter),
-        DEPENDENCE_TOLERANCE,
-        RANK_RTOL,
-        RANGE_TOLERANCE,
-        CERTIFICATE_RADIUS,
-    )
+    """Solve stacked data (see :func:`stack_problems`) in one compiled loop; ``threads`` (default:
+    :func:`max_threads`) solve contiguous shares of the grasps, each in a workspace of its own."""
+    import numba
+
+    threads = max_threads() if threads is None else check_threads(threads)
+    # Many more shares than threads, handed out one at a time as threads come free: a core slowed
+    # by something else then takes fewer shares instead of holding up the whole batch.
+    shares = 1 if threads == 1 else max(1, min(len(g), threads * SHARES_PER_THREAD))
+    previous = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    previous_chunk = numba.set_parallel_chunksize(1)
+    try:
+        forces, codes, iterations = batch_kernel()(
+            np.ascontiguousarray(g, dtype=np.float64),
+            np.ascontiguousarray(w, dtype=np.float64),
+            np.ascontiguousarray(blocks, dtype=np.float64),
+            ACCURACY[accuracy],
+            int(max_iter),
+            DEPENDENCE_TOLERANCE,
+            RANK_RTOL,
+            RANGE_TOLERANCE,
+            CERTIFICATE_RADIUS,
+            shares,
+        )
+    finally:
+        numba.set_parallel_chunksize(previous_chunk)
+        numba.set_num_threads(previous)
     return BatchResult(forces, codes, iterations)
 
 
 def solve_batch(
-    problems: Sequence[GraspProblem], faces: int, pyramid: str = "outer", accuracy: str = "high", max_iter: int = 10_000
+    problems: Sequence[GraspProblem],
+    faces: int,
+    pyramid: str = "outer",
+    accuracy: str = "high",
+    max_iter: int = 10_000,
+    threads: int | None = None,
 ) -> BatchResult:
     """Solve many grasps of one size; raises ValueError for mixed sizes."""
-    return solve_stacked(*stack_problems(problems, faces, pyramid), accuracy=accuracy, max_iter=max_iter)
+    data = stack_problems(problems, faces, pyramid)
+    return solve_stacked(*data, accuracy=accuracy, max_iter=max_iter, threads=threads)
 
 
 def prepare_batch() -> None:
-    """Compile the batch loop for its array types with a tiny batch (outside any timing)."""
+    """Compile the batch loop for its array types with a tiny batch (outside any timing), and start
+    numba's thread pool."""
     from problems.paper import paper_example
 
-    solve_batch([paper_example(1)], 4)
+    solve_batch([paper_example(1)] * 2, 4)

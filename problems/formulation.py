@@ -15,13 +15,15 @@ answer ``infeasible``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import Any
 
 import numpy as np
 
-from ._setup_kernel import QR_RANK_RTOL, compiled_setup
+from ._setup_kernel import QR_RANK_RTOL, compiled_namespace, compiled_setup, unpack_setup
 from .model import GraspProblem
 from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
 
@@ -37,15 +39,15 @@ class NullSpace:
 
     ``pseudo_inverse`` M gives the minimum-norm balancing force f_p = -M w of any w in range(G);
     ``equality_matrix`` E (rank x 3n, full row rank) and ``equality_map`` T give G f = -w as the
-    independent rows E f = -T w (for solvers that need full-rank equalities, e.g. a pinch).
+    independent rows E f = -T w (for solvers that need full-rank equalities, e.g. a pinch). The
+    three live in one array, ``maps``, and their views are made on first use: most solves need
+    none of them, and the setup is timed against microsecond solves.
     """
 
     rank: int
     grasp_norm: float  # ||G||_F, the scale of round-off in G f
     basis: np.ndarray  # N, 3n x (3n - rank), orthonormal columns
-    pseudo_inverse: np.ndarray  # M, 3n x 6
-    equality_matrix: np.ndarray  # E, rank x 3n
-    equality_map: np.ndarray  # T, rank x 6
+    maps: np.ndarray  # M, E and T raveled one after another (read-only)
 
     @classmethod
     def of(cls, grasp_matrix: np.ndarray) -> NullSpace:
@@ -53,16 +55,29 @@ class NullSpace:
         u, s, vt = np.linalg.svd(grasp_matrix, full_matrices=True)
         rank = int(np.count_nonzero(s > RANK_RTOL * (s[0] if s.size else 0.0)))
         v_r, u_r, s_r = vt[:rank].T, u[:, :rank], s[:rank]
-        grasp_norm = float(np.sqrt(s @ s))
-        return cls.from_parts(
-            rank, grasp_norm, vt[rank:].T.copy(), (v_r / s_r) @ u_r.T, s_r[:, None] * v_r.T, u_r.T.copy()
-        )
-
-    @classmethod
-    def from_parts(cls, rank: int, grasp_norm: float, *arrays: np.ndarray) -> NullSpace:
-        for arr in arrays:
+        basis = vt[rank:].T.copy()
+        maps = np.concatenate([((v_r / s_r) @ u_r.T).ravel(), (s_r[:, None] * v_r.T).ravel(), u_r.T.ravel()])
+        for arr in (basis, maps):
             arr.setflags(write=False)
-        return cls(rank, grasp_norm, *arrays)
+        return cls(rank, float(np.sqrt(s @ s)), basis, maps)
+
+    @cached_property
+    def pseudo_inverse(self) -> np.ndarray:
+        """M, 3n x 6."""
+        k = self.basis.shape[0]
+        return self.maps[: k * 6].reshape(k, 6)
+
+    @cached_property
+    def equality_matrix(self) -> np.ndarray:
+        """E, rank x 3n."""
+        k = self.basis.shape[0]
+        return self.maps[k * 6 : k * (6 + self.rank)].reshape(self.rank, k)
+
+    @cached_property
+    def equality_map(self) -> np.ndarray:
+        """T, rank x 6."""
+        k = self.basis.shape[0]
+        return self.maps[k * (6 + self.rank) :].reshape(self.rank, 6)
 
     def particular_solution(self, wrench: np.ndarray) -> np.ndarray:
         """f_p = -pinv(G) w."""
@@ -135,20 +150,14 @@ class Formulation:
         offset = self.face_matrix @ f_p
         f_p.setflags(write=False)
         offset.setflags(write=False)
-        return Formulation(
-            problem,
-            self.faces,
-            self.pyramid,
-            self.grasp_matrix,
-            w,
-            self.mu,
-            self.face_matrix,
-            self.null_space,
-            f_p,
-            self.reduced_matrix,
-            offset,
-            _range_residual(self.grasp_matrix, f_p, w, self.null_space.grasp_norm),
-        )
+        kernels = compiled_namespace()
+        if kernels is None:
+            residual = _range_residual(self.grasp_matrix, f_p, w, self.null_space.grasp_norm)
+        else:  # the same quantity compiled: numpy's small-array calls would cost more than the step
+            residual = kernels["_range_residual"](self.grasp_matrix, w, f_p)[0]
+        fields = {name: getattr(self, name) for name in FORMULATION_FIELDS}
+        fields.update(problem=problem, wrench=w, particular=f_p, reduced_offset=offset, range_residual=residual)
+        return _frozen(Formulation, fields)
 
     def forces_from_reduced(self, h: np.ndarray) -> np.ndarray:
         """f = f_p + N h."""
@@ -157,6 +166,9 @@ class Formulation:
     def forces_from_dual(self, lam: np.ndarray) -> np.ndarray:
         """The primal forces of a dual point: h = -R^T lam / 2, f = f_p + N h."""
         return self.forces_from_reduced(-(self.reduced_matrix.T @ lam) / 2.0)
+
+
+FORMULATION_FIELDS = tuple(field.name for field in dataclasses.fields(Formulation))
 
 
 def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray, grasp_norm: float) -> float:
@@ -189,14 +201,41 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer",
     face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind)
     kernel = compiled_setup() if compiled else None
     if kernel is not None:
-        rank, basis, pinv, eq_matrix, eq_map, f_p, reduced, offset, residual, g_norm = kernel(g, w, blocks, RANK_RTOL)
-        null_space = NullSpace.from_parts(rank, g_norm, basis, pinv, eq_matrix, eq_map)
+        rank, packed, residual, g_norm = kernel(g, w, blocks, RANK_RTOL)
+        packed.setflags(write=False)  # its views below are read-only too
+        basis, maps, f_p, reduced, offset = unpack_setup(packed, g.shape[1], rank, len(face_matrix))
+        null_space = _frozen(NullSpace, {"rank": rank, "grasp_norm": g_norm, "basis": basis, "maps": maps})
     else:
         null_space = NullSpace.of(g)
         f_p = null_space.particular_solution(w)
         reduced = face_matrix @ null_space.basis
         offset = face_matrix @ f_p
         residual = _range_residual(g, f_p, w, null_space.grasp_norm)
-    for arr in (f_p, reduced, offset):
-        arr.setflags(write=False)
-    return Formulation(problem, faces, kind, g, w, mu, face_matrix, null_space, f_p, reduced, offset, residual)
+        for arr in (f_p, reduced, offset):
+            arr.setflags(write=False)
+    return _frozen(
+        Formulation,
+        {
+            "problem": problem,
+            "faces": faces,
+            "pyramid": kind,
+            "grasp_matrix": g,
+            "wrench": w,
+            "mu": mu,
+            "face_matrix": face_matrix,
+            "null_space": null_space,
+            "particular": f_p,
+            "reduced_matrix": reduced,
+            "reduced_offset": offset,
+            "range_residual": residual,
+        },
+    )
+
+
+def _frozen(cls: type, fields: dict[str, Any]) -> Any:
+    """The frozen dataclass ``cls`` with all of its fields given: what its ``__init__`` does, minus
+    one ``object.__setattr__`` per field (a microsecond per formulation, on a setup that is timed
+    against solves of a few microseconds). ``tests/test_problems.py`` checks that the fields match."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj

@@ -239,12 +239,15 @@ def target_dual_vs_daqp(cells: list[tuple[int, int]], repeats: int, problems_per
 
 
 def target_batch(count: int, repeats: int) -> Iterator[Target]:
-    from methods.batched import prepare_batch, solve_stacked, stack_problems
+    """Throughput of the batch (every core, and one thread) against a Python loop of setup plus
+    qp-daqp over a sample of the same grasps, timed round by round so that drifts of the machine
+    cancel in each round's ratio; the median ratio is the measure."""
+    from methods.batched import max_threads, prepare_batch, solve_stacked, stack_problems
 
     prepare_batch()
     problems = random_grasps(count, 4, seed=42)
     data = stack_problems(problems, 8, "outer")
-    batch_s = min(median_time(lambda: solve_stacked(*data), 1) for _ in range(max(1, repeats // 50)))
+    threads = max_threads()
     method, options = solver("qp-daqp")
     loop_sample = problems[: max(200, count // 10)]
 
@@ -252,15 +255,23 @@ def target_batch(count: int, repeats: int) -> Iterator[Target]:
         for p in loop_sample:
             method.solve(build_formulation(p, 8), options)
 
-    loop_s = median_time(loop, 1) * count / len(loop_sample)
-    ratio = loop_s / batch_s
+    rounds = max(3, repeats // 30)
+    batch, one_thread, looped = (np.empty(rounds) for _ in range(3))
+    for i in range(rounds):
+        batch[i] = median_time(lambda: solve_stacked(*data), 1)
+        one_thread[i] = median_time(lambda: solve_stacked(*data, threads=1), 1)
+        looped[i] = median_time(loop, 1) * count / len(loop_sample)
+    ratio = float(np.median(looped / batch))
     yield Target(
         f"batched throughput / Python loop over qp-daqp (K={count}, n=4, m=8)",
         ratio,
         10.0,
         ratio >= 10.0,
         "x",
-        f"batch {count / batch_s:,.0f} grasps/s, loop (setup + qp-daqp) {count / loop_s:,.0f} grasps/s",
+        f"batch on {threads} thread{'s' if threads > 1 else ''} {count / np.median(batch):,.0f} grasps/s; "
+        f"on 1 thread {count / np.median(one_thread):,.0f} grasps/s ({np.median(looped / one_thread):.1f}x); "
+        f"loop (setup + qp-daqp, one Python thread) {count / np.median(looped):,.0f} grasps/s; "
+        f"medians of {rounds} rounds, each timing all three",
     )
 
 

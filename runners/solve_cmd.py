@@ -39,6 +39,9 @@ def add_parser(sub: Any) -> None:
         help="solve all files at once with the compiled batched dual active set (one n for all); "
         "solve_time_s is the batch time per grasp, and gaps to the references are not computed",
     )
+    p.add_argument(
+        "--threads", type=int, help="with --batch: threads that share the grasps (default: every core numba may use)"
+    )
     p.set_defaults(handler=run)
 
 
@@ -152,22 +155,29 @@ def format_record(record: dict) -> str:
 
 
 def batch_records(
-    problems: list[GraspProblem], formulations: list[Formulation], faces: int, pyramid: str, options: dict[str, Any]
+    problems: list[GraspProblem],
+    formulations: list[Formulation],
+    faces: int,
+    pyramid: str,
+    options: dict[str, Any],
+    threads: int | None = None,
 ) -> list[dict]:
-    """Records of one batched solve (``methods.batched``), scored like any other solve."""
-    from methods.batched import prepare_batch, solve_stacked, stack_problems
+    """Records of one batched solve (``methods.batched``) on ``threads`` threads (default: every
+    core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
+    from methods.batched import max_threads, prepare_batch, solve_stacked, stack_problems
 
     prepare_batch()  # compile or load the kernel before the clock starts
+    threads = max_threads() if threads is None else threads
     data = stack_problems(problems, faces, pyramid)
     start = time.perf_counter_ns()
-    result = solve_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    result = solve_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"], threads=threads)
     per_grasp = (time.perf_counter_ns() - start) * 1e-9 / len(problems)
     records = []
     for k, (problem, formulation, status) in enumerate(zip(problems, formulations, result.statuses, strict=True)):
         forces = result.forces[k] if status is Status.OPTIMAL else None
         outcome = MethodResult(status, forces, int(result.iterations[k]), "batched dual active set")
         record = result_record(problem, formulation, "dual-active-set", outcome, per_grasp, with_gaps=False)
-        records.append({**record, "batched": True})
+        records.append({**record, "batched": True, "threads": threads})
     return records
 
 
@@ -188,6 +198,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
     if args.batch and importlib.util.find_spec("numba") is None:
         raise UsageError("--batch needs numba (the extra graspbench[fast]), not installed")
+    if args.threads is not None:
+        if not args.batch:
+            raise UsageError("--threads goes with --batch")
+        from methods.batched import check_threads
+
+        try:
+            check_threads(args.threads)
+        except ValueError as err:
+            raise UsageError(f"--threads: {err}") from None
     # Validate every file and build every formulation before solving any: on bad input nothing is printed.
     problems = [load_problem(path) for path in args.files]
     formulations = [
@@ -196,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
     if args.batch:
         if len({p.n_contacts for p in problems}) > 1:
             raise UsageError("--batch needs problems with one number of contacts")
-        records = batch_records(problems, formulations, faces, pyramid, options)
+        records = batch_records(problems, formulations, faces, pyramid, options, args.threads)
     else:
         method = method_cls()
         method.prepare(options)

@@ -76,3 +76,63 @@ def test_solve_batch_cli_matches_single_solves(tmp_path, capsys):
     save_problem(sphere_problem(0, n=3), mixed)
     assert main(["solve", paths[0], str(mixed), "--batch"]) == 2
     assert "one number of contacts" in capsys.readouterr().err
+
+
+def _rank_five_problem():
+    """Four contacts whose grasp matrix lost its last torque row: rank 5, a null space of 7."""
+    from problems import Grasp, GraspProblem
+
+    base = sphere_problem(3, n=4)
+    g = np.array(base.grasp.grasp_matrix)
+    g[5] = 0.0
+    wrench = np.array(base.wrench)
+    wrench[5] = 0.0
+    return GraspProblem.create(Grasp.from_matrix(g, base.grasp.mu), wrench)
+
+
+def test_batch_blocks_threads_and_single_solves_agree():
+    """Grasps go LANES at a time through the lane setup, one at a time where a block holds a
+    rank-deficient grasp or at the end of a share; every path, and every thread count, gives the
+    single-grasp dual-active-set answer."""
+    from methods.batched import max_threads
+    from problems._setup_kernel import LANES
+
+    problems = [sphere_problem(seed, n=4) for seed in range(3 * LANES + 3)]
+    problems[LANES + 2] = _rank_five_problem()  # the second block falls back to one at a time
+    assert build_formulation(problems[LANES + 2], 8).rank == 5
+    results = [solve_batch(problems, 8, threads=threads) for threads in range(1, max_threads() + 1)]
+    for other in results[1:]:
+        assert np.array_equal(other.codes, results[0].codes)
+        assert np.array_equal(other.forces, results[0].forces, equal_nan=True)
+    single = get_method("dual-active-set")()
+    options = single.resolve_options()
+    single.prepare(options)
+    statuses = results[0].statuses
+    assert statuses[LANES + 2] is Status.OPTIMAL
+    for problem, forces, status in zip(problems, results[0].forces, statuses, strict=True):
+        expected = single.solve(build_formulation(problem, 8), options)
+        assert status == expected.status
+        if status is Status.OPTIMAL:
+            np.testing.assert_allclose(forces, expected.forces, rtol=0, atol=1e-9 * np.linalg.norm(expected.forces))
+
+
+def test_threads_must_fit_the_pool(tmp_path, capsys):
+    import json
+
+    from methods.batched import check_threads, max_threads
+    from problems import save_problem
+    from runners.cli import main
+
+    for bad in (0, -1, max_threads() + 1, 1.5, True):
+        with pytest.raises(ValueError, match="threads must be an integer"):
+            check_threads(bad)
+    path = tmp_path / "p.json"
+    save_problem(sphere_problem(0, n=4), path)
+    assert main(["solve", str(path), "--batch", "--threads", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--threads: threads must be an integer" in err and "\n" not in err
+    assert main(["solve", str(path), "--method", "qp-clarabel", "--threads", "2"]) == 2
+    assert "--threads goes with --batch" in capsys.readouterr().err
+    assert main(["solve", str(path), "--batch", "--threads", "1", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["status"] == "optimal" and record["threads"] == 1 and record["batched"]

@@ -238,3 +238,23 @@ def test_compiled_setup_agrees_with_the_svd(interpreted, monkeypatch):
         assert np.allclose(e @ fast.particular, -(t @ problem.wrench))
         if fast.rank == 6:
             assert np.allclose(fast.null_space.pseudo_inverse, np.linalg.pinv(problem.grasp.grasp_matrix))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_built_formulations_have_every_field(compiled):
+    """build_formulation fills the frozen dataclasses without their __init__ (for speed): every
+    field is set, nothing else (but cached views), and they stay frozen."""
+    import dataclasses
+    import functools
+
+    from problems import Formulation
+    from problems.formulation import NullSpace
+
+    f = build_formulation(sphere_problem(1, n=4), 8, compiled=compiled)
+    step = f.with_wrench(f.problem.with_wrench(f.wrench * 0.5))
+    for obj, cls in ((f, Formulation), (f.null_space, NullSpace), (step, Formulation)):
+        cached = {name for name, value in vars(cls).items() if isinstance(value, functools.cached_property)}
+        assert set(vars(obj)) - cached == {field.name for field in dataclasses.fields(cls)}
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            obj.rank = 0
+    assert not f.particular.flags.writeable and not f.null_space.pseudo_inverse.flags.writeable
