@@ -380,8 +380,8 @@ def dual_barzilai_borwein(
 # Active normals N = [a_A] = Q[:, :k] T with Q orthogonal (dim x dim) and T upper triangular,
 # updated by Givens rotations; the multipliers u of 1/2||h||^2 are half the paper's lam. Q is kept
 # transposed (``q[j]`` is Q's column j), so that every update runs along contiguous rows. Hot
-# loops index 2-D arrays directly instead of taking row views: each view costs a reference-count
-# increment and decrement, which profiling showed to be a quarter of a batched solve.
+# loops index 2-D arrays directly instead of taking row views (a view is a reference-count
+# increment and decrement).
 
 
 @njit(cache=True, nogil=True)
@@ -423,7 +423,7 @@ def _qr_append(qt: np.ndarray, t: np.ndarray, k: int, v: np.ndarray, anorm2: flo
         x = v[j - 1]
         y = v[j]
         if y != 0.0:
-            rad = math.sqrt(x * x + y * y)  # entries of unit-scale rows: no overflow to guard
+            rad = math.sqrt(x * x + y * y)  # rows of R are at most ~mu <= 1e12: squares cannot overflow
             v[j - 1] = rad
             v[j] = 0.0
             _rotate_rows(qt, j - 1, x / rad, y / rad)

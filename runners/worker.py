@@ -58,13 +58,15 @@ def initialize(worker_config: Mapping[str, Any], own_process: bool = True) -> No
         from threadpoolctl import threadpool_limits
 
         _state["limits"] = threadpool_limits(limits=int(worker_config.get("blas_threads", 1)))
-    from problems import build_formulation
+    from problems import build_formulation, warm_up
     from problems.paper import paper_example
 
     from .sweep import load_plugins
 
     load_plugins(list(worker_config.get("plugins", [])))
-    # Lazy first-use work of the shared setup (e.g. a compiled kernel loading) is never timed.
+    # Lazy first-use work of the shared setup (compiled kernels loading, for full setups and for
+    # trajectory steps alike) is never timed.
+    warm_up()
     for pyramid in ("outer", "inner"):
         build_formulation(paper_example(1), 4, pyramid)
     _state["initialized"] = True
