@@ -33,9 +33,9 @@ _ray_radius = _kernels.ray_radius
 
 @njit(cache=True, nogil=True)
 def _batch_workspace(rows, d, cold):
-    """The active set's arrays for R of rows x d, and the (empty) warm start."""
+    """The active set's arrays for R of rows x d, the (empty) warm start and R^T."""
     q, t, vectors, c, dual, active, is_active = _workspace(rows, d)
-    return q, t, vectors, c, dual, active, is_active, cold
+    return q, t, vectors, c, dual, active, is_active, cold, np.empty((d, rows))
 
 
 @njit(cache=True, nogil=True)
@@ -51,14 +51,19 @@ def _finish(i, g, w, faces, f_p, basis_t, reduced, offset, settings, workspace, 
     """Grasp i from its f_p and N^T: the range check, R = F N and b = F f_p, the dual active set,
     and its forces, code and iteration count."""
     accuracy, max_iter, dep_tol, range_tol, certificate = settings
-    q, t, vectors, c, dual, active, is_active, cold = workspace
+    q, t, vectors, c, dual, active, is_active, cold, reduced_t = workspace
     residual, _ = _range_residual(g, w, f_p)
     if residual > range_tol:
         codes[i] = 4
         return
     _reduce(faces, basis_t, f_p, reduced, offset)
+    for row in range(reduced.shape[0]):  # R^T, C-ordered: the constraint values run on it as SIMD
+        for col in range(reduced.shape[1]):
+            reduced_t[col, row] = reduced[row, col]
     tol = accuracy * max(1.0, _norm(w))
-    _, its, code = _active_set(reduced, offset, cold, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active)
+    _, its, code = _active_set(
+        reduced, reduced_t, offset, cold, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
+    )
     iterations[i] = its
     if code == 0:
         for row in range(f_p.shape[0]):

@@ -497,25 +497,21 @@ def _least_norm(
 
 
 @njit(cache=True, nogil=True)
-def _constraint_values(r: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarray) -> int:
-    """c = R h + b; returns the index of the largest value."""
-    rows, dim = r.shape
+def _constraint_values(rt: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarray) -> int:
+    """c = R h + b from R^T (dim x rows); returns the index of the largest value. Column by column,
+    so that the inner loop runs along R^T's rows: contiguous (SIMD) where R^T is C-ordered."""
+    dim, rows = rt.shape
+    for i in range(rows):
+        c[i] = b[i]
+    for j in range(dim):
+        hj = h[j]
+        for i in range(rows):
+            c[i] += rt[j, i] * hj
     worst = 0
     best = -np.inf
     for i in range(rows):
-        s0 = b[i]
-        s1 = 0.0
-        j = 0
-        while j + 1 < dim:  # two partial sums: half the dependency chain
-            s0 += r[i, j] * h[j]
-            s1 += r[i, j + 1] * h[j + 1]
-            j += 2
-        if j < dim:
-            s0 += r[i, j] * h[j]
-        s = s0 + s1
-        c[i] = s
-        if s > best:
-            best = s
+        if c[i] > best:
+            best = c[i]
             worst = i
     return worst
 
@@ -556,7 +552,7 @@ def dual_active_set(
     q, t, vectors, c, dual, active, is_active = active_set_workspace(rows, dim)
     tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
     k, iterations, code = active_set_core(
-        r, b, warm, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
+        r, r.T, b, warm, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
     )
     forces = _forces(basis, particular, vectors[1]) if code == AS_OPTIMAL else particular.copy()
     return forces, dual, active[:k].copy(), iterations, code
@@ -615,6 +611,7 @@ def _exact_solution(
 @njit(cache=True, nogil=True)
 def active_set_core(
     r: np.ndarray,
+    rt: np.ndarray,
     b: np.ndarray,
     warm: np.ndarray,
     tol: float,
@@ -629,7 +626,8 @@ def active_set_core(
     is_active: np.ndarray,
 ) -> tuple[int, int, int]:
     """Goldfarb-Idnani on min 1/2||h||^2 s.t. R h + b <= 0, in the arrays of
-    :func:`active_set_workspace` (nothing allocated: the batch calls it grasp after grasp).
+    :func:`active_set_workspace` (nothing allocated: the batch calls it grasp after grasp). ``rt``
+    is R^T (a transposed view, or a C-ordered copy for speed), for the constraint values.
 
     The warm set is reduced to linearly independent rows whose least-norm solution has u >= 0
     (the most negative multiplier is dropped until none is), which is a dual feasible start.
@@ -675,11 +673,11 @@ def active_set_core(
 
     refinements = 0
     while True:
-        p = _constraint_values(r, b, h, c)
+        p = _constraint_values(rt, b, h, c)
         if rows == 0 or c[p] <= tol:
             # Recompute the exact solution of the active set and verify the KKT conditions.
             _exact_solution(q, t, k, b, active, h, u, w)
-            p = _constraint_values(r, b, h, c)
+            p = _constraint_values(rt, b, h, c)
             worst = _most_negative(u, k)
             dual_ok = k == 0 or u[worst] >= -tol
             if (rows == 0 or c[p] <= tol) and dual_ok:
