@@ -141,14 +141,28 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
         i = min(i + LANES, stop)
 
 
+@njit(cache=True, nogil=True)
+def _outputs(count, k):
+    """(forces, codes, iterations) of a batch before it is solved: NaN forces, code 0."""
+    return np.full((count, k), np.nan), np.zeros(count, dtype=np.int64), np.zeros(count, dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def run_batch_serial(g_all, w_all, blocks_all, accuracy, max_iter, dep_tol, rank_tol, range_tol, certificate):
+    """Setup and dual active set for each grasp on the calling thread (no thread-pool launch:
+    small batches); codes as in ``methods.batched``."""
+    forces, codes, iterations = _outputs(g_all.shape[0], g_all.shape[2])
+    settings = (accuracy, max_iter, dep_tol, range_tol, certificate)
+    _run_range(g_all, w_all, blocks_all, settings, rank_tol, 0, g_all.shape[0], forces, codes, iterations)
+    return forces, codes, iterations
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def run_batch(g_all, w_all, blocks_all, accuracy, max_iter, dep_tol, rank_tol, range_tol, certificate, chunks):
     """Setup and dual active set for each grasp, in ``chunks`` contiguous shares run in parallel
     (dynamically when numba's parallel chunk size is 1); codes as in ``methods.batched``."""
-    count, k = g_all.shape[0], g_all.shape[2]
-    forces = np.full((count, k), np.nan)
-    codes = np.zeros(count, dtype=np.int64)
-    iterations = np.zeros(count, dtype=np.int64)
+    count = g_all.shape[0]
+    forces, codes, iterations = _outputs(count, g_all.shape[2])
     settings = (accuracy, max_iter, dep_tol, range_tol, certificate)
     for chunk in prange(chunks):
         start = chunk * count // chunks

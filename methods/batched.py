@@ -28,8 +28,11 @@ from .base import ACCURACY, Status
 from .dual_active_set import DEPENDENCE_TOLERANCE
 from .paper_dual import CERTIFICATE_RADIUS
 
-# Grasps are split into this many shares per thread (see solve_stacked).
+# Grasps are split into this many shares per thread (see solve_stacked); a batch uses no more
+# threads than it has MIN_GRASPS_PER_THREAD grasps per thread (waking a thread costs more than a
+# few grasps).
 SHARES_PER_THREAD = 16
+MIN_GRASPS_PER_THREAD = 256
 # Per-grasp codes of the batch kernel.
 BATCH_OPTIMAL, BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_UNBALANCEABLE = 0, 1, 2, 3, 4
 STATUS_OF_CODE = {
@@ -46,18 +49,33 @@ class BatchResult:
     forces: np.ndarray  # K x 3n, NaN rows where there is no answer
     codes: np.ndarray  # K batch codes
     iterations: np.ndarray  # K active-set changes
+    threads: int = 1  # threads that solved the batch
 
     @property
     def statuses(self) -> list[Status]:
         return [STATUS_OF_CODE[int(c)] for c in self.codes]
 
 
-def batch_kernel() -> Callable:
-    """The compiled batch loop (numba, cached on disk); :func:`prepare_batch` loads or compiles it
-    outside any timing."""
-    from ._batch_kernel import run_batch
+def batch_kernels() -> tuple[Callable, Callable]:
+    """The compiled batch loops (numba, cached on disk): (on the calling thread, on numba's
+    threads); :func:`prepare_batch` loads or compiles them outside any timing."""
+    from ._batch_kernel import run_batch, run_batch_serial
 
-    return run_batch
+    return run_batch_serial, run_batch
+
+
+def _kernel_arguments(g: np.ndarray, w: np.ndarray, blocks: np.ndarray, accuracy: str, max_iter: int) -> tuple:
+    return (
+        np.ascontiguousarray(g, dtype=np.float64),
+        np.ascontiguousarray(w, dtype=np.float64),
+        np.ascontiguousarray(blocks, dtype=np.float64),
+        ACCURACY[accuracy],
+        int(max_iter),
+        DEPENDENCE_TOLERANCE,
+        RANK_RTOL,
+        RANGE_TOLERANCE,
+        CERTIFICATE_RADIUS,
+    )
 
 
 def stack_problems(problems: Sequence[GraspProblem], faces: int, pyramid: str) -> tuple[np.ndarray, ...]:
@@ -105,33 +123,29 @@ def solve_stacked(
     threads: int | None = None,
 ) -> BatchResult:
     """Solve stacked data (see :func:`stack_problems`) in one compiled loop; ``threads`` (default:
-    :func:`max_threads`) solve contiguous shares of the grasps, each in a workspace of its own."""
+    :func:`max_threads`; fewer for a small batch) solve contiguous shares of the grasps, each in a
+    workspace of its own."""
     import numba
 
     threads = max_threads() if threads is None else check_threads(threads)
+    threads = min(threads, max(1, len(g) // MIN_GRASPS_PER_THREAD))
+    serial, parallel = batch_kernels()
+    arguments = _kernel_arguments(g, w, blocks, accuracy, max_iter)
+    if threads == 1:
+        forces, codes, iterations = serial(*arguments)
+        return BatchResult(forces, codes, iterations, threads)
     # Many more shares than threads, handed out one at a time as threads come free: a core slowed
     # by something else then takes fewer shares instead of holding up the whole batch.
-    shares = 1 if threads == 1 else max(1, min(len(g), threads * SHARES_PER_THREAD))
+    shares = min(len(g), threads * SHARES_PER_THREAD)
     previous = numba.get_num_threads()
     numba.set_num_threads(threads)
     previous_chunk = numba.set_parallel_chunksize(1)
     try:
-        forces, codes, iterations = batch_kernel()(
-            np.ascontiguousarray(g, dtype=np.float64),
-            np.ascontiguousarray(w, dtype=np.float64),
-            np.ascontiguousarray(blocks, dtype=np.float64),
-            ACCURACY[accuracy],
-            int(max_iter),
-            DEPENDENCE_TOLERANCE,
-            RANK_RTOL,
-            RANGE_TOLERANCE,
-            CERTIFICATE_RADIUS,
-            shares,
-        )
+        forces, codes, iterations = parallel(*arguments, shares)
     finally:
         numba.set_parallel_chunksize(previous_chunk)
         numba.set_num_threads(previous)
-    return BatchResult(forces, codes, iterations)
+    return BatchResult(forces, codes, iterations, threads)
 
 
 def solve_batch(
@@ -148,8 +162,11 @@ def solve_batch(
 
 
 def prepare_batch() -> None:
-    """Compile the batch loop for its array types with a tiny batch (outside any timing), and start
-    numba's thread pool."""
+    """Compile both batch loops for their array types with a tiny batch (outside any timing), and
+    start numba's thread pool."""
     from problems.paper import paper_example
 
-    solve_batch([paper_example(1)] * 2, 4)
+    serial, parallel = batch_kernels()
+    arguments = _kernel_arguments(*stack_problems([paper_example(1)] * 2, 4, "outer"), "high", 10)
+    serial(*arguments)
+    parallel(*arguments, 2)

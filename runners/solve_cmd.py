@@ -162,12 +162,11 @@ def batch_records(
     options: dict[str, Any],
     threads: int | None = None,
 ) -> list[dict]:
-    """Records of one batched solve (``methods.batched``) on ``threads`` threads (default: every
-    core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from methods.batched import max_threads, prepare_batch, solve_stacked, stack_problems
+    """Records of one batched solve (``methods.batched``) on at most ``threads`` threads (default:
+    every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
+    from methods.batched import prepare_batch, solve_stacked, stack_problems
 
     prepare_batch()  # compile or load the kernel before the clock starts
-    threads = max_threads() if threads is None else threads
     data = stack_problems(problems, faces, pyramid)
     start = time.perf_counter_ns()
     result = solve_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"], threads=threads)
@@ -177,7 +176,7 @@ def batch_records(
         forces = result.forces[k] if status is Status.OPTIMAL else None
         outcome = MethodResult(status, forces, int(result.iterations[k]), "batched dual active set")
         record = result_record(problem, formulation, "dual-active-set", outcome, per_grasp, with_gaps=False)
-        records.append({**record, "batched": True, "threads": threads})
+        records.append({**record, "batched": True, "threads": result.threads})
     return records
 
 

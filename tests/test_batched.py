@@ -90,17 +90,20 @@ def _rank_five_problem():
     return GraspProblem.create(Grasp.from_matrix(g, base.grasp.mu), wrench)
 
 
-def test_batch_blocks_threads_and_single_solves_agree():
+def test_batch_blocks_threads_and_single_solves_agree(monkeypatch):
     """Grasps go LANES at a time through the lane setup, one at a time where a block holds a
     rank-deficient grasp or at the end of a share; every path, and every thread count, gives the
     single-grasp dual-active-set answer."""
-    from methods.batched import max_threads
+    from methods import batched
     from problems._setup_kernel import LANES
 
     problems = [sphere_problem(seed, n=4) for seed in range(3 * LANES + 3)]
     problems[LANES + 2] = _rank_five_problem()  # the second block falls back to one at a time
     assert build_formulation(problems[LANES + 2], 8).rank == 5
-    results = [solve_batch(problems, 8, threads=threads) for threads in range(1, max_threads() + 1)]
+    assert solve_batch(problems, 8).threads == 1  # too few grasps to wake a second thread
+    monkeypatch.setattr(batched, "MIN_GRASPS_PER_THREAD", 1)
+    results = [solve_batch(problems, 8, threads=threads) for threads in range(1, batched.max_threads() + 1)]
+    assert [r.threads for r in results] == list(range(1, batched.max_threads() + 1))
     for other in results[1:]:
         assert np.array_equal(other.codes, results[0].codes)
         assert np.array_equal(other.forces, results[0].forces, equal_nan=True)
