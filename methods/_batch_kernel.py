@@ -47,7 +47,7 @@ def _norm(x):
 
 
 @njit(cache=True, nogil=True)
-def _finish(i, g, w, faces, f_p, basis_t, reduced, offset, settings, workspace, forces, codes, iterations):
+def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, forces, codes, iterations):
     """Grasp i from its f_p and N^T: the range check, R = F N and b = F f_p, the dual active set,
     and its forces, code and iteration count."""
     accuracy, max_iter, dep_tol, range_tol, certificate = settings
@@ -56,10 +56,10 @@ def _finish(i, g, w, faces, f_p, basis_t, reduced, offset, settings, workspace, 
     if residual > range_tol:
         codes[i] = 4
         return
+    # R is kept as R^T, C-ordered, so that the constraint values run along it as SIMD; the core
+    # reads R's rows through the transposed view.
+    reduced = reduced_t.T
     _reduce(faces, basis_t, f_p, reduced, offset)
-    for row in range(reduced.shape[0]):  # R^T, C-ordered: the constraint values run on it as SIMD
-        for col in range(reduced.shape[1]):
-            reduced_t[col, row] = reduced[row, col]
     tol = accuracy * max(1.0, _norm(w))
     _, its, code = _active_set(
         reduced, reduced_t, offset, cold, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
@@ -100,7 +100,6 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
     cold = np.zeros(0, dtype=np.int64)  # no warm start
     offset = np.empty(rows)
     d = k - steps_full
-    reduced = np.empty((rows, d))
     workspace = _batch_workspace(rows, d, cold)
     i = start
     while i < stop:
@@ -114,12 +113,11 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
             )
             if d != k - steps_full:
                 d = k - steps_full
-                reduced = np.empty((rows, d))
                 workspace = _batch_workspace(rows, d, cold)
             for lane in range(LANES):
                 j = i + lane
                 _finish(
-                    j, g_all[j], w_all[j], blocks_all[j], fp_lanes[lane], nt_lanes[lane], reduced, offset, settings,
+                    j, g_all[j], w_all[j], blocks_all[j], fp_lanes[lane], nt_lanes[lane], offset, settings,
                     workspace, forces, codes, iterations,
                 )
             i += LANES
@@ -130,13 +128,12 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
             rank = _rank(at, steps, rank_tol)
             if k - rank != d:  # a null space of another size (a pinch)
                 d = k - rank
-                reduced = np.empty((rows, d))
                 workspace = _batch_workspace(rows, d, cold)
             f_p = np.empty(k)
             basis_t = np.empty((d, k))
             _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
             _finish(
-                j, g, w, blocks_all[j], f_p, basis_t, reduced, offset, settings, workspace, forces, codes, iterations
+                j, g, w, blocks_all[j], f_p, basis_t, offset, settings, workspace, forces, codes, iterations
             )
         i = min(i + LANES, stop)
 
