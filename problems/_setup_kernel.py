@@ -303,6 +303,20 @@ def _full_rank_lanes(at, steps, tol):  # pragma: no cover - compiled
     return True
 
 
+def _packed_ends(k, rank, rows):
+    """Where each part of :func:`_null_space_setup`'s packed array ends, in order: N (3n x d),
+    pinv(G) (3n x 6), E (rank x 3n), T (rank x 6), f_p (3n), R (rows x d), b (rows); d = 3n - rank.
+    The kernel (compiled) and :func:`unpack_setup` (Python) share this one layout."""
+    d = k - rank
+    e_basis = k * d
+    e_pinv = e_basis + k * 6
+    e_eq = e_pinv + rank * k
+    e_map = e_eq + rank * 6
+    e_fp = e_map + k
+    e_reduced = e_fp + rows * d
+    return e_basis, e_pinv, e_eq, e_map, e_fp, e_reduced, e_reduced + rows
+
+
 def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
     """(rank, packed, range residual, ||G||_F) for G (6 x 3n), w (6) and face blocks (n x m x 3);
     ``packed`` holds N, pinv(G), E, T, f_p, R, b one after another (:func:`unpack_setup`)."""
@@ -312,20 +326,15 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
     steps = _factor(g, at, vecs, betas, perm, norms)
     rank = _rank(at, steps, tol)
     d = k - rank
-    packed = np.zeros(k * d + k * 6 + rank * k + rank * 6 + k + rows * d + rows)
-    start = 0
-    basis = packed[start : start + k * d].reshape((k, d))
-    start += k * d
-    pinv = packed[start : start + k * 6].reshape((k, 6))
-    start += k * 6
-    eq_matrix = packed[start : start + rank * k].reshape((rank, k))
-    start += rank * k
-    eq_map = packed[start : start + rank * 6].reshape((rank, 6))
-    start += rank * 6
-    f_p = packed[start : start + k]
-    start += k
-    reduced = packed[start : start + rows * d].reshape((rows, d))
-    offset = packed[start + rows * d :]
+    e_basis, e_pinv, e_eq, e_map, e_fp, e_reduced, total = _packed_ends(k, rank, rows)
+    packed = np.zeros(total)
+    basis = packed[:e_basis].reshape((k, d))
+    pinv = packed[e_basis:e_pinv].reshape((k, 6))
+    eq_matrix = packed[e_pinv:e_eq].reshape((rank, k))
+    eq_map = packed[e_eq:e_map].reshape((rank, 6))
+    f_p = packed[e_map:e_fp]
+    reduced = packed[e_fp:e_reduced].reshape((rows, d))
+    offset = packed[e_reduced:]
     basis_t = np.empty((d, k))
     _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
     for i in range(k):
@@ -351,17 +360,13 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
 def unpack_setup(packed: np.ndarray, k: int, rank: int, rows: int) -> tuple[np.ndarray, ...]:
     """(N, maps, f_p, R, b) as views of ``packed`` (read-only if it is); ``maps`` holds pinv(G), E
     and T raveled, as ``problems.formulation.NullSpace`` keeps them."""
-    d = k - rank
-    end_basis = k * d
-    end_maps = end_basis + k * 6 + rank * (k + 6)
-    end_fp = end_maps + k
-    end_reduced = end_fp + rows * d
+    e_basis, _, _, e_map, e_fp, e_reduced, _ = _packed_ends(k, rank, rows)
     return (
-        packed[:end_basis].reshape(k, d),
-        packed[end_basis:end_maps],
-        packed[end_maps:end_fp],
-        packed[end_fp:end_reduced].reshape(rows, d),
-        packed[end_reduced:],
+        packed[:e_basis].reshape(k, k - rank),
+        packed[e_basis:e_map],
+        packed[e_map:e_fp],
+        packed[e_fp:e_reduced].reshape(rows, k - rank),
+        packed[e_reduced:],
     )
 
 
@@ -375,6 +380,7 @@ KERNEL_FUNCTIONS = (
     "_particular_and_basis",
     "_reduce",
     "_range_residual",
+    "_packed_ends",
     "_null_space_setup",
     "_factor_lanes",
     "_apply_q_lanes",
