@@ -32,10 +32,10 @@ _ray_radius = _kernels.ray_radius
 
 
 @njit(cache=True, nogil=True)
-def _batch_workspace(rows, d, cold):
-    """The active set's arrays for R of rows x d, the (empty) warm start and R^T."""
+def _batch_workspace(rows, d):
+    """The active set's arrays for R of rows x d, an empty warm start (cold) and R^T."""
     q, t, vectors, c, dual, active, is_active = _workspace(rows, d)
-    return q, t, vectors, c, dual, active, is_active, cold, np.empty((d, rows))
+    return q, t, vectors, c, dual, active, is_active, np.zeros(0, dtype=np.int64), np.empty((d, rows))
 
 
 @njit(cache=True, nogil=True)
@@ -56,13 +56,11 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, forces, c
     if residual > range_tol:
         codes[i] = 4
         return
-    # R is kept as R^T, C-ordered, so that the constraint values run along it as SIMD; the core
-    # reads R's rows through the transposed view.
-    reduced = reduced_t.T
-    _reduce(faces, basis_t, f_p, reduced, offset)
+    # R is kept only as R^T, C-ordered (see active_set_core); _reduce writes it through R^T's .T.
+    _reduce(faces, basis_t, f_p, reduced_t.T, offset)
     tol = accuracy * max(1.0, _norm(w))
     _, its, code = _active_set(
-        reduced, reduced_t, offset, cold, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
+        reduced_t, offset, cold, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
     )
     iterations[i] = its
     if code == 0:
@@ -74,7 +72,7 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, forces, c
                 forces[i, row] += coef * basis_t[col, row]
     elif code == 2:
         scale = max(1.0, _norm(f_p), _norm(offset))
-        code = 2 if _ray_radius(reduced, offset, dual) > certificate * scale else 3
+        code = 2 if _ray_radius(reduced_t.T, offset, dual) > certificate * scale else 3
     codes[i] = code
 
 
@@ -97,10 +95,9 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
     fp_lanes = np.empty((LANES, k))
     nt_lanes = np.empty((LANES, k - steps_full, k))
     # The reduction and the active set, sized for full rank (again when a grasp's rank differs).
-    cold = np.zeros(0, dtype=np.int64)  # no warm start
     offset = np.empty(rows)
     d = k - steps_full
-    workspace = _batch_workspace(rows, d, cold)
+    workspace = _batch_workspace(rows, d)
     i = start
     while i < stop:
         full_block = False
@@ -113,7 +110,7 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
             )
             if d != k - steps_full:
                 d = k - steps_full
-                workspace = _batch_workspace(rows, d, cold)
+                workspace = _batch_workspace(rows, d)
             for lane in range(LANES):
                 j = i + lane
                 _finish(
@@ -128,7 +125,7 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
             rank = _rank(at, steps, rank_tol)
             if k - rank != d:  # a null space of another size (a pinch)
                 d = k - rank
-                workspace = _batch_workspace(rows, d, cold)
+                workspace = _batch_workspace(rows, d)
             f_p = np.empty(k)
             basis_t = np.empty((d, k))
             _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)

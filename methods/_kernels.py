@@ -552,7 +552,7 @@ def dual_active_set(
     q, t, vectors, c, dual, active, is_active = active_set_workspace(rows, dim)
     tol = accuracy * max(1.0, np.sqrt(np.dot(wrench, wrench)))
     k, iterations, code = active_set_core(
-        r, r.T, b, warm, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
+        r.T, b, warm, tol, max_iter, dep_tol, q, t, vectors, c, dual, active, is_active
     )
     forces = _forces(basis, particular, vectors[1]) if code == AS_OPTIMAL else particular.copy()
     return forces, dual, active[:k].copy(), iterations, code
@@ -610,7 +610,6 @@ def _exact_solution(
 
 @njit(cache=True, nogil=True)
 def active_set_core(
-    r: np.ndarray,
     rt: np.ndarray,
     b: np.ndarray,
     warm: np.ndarray,
@@ -626,8 +625,9 @@ def active_set_core(
     is_active: np.ndarray,
 ) -> tuple[int, int, int]:
     """Goldfarb-Idnani on min 1/2||h||^2 s.t. R h + b <= 0, in the arrays of
-    :func:`active_set_workspace` (nothing allocated: the batch calls it grasp after grasp). ``rt``
-    is R^T (a transposed view, or a C-ordered copy for speed), for the constraint values.
+    :func:`active_set_workspace` (nothing allocated: the batch calls it grasp after grasp). It
+    takes R^T: a transposed view of R for one grasp, C-ordered in the batch, where the constraint
+    values then run along contiguous memory (SIMD); R's rows are read through ``rt.T``.
 
     The warm set is reduced to linearly independent rows whose least-norm solution has u >= 0
     (the most negative multiplier is dropped until none is), which is a dual feasible start.
@@ -640,6 +640,7 @@ def active_set_core(
     Returns (k, iterations, code): the active rows are active[:k]; h = vectors[1] for AS_OPTIMAL;
     ``dual`` holds lam = 2u (AS_OPTIMAL), the Farkas certificate (AS_INFEASIBLE) or zeros.
     """
+    r = rt.T
     rows, dim = r.shape
     u, h, v, rr, w = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4]
     for i in range(dim):
