@@ -167,11 +167,21 @@ def timed_solves(
     except SolveTimeout:
         timed.result, timed.timed_out = _limit_result(time_limit), True
     except Exception as err:  # a method bug is a recorded error, never a dead sweep
+        if _alarm_in_compiled_code(err):
+            timed.result, timed.timed_out = _limit_result(time_limit), True
+            return timed
         timed.result, timed.raised = MethodResult.failure(Status.ERROR, f"{type(err).__name__}: {err}"), err
     finally:
         if was_enabled:
             gc.enable()
     return timed
+
+
+def _alarm_in_compiled_code(err: BaseException) -> bool:
+    """The alarm fired inside compiled code (a numba kernel, a C extension): its handler's
+    SolveTimeout surfaces as the SystemError CPython raises for a call that returned a result with
+    an exception set, the SolveTimeout as its cause. That is the time limit, not a method bug."""
+    return isinstance(err, SystemError) and isinstance(err.__cause__, SolveTimeout)
 
 
 def _limit_result(time_limit: float) -> MethodResult:

@@ -149,6 +149,37 @@ def test_a_cell_stopped_by_its_timing_budget_says_so() -> None:
     assert full.summary()["repeats_limited_by"] is None
 
 
+class _AlarmInCompiledCode(Method):
+    """Stands in for a numba kernel the alarm interrupted: CPython then reports the handler's
+    exception as the cause of a SystemError ("returned a result with an exception set")."""
+
+    name = "test-alarm-in-compiled-code"
+    description = "a SystemError caused by the alarm, or (timeout_cause=False) by nothing"
+    family = "test"
+    cone = Cone.PYRAMID
+    timeout_cause = True
+
+    def solve(self, formulation, options, warm_start=None):
+        import time
+
+        try:
+            if self.timeout_cause:
+                time.sleep(5.0)
+        except BaseException as alarm:
+            raise SystemError("<CPUDispatcher(kernel)> returned a result with an exception set") from alarm
+        raise SystemError("a C extension's own bug")
+
+
+def test_an_alarm_inside_compiled_code_is_the_time_limit_not_an_error() -> None:
+    formulation = build_formulation(paper_example(1), 4)
+    timed = timed_solves(_AlarmInCompiledCode(), formulation, {}, repeats=1, time_limit=0.05)
+    assert timed.result.status is Status.TIME_LIMIT and timed.timed_out
+    buggy = _AlarmInCompiledCode()
+    buggy.timeout_cause = False
+    timed = timed_solves(buggy, formulation, {}, repeats=1, time_limit=5.0)
+    assert timed.result.status is Status.ERROR and "SystemError" in timed.result.message
+
+
 SWEEP = """
 methods = ["qp-clarabel", "socp-clarabel", "dual-active-set"]
 families = ["sphere", "trajectory"]
