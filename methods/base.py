@@ -25,17 +25,9 @@ from typing import Any, ClassVar
 import numpy as np
 from graspbench.problems import Formulation
 
-
-class Status(StrEnum):
-    """Outcome of one solve, shared by every method (and by the runner's fault handling)."""
-
-    OPTIMAL = "optimal"
-    INFEASIBLE = "infeasible"
-    ITERATION_LIMIT = "iteration_limit"
-    TIME_LIMIT = "time_limit"
-    BUDGET_EXHAUSTED = "budget_exhausted"
-    NUMERICAL_ERROR = "numerical_error"
-    ERROR = "error"
+# Declared once in problems.contract (the report reads them too); plugins import them from here.
+from graspbench.problems.contract import ACCURACY as ACCURACY
+from graspbench.problems.contract import Status as Status
 
 
 class Cone(StrEnum):
@@ -173,10 +165,6 @@ def _coerce(method: str, key: str, value: Any, default: Any) -> Any:
     if isinstance(default, str):
         return str(value)
     return value
-
-
-# The accuracy knob shared by every method: one tolerance mapped to each solver's own parameters.
-ACCURACY = {"low": 1e-3, "mid": 1e-6, "high": 1e-9}
 
 
 def check_positive(options: Mapping[str, Any], *keys: str) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from graspbench.problems.contract import ACCURACY, BRACKET_TOLERANCE, DEFAULT_ACCURACY
 
 from . import figures, stats, tables
 from .families import family_section
@@ -130,8 +131,8 @@ def _int(value: object) -> str:
 
 
 def _tolerance(df: pd.DataFrame) -> tuple[str, float]:
-    accuracy = df["accuracy"].mode().iloc[0] if len(df) and df["accuracy"].ne("").any() else "mid"
-    return accuracy, tables.ACCURACY_TOLERANCE.get(accuracy, tables.ACCURACY_TOLERANCE["mid"])
+    accuracy = df["accuracy"].mode().iloc[0] if len(df) and df["accuracy"].ne("").any() else DEFAULT_ACCURACY
+    return accuracy, ACCURACY.get(accuracy, ACCURACY[DEFAULT_ACCURACY])
 
 
 def _verdict_section(df: pd.DataFrame) -> Section:
@@ -291,7 +292,7 @@ def _accuracy_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Section:
         checked, held = int(brackets["checked"].sum()), int(brackets["holds"].sum())
         broken = bracket[bracket["holds"].eq(False)]
         s.add(Text(f"The bracket, checked on {checked} (problem, m, pyramid) triples to a relative "
-                   f"{tables.BRACKET_TOLERANCE:g}: it holds on {held}"
+                   f"{BRACKET_TOLERANCE:g}: it holds on {held}"
                    + (f"; broken on {len(broken)} (listed below: a reference solve is wrong)." if len(broken) else
                       ".")))
         s.add(Table("bracket", brackets, formats={"worst_error": _sci, "median_width": _sci, "worst_width": _sci},

@@ -14,13 +14,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from graspbench.problems.contract import ACCURACY, BRACKET_TOLERANCE, DEFAULT_ACCURACY, RESULT_ROW, Column, Status
 
 from .stats import TIME_SHIFT_S, bootstrap_ci, intervals_overlap
 from .stats import shifted_geometric_mean as _sgm
 
-# Mirror of methods.base.ACCURACY (the report never imports methods): the tolerance each accuracy
-# preset asks of every solver.
-ACCURACY_TOLERANCE = {"low": 1e-3, "mid": 1e-6, "high": 1e-9}
 # A statistic of time, iterations or growth is drawn or tabled for a (method, grid point) only when at
 # least this many optimal answers on feasible problems back it; fewer: no point, and the report says so.
 MIN_TIMED_CELLS = 3
@@ -37,52 +35,19 @@ REGRESSION_SUCCESS_DROP = 0.01
 CELL_KEY = ["problem_id", "method", "options", "accuracy", "faces", "pyramid", "trajectory_step"]
 INSTANCE_KEY = ["problem_id", "faces", "pyramid", "accuracy", "trajectory_step"]
 
-CONTRACT_COLUMNS = {
-    "problem_id": "",
-    "problem": "",
-    "family": "",
-    "n": np.nan,
-    "mu": np.nan,
-    "faces": np.nan,
-    "pyramid": "",
-    "method": "",
-    "method_family": "",
-    "cone": "pyramid",
-    "objective_kind": "l2",
-    "options": "{}",
-    "accuracy": "mid",
-    "status": "error",
-    "claimed_status": "",
-    "expected_status": "feasible",
-    "objective": np.nan,
-    "equilibrium_residual": np.nan,
-    "cone_violation": np.nan,
-    "pyramid_violation": np.nan,
-    "pyramid_gap": np.nan,
-    "cone_gap": np.nan,
-    "duality_gap": np.nan,
-    "kkt_residual": np.nan,
-    "reference_pyramid_objective": np.nan,
-    "reference_exact_objective": np.nan,
-    "iterations": np.nan,
-    "setup_time_s": np.nan,
-    "build_time_min_s": np.nan,
-    "build_time_median_s": np.nan,
-    "build_time_p90_s": np.nan,
-    "solve_time_min_s": np.nan,
-    "solve_time_median_s": np.nan,
-    "solve_time_p90_s": np.nan,
-    "output_time_median_s": np.nan,
-    "solver_time_s": np.nan,
-    "solve_mode": "",
-    "repeats": np.nan,
-    "repeats_limited_by": "",
-    "warm": False,
-    "trajectory_step": np.nan,
-    "message": "",
-    "worker_jobs": np.nan,
-}
-NUMERIC_COLUMNS = [k for k, v in CONTRACT_COLUMNS.items() if isinstance(v, float)]
+
+
+def _missing_value(column: Column) -> Any:
+    """What the report reads for a column a table lacks (stores from before it existed)."""
+    if column.default is not None:
+        return column.default
+    return "" if column.kind == "text" else np.nan
+
+
+# The tidy table's columns (declared in problems.contract) and their values where a table lacks one.
+CONTRACT_COLUMNS = {column.name: _missing_value(column) for column in RESULT_ROW if column.contract}
+NUMERIC_COLUMNS = [c.name for c in RESULT_ROW if c.contract and c.kind in ("integer", "real")]
+TEXT_COLUMNS = [c.name for c in RESULT_ROW if c.contract and c.kind == "text"]
 
 
 def _compact_options(text: str, keys: list[str]) -> str:
@@ -121,8 +86,7 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
             df[column] = default
     for column in NUMERIC_COLUMNS:
         df[column] = pd.to_numeric(df[column], errors="coerce")
-    for column in ("problem_id", "problem", "family", "pyramid", "method", "method_family", "cone",
-                   "objective_kind", "options", "accuracy", "status", "claimed_status", "expected_status", "message"):
+    for column in TEXT_COLUMNS:
         df[column] = df[column].fillna("").astype(str)
     df["warm"] = df["warm"].fillna(False).astype(bool)
     several_accuracies = df["accuracy"].nunique() > 1
@@ -141,8 +105,8 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     infeasible = df["expected_status"] == "infeasible"
     df["feasible"] = feasible
     df["infeasible"] = infeasible
-    optimal = df["status"] == "optimal"
-    df["solved"] = (~infeasible & optimal) | (infeasible & (df["status"] == "infeasible"))
+    optimal = df["status"] == Status.OPTIMAL
+    df["solved"] = (~infeasible & optimal) | (infeasible & (df["status"] == Status.INFEASIBLE))
     claimed = df["claimed_status"].where(df["claimed_status"] != "", df["status"])
     df["claimed_status"] = claimed
     # The only rows any time, iteration or growth statistic is taken from: an optimal answer (after
@@ -154,9 +118,9 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     # infeasible; an infeasible claim when the problem is infeasible (unknown: not counted against
     # it); an admitted failure claims nothing false.
     df["claim_true"] = np.where(
-        claimed == "optimal",
+        claimed == Status.OPTIMAL,
         ~infeasible & optimal,
-        np.where(claimed == "infeasible", ~feasible, True),
+        np.where(claimed == Status.INFEASIBLE, ~feasible, True),
     )
     gap = np.where(df["cone"] == "exact", df["cone_gap"], df["pyramid_gap"])
     df["objective_error"] = np.where(df["objective_kind"] == "l2", np.abs(gap), np.nan)
@@ -213,7 +177,7 @@ def summary_table(df: pd.DataFrame, manifest: Mapping[str, Any]) -> pd.DataFrame
         sgm_times = np.where(feasible["timed"], feasible["solve_time_median_s"], penalty).astype(float)
         sgm_low, sgm_high = bootstrap_ci(sgm_times, "sgm")
         med_low, med_high = bootstrap_ci(times, "median") if enough else (np.nan, np.nan)
-        errors = g.loc[(g["status"] == "optimal"), "objective_error"].dropna()
+        errors = g.loc[(g["status"] == Status.OPTIMAL), "objective_error"].dropna()
         iterations = timed["iterations"].dropna()
         row = {
             "method": label,
@@ -221,11 +185,11 @@ def summary_table(df: pd.DataFrame, manifest: Mapping[str, Any]) -> pd.DataFrame
             "cone": g["cone"].iloc[0],
             "objective": g["objective_kind"].iloc[0],
             "solves": len(g),
-            "success_rate": feasible["status"].eq("optimal").mean() if len(feasible) else np.nan,
-            "infeasible_detected": infeasible["claimed_status"].eq("infeasible").mean()
+            "success_rate": feasible["status"].eq(Status.OPTIMAL).mean() if len(feasible) else np.nan,
+            "infeasible_detected": infeasible["claimed_status"].eq(Status.INFEASIBLE).mean()
             if len(infeasible) else np.nan,
             "claims_true": g["claim_true"].mean(),
-            "false_optimal": int(((g["claimed_status"] == "optimal") & ~g["claim_true"]).sum()),
+            "false_optimal": int(((g["claimed_status"] == Status.OPTIMAL) & ~g["claim_true"]).sum()),
             "sgm_time_s": shifted_geometric_mean(sgm_times) if len(sgm_times) else np.nan,
             "sgm_ci_low_s": sgm_low,
             "sgm_ci_high_s": sgm_high,
@@ -271,7 +235,7 @@ def linearization_error(df: pd.DataFrame) -> pd.DataFrame:
     out["relative_error"] = (ref["reference_pyramid_objective"] - ref["reference_exact_objective"]) / ref[
         "reference_exact_objective"
     ]
-    fallback = base[(base["cone"] == "pyramid") & (base["objective_kind"] == "l2") & (base["status"] == "optimal")]
+    fallback = base[(base["cone"] == "pyramid") & (base["objective_kind"] == "l2") & (base["status"] == Status.OPTIMAL)]
     fallback = fallback[fallback["cone_gap"].notna()]
     fallback = fallback[~fallback.set_index(["problem_id", "faces", "pyramid"]).index.isin(
         out.set_index(["problem_id", "faces", "pyramid"]).index)]
@@ -335,16 +299,15 @@ def threshold_faces(table: pd.DataFrame, tolerance: float) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-# The bracket is checked to the references' own accuracy (clarabel at the "high" preset, ~1e-8).
-BRACKET_TOLERANCE = 1e-6
+# The bracket is checked to the references' own accuracy: BRACKET_TOLERANCE (problems.contract).
 REFS_COLUMNS = ["problem_id", "faces", "pyramid", "status", "objective", "message"]
 
 
 def _ref_value(status: object, objective: object) -> float:
     """A reference optimum as a number: +inf for an infeasible problem, NaN when unknown."""
-    if status == "infeasible":
+    if status == Status.INFEASIBLE:
         return math.inf
-    if status == "optimal" and objective is not None and np.isfinite(float(objective)):
+    if status == Status.OPTIMAL and objective is not None and np.isfinite(float(objective)):
         return float(objective)
     return math.nan
 
@@ -409,7 +372,7 @@ def bracket_summary(bracket: pd.DataFrame) -> pd.DataFrame:
 
 def outer_cone_violation(df: pd.DataFrame) -> pd.DataFrame:
     """The outer pyramid's violation of the true cone, per m, over optimal answers of pyramid methods."""
-    rows = df[(df["cone"] == "pyramid") & (df["pyramid"] == "outer") & (df["status"] == "optimal")]
+    rows = df[(df["cone"] == "pyramid") & (df["pyramid"] == "outer") & (df["status"] == Status.OPTIMAL)]
     rows = rows[rows["cone_violation"].notna() & rows["faces"].notna()]
     if rows.empty:
         return pd.DataFrame()
@@ -582,7 +545,8 @@ def pareto_points(df: pd.DataFrame, tolerance: float | None = None) -> pd.DataFr
     point joins it only when it is more accurate than every faster front point by more than
     ``tolerance`` (the accuracy preset's; gaps below it are equal, solver noise, not accuracy)."""
     if tolerance is None:
-        tolerance = ACCURACY_TOLERANCE.get(str(df["accuracy"].mode().iloc[0]) if len(df) else "mid", 1e-6)
+        accuracy = str(df["accuracy"].mode().iloc[0]) if len(df) else DEFAULT_ACCURACY
+        tolerance = ACCURACY.get(accuracy, ACCURACY[DEFAULT_ACCURACY])
     rows = df[df["timed"] & (df["objective_kind"] == "l2") & df["cone_gap"].notna() & df["static"]]
     if rows.empty:
         return pd.DataFrame(columns=["n", "label", "faces", "time_s", "error", "pareto"])
@@ -608,7 +572,8 @@ def certificate_table(df: pd.DataFrame, tolerance: float) -> pd.DataFrame:
     reference solver), the median and worst |gap| and the worst KKT (stationarity) residual."""
     if "duality_gap" not in df.columns:
         return pd.DataFrame()
-    rows = df[(df["claimed_status"] == "optimal") & df["duality_gap"].notna() & (df["expected_status"] == "feasible")]
+    claimed_optimal = df["claimed_status"] == Status.OPTIMAL
+    rows = df[claimed_optimal & df["duality_gap"].notna() & (df["expected_status"] == "feasible")]
     out = []
     for label, g in rows.groupby("label", sort=True):
         gap = g["duality_gap"].abs()
@@ -783,15 +748,15 @@ def _verdict_candidate(label: str, g: pd.DataFrame, exact: bool, has_build: bool
     # an exact-cone method solves one problem at every m: one time per problem (the median)
     per_problem = timed.groupby("problem_id")
     times = (per_problem["solve_time_median_s"].median() if exact else timed["solve_time_median_s"]).to_numpy(float)
-    reliable = bool(len(feasible) and feasible["status"].eq("optimal").all()
-                    and infeasible["status"].eq("infeasible").all() and len(times) >= MIN_TIMED_CELLS)
+    reliable = bool(len(feasible) and feasible["status"].eq(Status.OPTIMAL).all()
+                    and infeasible["status"].eq(Status.INFEASIBLE).all() and len(times) >= MIN_TIMED_CELLS)
     out: dict[str, Any] = {"method": label, "reliable": reliable, "timed": len(times)}
     if reliable:
         out["median_s"] = float(np.median(times))
         out["median_ci"] = bootstrap_ci(times, "median")
         out["p99_s"] = float(np.quantile(times, 0.99))
         out["p99_ci"] = bootstrap_ci(times, "p99")
-        gaps = g.loc[g["status"] == "optimal", "cone_gap"].abs().dropna()
+        gaps = g.loc[g["status"] == Status.OPTIMAL, "cone_gap"].abs().dropna()
         out["worst_error"] = float(gaps.max()) if len(gaps) else np.nan
         if has_build:
             build = pd.to_numeric(timed[BUILD_COLUMN], errors="coerce")

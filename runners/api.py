@@ -24,6 +24,7 @@ import numpy as np
 from graspbench.methods import UnknownMethodError, get_method
 from graspbench.problems import GraspProblem, build_formulation, check_faces, check_pyramid, problem_from_dict
 from graspbench.problems import load_problem as _load_problem_file
+from graspbench.problems.contract import Status
 
 DEFAULT_METHOD = "dual-active-set"
 
@@ -46,7 +47,7 @@ class Result:
 
     @property
     def success(self) -> bool:
-        return self.status == "optimal"
+        return self.status == Status.OPTIMAL
 
 
 def load_problem(path: str | os.PathLike[str]) -> GraspProblem:

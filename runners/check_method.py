@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from graspbench.methods import ACCURACY, Cone, Method, MethodResult, Objective, Status, get_method
 from graspbench.problems import Contact, Formulation, Grasp, GraspProblem, build_formulation
+from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.paper import paper_example
 
 from . import checking
@@ -26,7 +27,7 @@ from .options import parse_key_values
 from .solve_cmd import KILL_GRACE_S, add_time_limit, check_time_limit, run_method
 
 HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
-FEASIBILITY_TOLERANCE = 1e-6
+FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
 
 
 @dataclass(frozen=True)
@@ -70,11 +71,11 @@ def default_rtol(options: dict[str, Any]) -> float:
     """Relative objective tolerance: from the method's accuracy preset when it has one."""
     accuracy = options.get("accuracy")
     if accuracy in ACCURACY:
-        return max(1e-6, 100.0 * ACCURACY[accuracy])
+        return max(FEASIBILITY_TOLERANCE, 100.0 * ACCURACY[accuracy])
     eps = options.get("eps")
     if isinstance(eps, float):  # paper-dual: its stop ||dlam|| < eps bounds what it promises
-        return max(1e-6, 10.0 * eps)
-    return 1e-6
+        return max(FEASIBILITY_TOLERANCE, 10.0 * eps)
+    return FEASIBILITY_TOLERANCE
 
 
 def objective_value(kind: Objective, forces: np.ndarray) -> float:
@@ -297,7 +298,7 @@ def run_battery_isolated(
             answer = pool.run_one(task)
             if "fault" in answer:
                 status, message = answer["fault"]
-                what = "the method's process died" if status == "crashed" else status
+                what = "the method's process died" if status == Status.CRASHED else status
                 results.append(CheckResult(name, False, f"{what}: {message}"))
             else:
                 results.append(CheckResult(**answer["check"]))

@@ -27,14 +27,22 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from graspbench.methods import ACCURACY, MethodResult, Status
+from graspbench.methods import MethodResult
 from graspbench.problems import Formulation, GraspProblem
+from graspbench.problems.contract import (
+    ACCURACY,
+    CHECK_FACTOR,
+    DEFAULT_ACCURACY,
+    METHOD_STATUSES,
+    REFERENCE_GAP_FLOOR,
+    Status,
+)
 from graspbench.problems.pyramid import pyramid_matrix
 
-INACCURATE = "inaccurate"  # claimed optimal; the forces or the objective fail the check
-UNVERIFIED = "unverified"  # claimed optimal; feasible, but no trustworthy reference to judge the objective
-CHECK_FACTOR = 10.0  # the check's tolerance over the accuracy preset's
-GAP_FLOOR = 1e-7  # the references themselves are accurate to about 1e-8
+# The check's own statuses and tolerances are declared in problems.contract (the report reads them).
+INACCURATE = Status.INACCURATE
+UNVERIFIED = Status.UNVERIFIED
+GAP_FLOOR = REFERENCE_GAP_FLOOR
 MAX_ITERATIONS = 2**63 - 1  # what the store's INTEGER column holds
 MAX_MESSAGE_CHARS = 2000
 
@@ -184,6 +192,9 @@ def validate_result(result: Any, n_vars: int) -> CheckedResult:
     problems = []
     if type(status) is Status or (type(status) is str and status in Status._value2member_map_):
         claimed = str(Status(status))
+        if Status(status) not in METHOD_STATUSES:  # crashed, inaccurate, ...: only the runner says so
+            problems.append(f"status {claimed!r} is the runner's own, not a method's")
+            claimed = str(Status.ERROR)
     else:
         claimed = str(Status.ERROR)
         problems.append(f"status {clean_text(repr(status), 80)} is not a Status")
@@ -255,8 +266,8 @@ def tolerance_for(options: Mapping[str, Any]) -> float:
         return tolerance(str(accuracy))
     eps = options.get("eps")
     if isinstance(eps, float) and eps > 0:
-        return max(tolerance("mid"), CHECK_FACTOR * eps)
-    return tolerance("mid")
+        return max(tolerance(DEFAULT_ACCURACY), CHECK_FACTOR * eps)
+    return tolerance(DEFAULT_ACCURACY)
 
 
 def force_scale(copy: ProblemCopy, reference: Reference | None = None) -> float:
@@ -376,15 +387,15 @@ def verify(
         value = {"l2": norm**2, "sum_normal": float(normal.sum()), "max_normal": float(normal.max())}
         achieved = value.get(objective_kind, norm**2)
         if achieved <= tol:
-            return Verdict("optimal", "")
+            return Verdict(Status.OPTIMAL, "")
         return Verdict(
             INACCURATE, f"independent check: objective {achieved:.3g} at a zero wrench (the optimum is f = 0)"
         )
     if objective_kind != "l2":
-        return Verdict("optimal", "")  # no reference of its own objective: feasibility is what is checked
+        return Verdict(Status.OPTIMAL, "")  # no reference of its own objective: feasibility is what is checked
     if reference is None or not reference.trusted:
         if cone == "pyramid" and certificate is not None and abs(certificate.duality_gap) <= tol:
-            return Verdict("optimal", f"certified by its multipliers (duality gap {certificate.duality_gap:.2g})")
+            return Verdict(Status.OPTIMAL, f"certified by its multipliers (duality gap {certificate.duality_gap:.2g})")
         why = "no reference optimum" if reference is None or reference.status is None else (
             f"the reference answered {reference.status}")  # fmt: skip
         return Verdict(UNVERIFIED, f"independent check: feasible, objective unverified ({why})")
@@ -393,7 +404,7 @@ def verify(
     # enough to beat it (the reference's own forces passed the feasibility check).
     if not abs(gap) <= max(tol, GAP_FLOOR):
         return Verdict(INACCURATE, f"independent check: objective gap {gap:+.3g} to the reference beyond {tol:.0e}")
-    return Verdict("optimal", "")
+    return Verdict(Status.OPTIMAL, "")
 
 
 def reference_answer(result: Any, copy: ProblemCopy, cone: str) -> Reference:
@@ -404,7 +415,7 @@ def reference_answer(result: Any, copy: ProblemCopy, cone: str) -> Reference:
         return Reference(checked.status if not checked.broken else str(Status.ERROR), None)
     size = float(np.linalg.norm(checked.forces))  # a reference's own size: our solvers, not a plugin's
     found = violations(copy, checked.forces, cone, max(force_scale(copy), size))
-    if not all(value <= tolerance("mid") for value in found.values()):
+    if not all(value <= tolerance(DEFAULT_ACCURACY) for value in found.values()):
         return Reference(INACCURATE, None)
     return Reference(checked.status, float(np.linalg.norm(checked.forces)))
 

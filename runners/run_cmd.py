@@ -31,6 +31,7 @@ from typing import Any, TextIO
 
 from graspbench.methods import all_methods
 from graspbench.problems import build_formulation, problem_to_dict
+from graspbench.problems.contract import Status
 from graspbench.problems.families import FamilyError
 from graspbench.problems.paper import paper_example
 
@@ -56,7 +57,7 @@ from .timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhead
 from .worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
-FAILURE_STATUSES = ("error", "crashed", "time_limit", "inaccurate")
+FAILURE_STATUSES = (Status.ERROR, Status.CRASHED, Status.TIME_LIMIT, Status.INACCURATE)
 VERSIONED = (
     "graspbench", "numpy", "scipy", "clarabel", "osqp", "proxsuite", "piqp", "daqp", "quadprog", "highspy",
     "scs", "cvxpy", "numba", "pandas", "threadpoolctl", "dask", "distributed", "pyarrow",
@@ -571,7 +572,7 @@ def _execute(
         normalized = result_rows(task, result)
         if normalized.get("refs"):
             store.add_refs(normalized["refs"])
-        ref_progress.update(["error"] if "fault" in normalized else [])
+        ref_progress.update([Status.ERROR] if "fault" in normalized else [])
 
     def on_cell(task: Mapping[str, Any], result: dict[str, Any]) -> None:
         _keep_calibration(calibrations, result)
@@ -583,7 +584,7 @@ def _execute(
                 row["worker_jobs"] = worker_jobs
             store.commit_task(task["key"], rows)
         except (TypeError, ValueError, KeyError, OverflowError, sqlite3.InterfaceError) as err:
-            rows = fault_rows(task, "error", f"the cell's result could not be stored ({type(err).__name__})")
+            rows = fault_rows(task, Status.ERROR, f"the cell's result could not be stored ({type(err).__name__})")
             for row in rows:
                 row["worker_jobs"] = worker_jobs
             store.commit_task(task["key"], rows)

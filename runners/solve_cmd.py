@@ -30,7 +30,7 @@ from .scoring import relative_gap, score
 DEFAULT_TIME_LIMIT_S = 60.0
 TIMED_AGAIN_BELOW_S = 0.5  # a solve faster than this is run twice and the second call's time printed
 KILL_GRACE_S = 2.0  # past a solve's limit, a worker stuck where no alarm reaches is killed after this
-FAILED_STATUSES = (str(Status.ERROR), "crashed")
+FAILED_STATUSES = (Status.ERROR, Status.CRASHED)
 
 
 def add_parser(sub: Any) -> None:

@@ -23,6 +23,7 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any
 
+from graspbench.problems.contract import CONTRACT_NAMES, RESULT_ROW, ROW_NAMES
 from graspbench.problems.model import one_line
 
 DB_NAME = "results.sqlite"
@@ -33,69 +34,13 @@ PROTECTED_NAMES = (DB_NAME, f"{DB_NAME}-wal", f"{DB_NAME}-shm", f"{DB_NAME}-jour
 SQLITE_HEADER = b"SQLite format 3\x00"
 CONFIG_META = "config"  # the meta key holding the sweep's effective configuration (what --resume continues)
 
-# The tidy table contract, in order (the report reads exactly these), then extras.
-RESULT_COLUMNS: list[tuple[str, str]] = [
-    ("problem_id", "TEXT"),
-    ("problem", "TEXT"),
-    ("family", "TEXT"),
-    ("n", "INTEGER"),
-    ("mu", "REAL"),
-    ("faces", "INTEGER"),
-    ("pyramid", "TEXT"),
-    ("method", "TEXT"),
-    ("method_family", "TEXT"),
-    ("cone", "TEXT"),
-    ("objective_kind", "TEXT"),
-    ("options", "TEXT"),
-    ("accuracy", "TEXT"),
-    ("status", "TEXT"),
-    ("claimed_status", "TEXT"),
-    ("expected_status", "TEXT"),
-    ("objective", "REAL"),
-    ("equilibrium_residual", "REAL"),
-    ("cone_violation", "REAL"),
-    ("pyramid_violation", "REAL"),
-    ("pyramid_gap", "REAL"),
-    ("cone_gap", "REAL"),
-    ("duality_gap", "REAL"),
-    ("kkt_residual", "REAL"),
-    ("reference_pyramid_objective", "REAL"),
-    ("reference_exact_objective", "REAL"),
-    ("iterations", "INTEGER"),
-    ("setup_time_s", "REAL"),
-    ("build_time_min_s", "REAL"),
-    ("build_time_median_s", "REAL"),
-    ("build_time_p90_s", "REAL"),
-    ("solve_time_min_s", "REAL"),
-    ("solve_time_median_s", "REAL"),
-    ("solve_time_p90_s", "REAL"),
-    ("output_time_median_s", "REAL"),
-    ("solver_time_s", "REAL"),
-    ("solve_mode", "TEXT"),
-    ("repeats", "INTEGER"),
-    ("repeats_limited_by", "TEXT"),
-    ("warm", "INTEGER"),
-    ("trajectory_step", "INTEGER"),
-    ("message", "TEXT"),
-    ("worker_jobs", "INTEGER"),
-]
-EXTRA_COLUMNS: list[tuple[str, str]] = [("status_correct", "INTEGER"), ("case", "TEXT"), ("task_key", "TEXT")]
-CONTRACT = [name for name, _ in RESULT_COLUMNS]
-ALL_COLUMNS = CONTRACT + [name for name, _ in EXTRA_COLUMNS]
-TIMING_COLUMNS = [
-    "setup_time_s",
-    "build_time_min_s",
-    "build_time_median_s",
-    "build_time_p90_s",
-    "solve_time_min_s",
-    "solve_time_median_s",
-    "solve_time_p90_s",
-    "output_time_median_s",
-    "solver_time_s",
-    "repeats",
-    "repeats_limited_by",
-    "worker_jobs",
-]
+# The row is declared once, in problems.contract; these are its SQLite columns, the tidy table's
+# contract (in order: the report reads exactly these) and then the store's bookkeeping extras.
+SQLITE_TYPES = {"text": "TEXT", "integer": "INTEGER", "real": "REAL", "bool": "INTEGER"}
+RESULT_COLUMNS: list[tuple[str, str]] = [(c.name, SQLITE_TYPES[c.kind]) for c in RESULT_ROW if c.contract]
+EXTRA_COLUMNS: list[tuple[str, str]] = [(c.name, SQLITE_TYPES[c.kind]) for c in RESULT_ROW if not c.contract]
+CONTRACT = list(CONTRACT_NAMES)
+ALL_COLUMNS = list(ROW_NAMES)
 NO_STEP = -1  # trajectory_step in the database for static problems (NULLs would not be unique)
 
 
@@ -338,16 +283,18 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     missing = [name for name in ALL_COLUMNS if name not in frame.columns]
     if missing:
         raise StoreError(f"{db_path}: not a graspbench store (no column {missing[0]!r})")
-    for name, kind in RESULT_COLUMNS + EXTRA_COLUMNS:
-        if kind in ("REAL", "INTEGER") and name not in ("warm", "status_correct"):
+    for column in RESULT_ROW:
+        name = column.name
+        if column.kind in ("real", "integer"):
             frame[name] = pd.to_numeric(frame[name], errors="coerce").astype(float)
-    for name in ("n", "faces"):
-        frame[name] = frame[name].astype("int64")
-    for name in ("iterations", "repeats", "worker_jobs"):  # NA where a fault left no count
-        frame[name] = frame[name].astype("Int64")
-    frame["trajectory_step"] = frame["trajectory_step"].where(frame["trajectory_step"] != NO_STEP)
-    frame["warm"] = frame["warm"].fillna(0).astype(bool)
-    frame["status_correct"] = frame["status_correct"].map({1: True, 0: False}).astype(object)
+        if name == "trajectory_step":  # NaN for a static problem
+            frame[name] = frame[name].where(frame[name] != NO_STEP)
+        elif column.kind == "integer":  # optional counts are NA where a fault left none
+            frame[name] = frame[name].astype("int64" if column.required else "Int64")
+        elif column.kind == "bool" and column.default is not None:
+            frame[name] = frame[name].fillna(int(column.default)).astype(bool)
+        elif column.kind == "bool":  # True, False or None (unknown)
+            frame[name] = frame[name].map({1: True, 0: False}).astype(object)
     return frame[ALL_COLUMNS], read_manifest(run_dir)
 
 

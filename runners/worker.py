@@ -23,15 +23,15 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
+from graspbench.problems.contract import Status, outcome_defaults
+
 EXIT_AFTER_MEMORY_ERROR = 3
 GRACE_S = 10.0
 PREPARE_TIMEOUT_S = 120.0  # before a task's first heartbeat: imports, prepare (e.g. a JIT compile)
 CALIBRATION_EVERY_S = 2.0  # a worker re-times its calibration solve after a task at most this often
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
-# Runner-level statuses besides methods.Status (the check's own, INACCURATE and UNVERIFIED, live
-# in runners.checking).
-CRASHED = "crashed"
+CRASHED = Status.CRASHED  # kept for callers that import it from here
 
 _state: dict[str, Any] = {"initialized": False, "prepared": {}}
 
@@ -174,14 +174,14 @@ def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
 
     def solve(name: str, faces: int, pyramid: str, grasp: Any = problem) -> dict[str, Any]:
         if name not in known or not known[name].available():
-            return {"status": "unavailable", "objective": None, "message": f"{name} is not available"}
+            return {"status": Status.UNAVAILABLE.value, "objective": None, "message": f"{name} is not available"}
         cls = known[name]
         options = cls.resolve_options({"accuracy": "high"} if "accuracy" in cls.options else {})
         copy = ProblemCopy.of(grasp, faces, pyramid)
         try:
             result = cls().solve(build_formulation(grasp, faces, pyramid), options)
         except Exception as err:
-            return {"status": "error", "objective": None, "message": f"{type(err).__name__}: {err}"}
+            return {"status": Status.ERROR.value, "objective": None, "message": f"{type(err).__name__}: {err}"}
         # Trusted only as an optimum whose own forces pass the feasibility check.
         ref = reference_answer(result, copy, "exact" if name == "socp-clarabel" else "pyramid")
         message = clean_text(result.message) if isinstance(result.message, str) else ""
@@ -212,7 +212,7 @@ def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, An
 
 
 def feasibility(status: str | None) -> str:
-    return {"optimal": "feasible", "infeasible": "infeasible"}.get(status or "", "unknown")
+    return {Status.OPTIMAL: "feasible", Status.INFEASIBLE: "infeasible"}.get(status or "", "unknown")
 
 
 def _reference(task: Mapping[str, Any], pid: str, exact: bool) -> dict[str, Any]:
@@ -262,45 +262,15 @@ def fault_rows(task: Mapping[str, Any], status: str, message: str) -> list[dict[
     rows = []
     for step in range(len(task["ids"])):
         row = base_row(task, step, method_cls)
-        row.update(_empty_result(status, message))
+        row.update(outcome_defaults(status, message))
         rows.append(row)
     return rows
-
-
-def _empty_result(status: str, message: str) -> dict[str, Any]:
-    return {
-        "status": status,
-        "claimed_status": status,
-        "status_correct": None,
-        "objective": None,
-        "equilibrium_residual": None,
-        "cone_violation": None,
-        "pyramid_violation": None,
-        "pyramid_gap": None,
-        "cone_gap": None,
-        "duality_gap": None,
-        "kkt_residual": None,
-        "iterations": None,
-        "setup_time_s": None,
-        "build_time_min_s": None,
-        "build_time_median_s": None,
-        "build_time_p90_s": None,
-        "solve_time_min_s": None,
-        "solve_time_median_s": None,
-        "solve_time_p90_s": None,
-        "output_time_median_s": None,
-        "solver_time_s": None,
-        "solve_mode": None,
-        "repeats": 0,
-        "repeats_limited_by": None,
-        "message": message,
-    }
 
 
 def status_correct(status: str, expected: str) -> bool | None:
     if expected not in ("feasible", "infeasible"):
         return None
-    return (status == "optimal") if expected == "feasible" else (status == "infeasible")
+    return (status == Status.OPTIMAL) if expected == "feasible" else (status == Status.INFEASIBLE)
 
 
 def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[str, Any]]:
@@ -314,14 +284,14 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
 
     method_cls = all_methods().get(task["method"])
     if method_cls is None:
-        return fault_rows(task, "error", f"method {task['method']!r} is not registered in the worker")
+        return fault_rows(task, Status.ERROR, f"method {task['method']!r} is not registered in the worker")
     options = method_cls.resolve_options(json.loads(task["options"]))
     try:
         method = _prepared(task["method"], options, task["options"])
     except MemoryError:
         raise
     except Exception as err:
-        return fault_rows(task, "error", f"prepare failed: {type(err).__name__}: {err}")
+        return fault_rows(task, Status.ERROR, f"prepare failed: {type(err).__name__}: {err}")
     rows = []
     warm_state = None
     formulation = None
@@ -360,7 +330,7 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
         checked = checking.validate_result(timed.result, private.n_vars)
         changed = checking.changed_inputs(inputs, formulation, options)
         row = base_row(task, step, method_cls)
-        row.update(_empty_result(checked.status, checked.message))
+        row.update(outcome_defaults(checked.status, checked.message))
         row.update(timed.summary())
         row["setup_time_s"] = setup_s
         row["repeats"] = len(timed.times_ns)
@@ -388,20 +358,20 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
         )
         status, note = verdict.status, verdict.note
         if checked.broken:
-            status, note = "error", checking.broken_message(checked)
+            status, note = Status.ERROR, checking.broken_message(checked)
             row["message"] = ""
         if changed:
-            status, note = "error", f"the method changed its inputs ({', '.join(changed)}): not trusted"
+            status, note = Status.ERROR, f"the method changed its inputs ({', '.join(changed)}): not trusted"
             checking.forget_shared_data()
             _state["prepared"].pop((task["method"], task["options"]), None)
             formulation = None  # the next step builds afresh
-        row["status"] = status
+        row["status"] = str(status)
         if note:
             row["message"] = (row["message"] + "; " if row["message"] else "") + note
         row["status_correct"] = status_correct(status, row["expected_status"])
         # The next step starts from what the method claimed optimal (as a controller would), whatever
         # the check made of it; never from a broken result or a method that wrote into its inputs.
-        warm_state = checked.warm_state if checked.status == "optimal" and status != "error" else None
+        warm_state = checked.warm_state if checked.status == Status.OPTIMAL and status != Status.ERROR else None
         rows.append(_plain(row))
         if changed:
             break
@@ -447,13 +417,13 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
         try:
             result = execute_task(task, lambda key=key: conn.send(("beat", key)))
         except MemoryError as err:
-            fault = {"fault": ("error", f"MemoryError: {err} (worker memory limit)"), "worker_exits": True}
+            fault = {"fault": (Status.ERROR, f"MemoryError: {err} (worker memory limit)"), "worker_exits": True}
             conn.send(("done", task["key"], fault))
             os._exit(EXIT_AFTER_MEMORY_ERROR)
         except SystemExit as err:  # a method that calls sys.exit: its cell's error, not the worker's end
-            result = {"fault": ("error", f"the method raised SystemExit({err.code!r})")}
+            result = {"fault": (Status.ERROR, f"the method raised SystemExit({err.code!r})")}
         except Exception as err:  # a harness bug in one task must not lose the others
-            result = {"fault": ("error", f"harness: {type(err).__name__}: {err}")}
+            result = {"fault": (Status.ERROR, f"harness: {type(err).__name__}: {err}")}
         conn.send(("done", task["key"], result))
 
 
@@ -567,19 +537,19 @@ class LocalPool:
                         task = worker.task
                         worker.process.join(1.0)
                         how = _signal_name(worker.process.exitcode)
-                        on_result(task, {"fault": (CRASHED, f"the worker died ({how})")})
+                        on_result(task, {"fault": (Status.CRASHED, f"the worker died ({how})")})
                     self._replace(index)
                 elif worker.task is not None and time.monotonic() > worker.deadline:
                     task = worker.task
                     message = f"killed after exceeding the time limit ({task['time_limit']:g} s per solve)"
-                    on_result(task, {"fault": ("time_limit", message)})
+                    on_result(task, {"fault": (Status.TIME_LIMIT, message)})
                     self._replace(index)
 
     def run_one(self, task: Mapping[str, Any]) -> dict[str, Any]:
         """One task's answer (its result, or a ``fault`` when its worker died or was killed)."""
         answers: list[dict[str, Any]] = []
         self.run([task], lambda _task, result: answers.append(dict(result)))
-        return answers[0] if answers else {"fault": (CRASHED, "no answer from the worker")}
+        return answers[0] if answers else {"fault": (Status.CRASHED, "no answer from the worker")}
 
     def _receive(self, index: int, worker: _Worker, on_result: ResultHandler) -> bool:
         """Handle one message; False when the pipe is closed (the worker is gone)."""
@@ -715,7 +685,7 @@ def run_dask(
                         queue.append(task)
                         continue
                     name = type(err).__name__
-                    status = CRASHED if name == "KilledWorker" else "error"
+                    status = Status.CRASHED if name == "KilledWorker" else Status.ERROR
                     result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}")}
                 on_result(task, result)
             now = time.monotonic()
@@ -725,7 +695,7 @@ def run_dask(
                     _restart_worker_of(client, future)
                     last_restart = time.monotonic()
                     future.cancel()
-                    on_result(task, {"fault": ("time_limit", "dask task ran past its deadline and was cancelled")})
+                    on_result(task, {"fault": (Status.TIME_LIMIT, "dask task ran past its deadline and was cancelled")})
         with contextlib.suppress(Exception):  # the local processes also end with their Dask worker
             client.run(close_local_pools)
     finally:

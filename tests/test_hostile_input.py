@@ -48,7 +48,8 @@ EXAMPLE_1_OPTIMA = {"socp-clarabel": 2.53817, "qp-clarabel": 2.48723, "socp-ipm"
 RESIDUAL_TOL = 1e-6
 VIOLATION_TOL = 1e-6
 METHODS = ("socp-clarabel", "qp-clarabel", "socp-ipm")
-STATUSES = {str(s) for s in Status} | {"inaccurate", "unverified"}  # the runner's check adds two
+# What a method may answer, and the two the runner's check adds (never crashed, unavailable, ...).
+STATUSES = {str(s) for s in Status if not s.runner_only} | {"inaccurate", "unverified"}
 
 
 def good(**changes: Any) -> dict[str, Any]:
