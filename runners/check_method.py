@@ -25,6 +25,7 @@ from . import checking
 from .errors import UsageError
 from .options import parse_key_values
 from .solve_cmd import KILL_GRACE_S, add_time_limit, check_time_limit, run_method
+from .tasks import CheckTask
 
 HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
 FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
@@ -254,16 +255,16 @@ def run_battery(method_cls: type[Method], options: dict[str, Any], rtol: float |
 _prepared_here: set[str] = set()
 
 
-def check_task(task: dict[str, Any], beat: Callable[[], None] | None = None) -> dict[str, Any]:
+def check_task(task: CheckTask, beat: Callable[[], None] | None = None) -> dict[str, Any]:
     """What a worker process runs for ``graspbench check-method``: one check of the battery."""
-    method_cls = get_method(task["method"])
-    options = method_cls.resolve_options(json.loads(task["options"]))
-    if task["options"] not in _prepared_here:
+    method_cls = get_method(task.method)
+    options = method_cls.resolve_options(json.loads(task.options))
+    if task.options not in _prepared_here:
         method_cls().prepare(options)
-        _prepared_here.add(task["options"])
-    _RUN.update(time_limit=task["time_limit"], beat=beat)
+        _prepared_here.add(task.options)
+    _RUN.update(time_limit=task.time_limit, beat=beat)
     try:
-        name, fn = list(_checks(method_cls, options, task["rtol"]))[task["index"]]
+        name, fn = list(_checks(method_cls, options, task.rtol))[task.index]
         detail = _run_check(fn)
     finally:
         _RUN.update(time_limit=None, beat=None)
@@ -284,17 +285,16 @@ def run_battery_isolated(
     results = []
     try:
         for index, name in enumerate(names):
-            task = {
-                "kind": "check",
-                "key": f"check-{index}",
-                "method": method_cls.name,
-                "options": options_json(options),
-                "rtol": rtol,
-                "index": index,
-                "time_limit": time_limit,
-                "repeats": 1,
-                "kill_grace_s": KILL_GRACE_S,
-            }
+            task = CheckTask(
+                key=f"check-{index}",
+                method=method_cls.name,
+                options=options_json(options),
+                rtol=rtol,
+                index=index,
+                time_limit=time_limit,
+                repeats=1,
+                kill_grace_s=KILL_GRACE_S,
+            )
             answer = pool.run_one(task)
             if "fault" in answer:
                 status, message = answer["fault"]

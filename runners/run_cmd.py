@@ -53,6 +53,7 @@ from .sweep import (
     select_methods,
     validate_config,
 )
+from .tasks import CellTask, RefsTask
 from .timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhead
 from .worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
 
@@ -313,15 +314,10 @@ def _count(number: int, noun: str) -> str:
     return f"{number} {noun}{'' if number == 1 else 's'}"
 
 
-def _with_refs(tasks: list[dict[str, Any]], store: Store) -> Iterator[dict[str, Any]]:
+def _with_refs(tasks: list[CellTask], store: Store) -> Iterator[CellTask]:
     refs = store.refs()
     for task in tasks:
-        wanted = {}
-        for pid in task["ids"]:
-            for key in (f"{pid}|{task['faces']}|{task['pyramid']}", f"{pid}|0|exact"):
-                if key in refs:
-                    wanted[key] = refs[key]
-        yield {**task, "refs": wanted}
+        yield task.with_refs(refs)
 
 
 def _preflight(args: argparse.Namespace) -> None:
@@ -437,7 +433,7 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
             for pid, p in zip(case.ids, case.problems, strict=True)
         )
         tasks = cell_tasks(config, cases, methods)
-        todo = [t for t in tasks if t["key"] not in done]
+        todo = [t for t in tasks if t.key not in done]
         ref_todo = reference_tasks(config, cases, set(store.refs()))
         jobs = int(config["jobs"])
         manifest = _manifest(config, methods, notes, jobs, args.dask, stored)
@@ -458,7 +454,7 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
         manifest["cpu_state_end"] = cpu_state()
         manifest["calibration"] = calibration_summary(calibrations)
         manifest["interrupted"] = interrupted
-        manifest["cells_done"] = len(store.done_tasks() & {t["key"] for t in tasks})
+        manifest["cells_done"] = len(store.done_tasks() & {t.key for t in tasks})
         if not interrupted and "paper" in config["families"]:
             from .reproduce import reproduce
 
@@ -549,8 +545,8 @@ def _execute(
     args: argparse.Namespace,
     config: Mapping[str, Any],
     store: Store,
-    todo: list[dict[str, Any]],
-    ref_todo: list[dict[str, Any]],
+    todo: list[CellTask],
+    ref_todo: list[RefsTask],
     jobs: int,
     calibrations: dict[str, dict[str, Any]],
 ) -> bool:
@@ -567,14 +563,14 @@ def _execute(
     ref_progress = Progress("references", len(ref_todo), args.quiet or not ref_todo)
     cell_progress = Progress("cells", len(todo), args.quiet)
 
-    def on_ref(task: Mapping[str, Any], result: dict[str, Any]) -> None:
+    def on_ref(task: RefsTask, result: dict[str, Any]) -> None:
         _keep_calibration(calibrations, result)
         normalized = result_rows(task, result)
         if normalized.get("refs"):
             store.add_refs(normalized["refs"])
         ref_progress.update([Status.ERROR] if "fault" in normalized else [])
 
-    def on_cell(task: Mapping[str, Any], result: dict[str, Any]) -> None:
+    def on_cell(task: CellTask, result: dict[str, Any]) -> None:
         _keep_calibration(calibrations, result)
         # Nothing a worker sends is trusted: rows that cannot be stored become the cell's error
         # rows, so neither this sweep nor a resume can stop at the cell.
@@ -582,12 +578,12 @@ def _execute(
             rows = storable_rows(result_rows(task, result)["rows"], store_mod.RESULT_COLUMNS + store_mod.EXTRA_COLUMNS)
             for row in rows:
                 row["worker_jobs"] = worker_jobs
-            store.commit_task(task["key"], rows)
+            store.commit_task(task.key, rows)
         except (TypeError, ValueError, KeyError, OverflowError, sqlite3.InterfaceError) as err:
             rows = fault_rows(task, Status.ERROR, f"the cell's result could not be stored ({type(err).__name__})")
             for row in rows:
                 row["worker_jobs"] = worker_jobs
-            store.commit_task(task["key"], rows)
+            store.commit_task(task.key, rows)
         cell_progress.update([row["status"] for row in rows])
 
     previous = signal.getsignal(signal.SIGTERM)

@@ -26,6 +26,7 @@ from . import checking
 from .errors import UsageError
 from .options import parse_key_values
 from .scoring import relative_gap, score
+from .tasks import SolveTask
 
 DEFAULT_TIME_LIMIT_S = 60.0
 TIMED_AGAIN_BELOW_S = 0.5  # a solve faster than this is run twice and the second call's time printed
@@ -231,18 +232,18 @@ def solve_record(
     return result_record(problem, formulation, method.name, result, seconds, copy=copy, changed=changed, tol=tol)
 
 
-def solve_task(task: dict[str, Any], beat: Any = None) -> dict[str, Any]:
+def solve_task(task: SolveTask, beat: Any = None) -> dict[str, Any]:
     """What a worker process runs for ``graspbench solve``: one file's record."""
     from .worker import _prepared
 
-    method_cls = get_method(task["method"])
-    options = method_cls.resolve_options(json.loads(task["options"]))
-    problem = problem_from_dict(task["problem"])
-    formulation = build_formulation(problem, task["faces"], task["pyramid"])
-    method = _prepared(task["method"], options, task["options"])
+    method_cls = get_method(task.method)
+    options = method_cls.resolve_options(json.loads(task.options))
+    problem = problem_from_dict(task.problem)
+    formulation = build_formulation(problem, task.faces, task.pyramid)
+    method = _prepared(task.method, options, task.options)
     if beat is not None:
         beat()
-    return solve_record(problem, method, task["faces"], task["pyramid"], options, formulation, task["time_limit"])
+    return solve_record(problem, method, task.faces, task.pyramid, options, formulation, task.time_limit)
 
 
 def json_safe(value: Any) -> Any:
@@ -256,12 +257,12 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def fault_record(problem: GraspProblem, task: dict[str, Any], status: str, message: str) -> dict[str, Any]:
+def fault_record(problem: GraspProblem, task: SolveTask, status: str, message: str) -> dict[str, Any]:
     return {
         "problem": problem.name,
-        "method": task["method"],
-        "faces": task["faces"],
-        "pyramid": task["pyramid"],
+        "method": task.method,
+        "faces": task.faces,
+        "pyramid": task.pyramid,
         "status": status,
         "claimed_status": None,
         "message": message,
@@ -284,18 +285,17 @@ def isolated_records(
     pool = LocalPool(1, isolated_worker_config(), start_method="fork")
     try:
         for index, problem in enumerate(problems):
-            task = {
-                "kind": "solve",
-                "key": f"solve-{index}",
-                "problem": problem_to_dict(problem),
-                "method": method,
-                "options": options_json(options),
-                "faces": faces,
-                "pyramid": pyramid,
-                "time_limit": time_limit,
-                "repeats": 1,  # the budget counts the record's reference solves as one more
-                "kill_grace_s": KILL_GRACE_S,
-            }
+            task = SolveTask(
+                key=f"solve-{index}",
+                problem=problem_to_dict(problem),
+                method=method,
+                options=options_json(options),
+                faces=faces,
+                pyramid=pyramid,
+                time_limit=time_limit,
+                repeats=1,  # the budget counts the record's reference solves as one more
+                kill_grace_s=KILL_GRACE_S,
+            )
             answer = pool.run_one(task)
             if "fault" in answer:
                 status, message = answer["fault"]

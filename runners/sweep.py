@@ -28,6 +28,7 @@ from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
 from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
 from graspbench.problems.sets import find_set, pick_cases
 
+from .tasks import CellTask, RefsTask
 from .timing import NULL_METHOD, register_null_method
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -404,14 +405,14 @@ def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
-def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[str]) -> list[dict[str, Any]]:
+def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[str]) -> list[CellTask]:
     """One task per (case, method, faces, pyramid): what a worker runs (payload without references)."""
     settings = [(name, options_json(options)) for name in methods for options in method_settings(name, config)]
     warm_capable = {name: bool(all_methods()[name].supports_warm_start) for name in methods}
     tasks = []
     seen: set[str] = set()
     for case in cases:
-        documents = [problem_to_dict(p) for p in case.problems]
+        documents = tuple(problem_to_dict(p) for p in case.problems)
         for faces in config["faces"]:
             for pyramid in config["pyramids"]:
                 for name, options in settings:
@@ -421,57 +422,55 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                         continue
                     seen.add(key)
                     tasks.append(
-                        {
-                            "kind": "cell",
-                            "key": key,
-                            "case": case.name,
-                            "family": case.family,
-                            "n": case.n,
-                            "mu": case.mu,
-                            "trajectory": case.trajectory,
-                            "problems": documents,
-                            "ids": list(case.ids),
-                            "method": name,
-                            "options": options,
-                            "faces": faces,
-                            "pyramid": pyramid,
-                            "warm": warm,
+                        CellTask(
+                            key=key,
+                            case=case.name,
+                            family=case.family,
+                            n=case.n,
+                            mu=case.mu,
+                            trajectory=case.trajectory,
+                            problems=documents,
+                            ids=case.ids,
+                            method=name,
+                            options=options,
+                            faces=faces,
+                            pyramid=pyramid,
+                            warm=warm,
                             # Along a trajectory of one grasp a method may update its last build in place.
-                            "update": case.trajectory and config["warm_start"],
-                            "accuracy": config["accuracy"],
-                            "repeats": config["repeats"],
-                            "time_limit": config["time_limit"],
-                            "max_timing_s": config["max_timing_s"],
-                            "kill_grace_s": config["kill_grace_s"],
-                        }
+                            update=case.trajectory and config["warm_start"],
+                            accuracy=config["accuracy"],
+                            repeats=config["repeats"],
+                            time_limit=config["time_limit"],
+                            max_timing_s=config["max_timing_s"],
+                            kill_grace_s=config["kill_grace_s"],
+                        )
                     )
     return tasks
 
 
-def reference_tasks(config: Mapping[str, Any], cases: list[CaseSpec], done: set[str]) -> list[dict[str, Any]]:
+def reference_tasks(config: Mapping[str, Any], cases: list[CaseSpec], done: set[str]) -> list[RefsTask]:
     """One task per problem whose references are not stored yet: the exact cone once, the pyramid
     QP at every (faces, pyramid) of the sweep."""
-    grid = [[faces, pyramid] for faces in config["faces"] for pyramid in config["pyramids"]]
+    grid = [(faces, pyramid) for faces in config["faces"] for pyramid in config["pyramids"]]
     tasks, seen = [], set()
     for case in cases:
         for problem, pid in zip(case.problems, case.ids, strict=True):
             if pid in seen:
                 continue
             seen.add(pid)
-            needed = [[f, k] for f, k in grid if f"{pid}|{f}|{k}" not in done]
+            needed = [(f, k) for f, k in grid if f"{pid}|{f}|{k}" not in done]
             exact_needed = f"{pid}|0|exact" not in done
             if needed or exact_needed:
                 tasks.append(
-                    {
-                        "kind": "refs",
-                        "key": f"refs-{pid}",
-                        "problem": problem_to_dict(problem),
-                        "id": pid,
-                        "grid": needed,
-                        "exact": exact_needed,
-                        "time_limit": config["time_limit"],
-                        "repeats": 0,
-                    }
+                    RefsTask(
+                        key=f"refs-{pid}",
+                        problem=problem_to_dict(problem),
+                        id=pid,
+                        grid=tuple(needed),
+                        exact=exact_needed,
+                        time_limit=config["time_limit"],
+                        repeats=0,
+                    )
                 )
     return tasks
 

@@ -25,9 +25,9 @@ from typing import Any
 
 from graspbench.problems.contract import Status, outcome_defaults
 
+from .tasks import PREPARE_TIMEOUT_S, CellTask, CheckTask, RefsTask, SolveTask, Task
+
 EXIT_AFTER_MEMORY_ERROR = 3
-GRACE_S = 10.0
-PREPARE_TIMEOUT_S = 120.0  # before a task's first heartbeat: imports, prepare (e.g. a JIT compile)
 CALIBRATION_EVERY_S = 2.0  # a worker re-times its calibration solve after a task at most this often
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -129,19 +129,21 @@ def _prepared(name: str, options: Mapping[str, Any], options_key: str) -> Any:
     return _state["prepared"][key]
 
 
-def execute_task(task: Mapping[str, Any], beat: Callable[[], None] | None = None) -> dict[str, Any]:
-    if task["kind"] == "refs":
+def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str, Any]:
+    if isinstance(task, RefsTask):
         out: dict[str, Any] = {"refs": reference_rows(task)}
-    elif task["kind"] == "solve":  # graspbench solve, one file
+    elif isinstance(task, SolveTask):  # graspbench solve, one file
         from .solve_cmd import solve_task
 
-        return {"record": solve_task(dict(task), beat)}
-    elif task["kind"] == "check":  # graspbench check-method, one check of the battery
+        return {"record": solve_task(task, beat)}
+    elif isinstance(task, CheckTask):  # graspbench check-method, one check of the battery
         from .check_method import check_task
 
-        return {"check": check_task(dict(task), beat)}
-    else:
+        return {"check": check_task(task, beat)}
+    elif isinstance(task, CellTask):
         out = {"rows": cell_rows(task, beat or (lambda: None))}
+    else:
+        raise TypeError(f"not a task: {type(task).__name__}")
     calibration = _calibration()
     if calibration is not None:
         out["calibration"] = calibration
@@ -156,7 +158,7 @@ def isolated_worker_config() -> dict[str, Any]:
     return {"plugins": [], "memory_limit_mb": 0, "blas_threads": 1, "forked": True, "stdout_to_stderr": True}
 
 
-def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
+def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
     """The exact-cone optimum (socp-clarabel) and the pyramid optimum (qp-clarabel) at each (faces,
     pyramid), at high accuracy; and, for the report's bracket, the exact-cone optimum at the scaled
     friction coefficient of each (faces, pyramid): mu / cos(pi/m) for the outer pyramid (which lies
@@ -168,7 +170,7 @@ def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
 
     from .checking import ProblemCopy, clean_text, reference_answer
 
-    problem = problem_from_dict(task["problem"])
+    problem = problem_from_dict(task.problem)
     known = all_methods()
     out = []
 
@@ -187,15 +189,15 @@ def reference_rows(task: Mapping[str, Any]) -> list[dict[str, Any]]:
         message = clean_text(result.message) if isinstance(result.message, str) else ""
         return {"status": ref.status, "objective": ref.objective, "message": message}
 
-    if task["exact"]:
-        out.append({"problem_id": task["id"], "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
-    for faces, pyramid in task["grid"]:
+    if task.exact:
+        out.append({"problem_id": task.id, "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
+    for faces, pyramid in task.grid:
         out.append(
-            {"problem_id": task["id"], "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)}
+            {"problem_id": task.id, "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)}
         )
         factor = 1.0 / math.cos(math.pi / faces) if pyramid == "outer" else math.cos(math.pi / faces)
-        scaled = _scaled_friction(task["problem"], factor)
-        out.append({"problem_id": task["id"], "faces": faces, "pyramid": f"exact-scaled-{pyramid}",
+        scaled = _scaled_friction(task.problem, factor)
+        out.append({"problem_id": task.id, "faces": faces, "pyramid": f"exact-scaled-{pyramid}",
                     **solve("socp-clarabel", 3, "outer", problem_from_dict(scaled))})
     return out
 
@@ -215,52 +217,52 @@ def feasibility(status: str | None) -> str:
     return {Status.OPTIMAL: "feasible", Status.INFEASIBLE: "infeasible"}.get(status or "", "unknown")
 
 
-def _reference(task: Mapping[str, Any], pid: str, exact: bool) -> dict[str, Any]:
-    refs = task.get("refs", {})
-    key = f"{pid}|0|exact" if exact else f"{pid}|{task['faces']}|{task['pyramid']}"
+def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
+    refs = task.refs
+    key = f"{pid}|0|exact" if exact else f"{pid}|{task.faces}|{task.pyramid}"
     return refs.get(key) or {"status": None, "objective": None}
 
 
-def base_row(task: Mapping[str, Any], step: int, method_cls: Any) -> dict[str, Any]:
+def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     """The identifying and reference columns of one row (shared by results and fault rows)."""
-    pid = task["ids"][step]
-    document = task["problems"][step]
+    pid = task.ids[step]
+    document = task.problems[step]
     exact = str(method_cls.cone) == "exact" if method_cls is not None else False
     ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
     expected = str(document.get("metadata", {}).get("expected", "unknown"))
     if expected not in ("feasible", "infeasible"):
         expected = feasibility((ref_exact if exact else ref_pyr)["status"])
     return {
-        "task_key": task["key"],
-        "case": task["case"],
+        "task_key": task.key,
+        "case": task.case,
         "problem_id": pid,
         "problem": document.get("name", ""),
-        "family": task["family"],
-        "n": task["n"],
-        "mu": task["mu"],
-        "faces": task["faces"],
-        "pyramid": task["pyramid"],
-        "method": task["method"],
+        "family": task.family,
+        "n": task.n,
+        "mu": task.mu,
+        "faces": task.faces,
+        "pyramid": task.pyramid,
+        "method": task.method,
         "method_family": getattr(method_cls, "family", None),
         "cone": str(getattr(method_cls, "cone", "")) or None,
         "objective_kind": str(getattr(method_cls, "objective", "")) or None,
-        "options": task["options"],
-        "accuracy": task["accuracy"],
+        "options": task.options,
+        "accuracy": task.accuracy,
         "expected_status": expected,
         "reference_pyramid_objective": ref_pyr["objective"],
         "reference_exact_objective": ref_exact["objective"],
-        "warm": bool(task["warm"]),
-        "trajectory_step": step if task["trajectory"] else None,
+        "warm": bool(task.warm),
+        "trajectory_step": step if task.trajectory else None,
     }
 
 
-def fault_rows(task: Mapping[str, Any], status: str, message: str) -> list[dict[str, Any]]:
+def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]]:
     """Rows for a task whose worker died or was killed: every step gets the fault."""
     from graspbench.methods import all_methods
 
-    method_cls = all_methods().get(task["method"])
+    method_cls = all_methods().get(task.method)
     rows = []
-    for step in range(len(task["ids"])):
+    for step in range(len(task.ids)):
         row = base_row(task, step, method_cls)
         row.update(outcome_defaults(status, message))
         rows.append(row)
@@ -273,7 +275,7 @@ def status_correct(status: str, expected: str) -> bool | None:
     return (status == Status.OPTIMAL) if expected == "feasible" else (status == Status.INFEASIBLE)
 
 
-def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[str, Any]]:
+def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
     """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
     from graspbench.methods import all_methods
     from graspbench.problems import build_formulation, problem_from_dict
@@ -282,12 +284,12 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
     from .scoring import relative_gap, score
     from .timing import timed_solves
 
-    method_cls = all_methods().get(task["method"])
+    method_cls = all_methods().get(task.method)
     if method_cls is None:
-        return fault_rows(task, Status.ERROR, f"method {task['method']!r} is not registered in the worker")
-    options = method_cls.resolve_options(json.loads(task["options"]))
+        return fault_rows(task, Status.ERROR, f"method {task.method!r} is not registered in the worker")
+    options = method_cls.resolve_options(json.loads(task.options))
     try:
-        method = _prepared(task["method"], options, task["options"])
+        method = _prepared(task.method, options, task.options)
     except MemoryError:
         raise
     except Exception as err:
@@ -296,33 +298,33 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
     warm_state = None
     formulation = None
     previous_build = None
-    for step, document in enumerate(task["problems"]):
+    for step, document in enumerate(task.problems):
         beat()
         problem = problem_from_dict(document)
         # What the answer is judged on: copied before the method sees anything of this step.
-        private = checking.ProblemCopy.of(problem, task["faces"], task["pyramid"])
+        private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
         start = time.perf_counter_ns()
         same_grasp = formulation is not None and formulation.same_grasp(problem)
         if same_grasp:
             # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
             formulation = formulation.with_wrench(problem)
         else:
-            formulation = build_formulation(problem, task["faces"], task["pyramid"])
+            formulation = build_formulation(problem, task.faces, task.pyramid)
         setup_s = (time.perf_counter_ns() - start) * 1e-9
         if private.differences(formulation):  # shared data written by an earlier method: rebuilt
             checking.forget_shared_data()
-            formulation = build_formulation(problem, task["faces"], task["pyramid"])
+            formulation = build_formulation(problem, task.faces, task.pyramid)
         inputs = checking.input_fingerprint(formulation, options)
         timed = timed_solves(
             method,
             formulation,
             options,
-            task["repeats"],
-            task["time_limit"],
-            warm_state if task["warm"] else None,
-            task["max_timing_s"],
+            task.repeats,
+            task.time_limit,
+            warm_state if task.warm else None,
+            task.max_timing_s,
             # A trajectory of one grasp updates the previous step's solver in place.
-            previous_build if task.get("update", task["warm"]) and same_grasp else None,
+            previous_build if task.update and same_grasp else None,
         )
         previous_build = timed.built
         if isinstance(timed.raised, MemoryError):
@@ -345,14 +347,14 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
         certificate = checking.certificate_of(private, checked.forces, timed.result, cone, str(row["objective_kind"]))
         if certificate is not None:
             row["duality_gap"], row["kkt_residual"] = certificate.duality_gap, certificate.kkt_residual
-        ref = _reference(task, task["ids"][step], exact=exact)
+        ref = _reference(task, task.ids[step], exact=exact)
         verdict = checking.verify(
             private,
             checked.status,
             checked.forces,
             cone,
             str(row["objective_kind"]),
-            checking.tolerance(task["accuracy"]),
+            checking.tolerance(task.accuracy),
             checking.Reference(ref["status"], ref["objective"]),
             certificate,
         )
@@ -363,7 +365,7 @@ def cell_rows(task: Mapping[str, Any], beat: Callable[[], None]) -> list[dict[st
         if changed:
             status, note = Status.ERROR, f"the method changed its inputs ({', '.join(changed)}): not trusted"
             checking.forget_shared_data()
-            _state["prepared"].pop((task["method"], task["options"]), None)
+            _state["prepared"].pop((task.method, task.options), None)
             formulation = None  # the next step builds afresh
         row["status"] = str(status)
         if note:
@@ -413,18 +415,18 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
             return
         if task is None:
             return
-        key = task["key"]
+        key = task.key
         try:
             result = execute_task(task, lambda key=key: conn.send(("beat", key)))
         except MemoryError as err:
             fault = {"fault": (Status.ERROR, f"MemoryError: {err} (worker memory limit)"), "worker_exits": True}
-            conn.send(("done", task["key"], fault))
+            conn.send(("done", task.key, fault))
             os._exit(EXIT_AFTER_MEMORY_ERROR)
         except SystemExit as err:  # a method that calls sys.exit: its cell's error, not the worker's end
             result = {"fault": (Status.ERROR, f"the method raised SystemExit({err.code!r})")}
         except Exception as err:  # a harness bug in one task must not lose the others
             result = {"fault": (Status.ERROR, f"harness: {type(err).__name__}: {err}")}
-        conn.send(("done", task["key"], result))
+        conn.send(("done", task.key, result))
 
 
 # --- in the parent ---------------------------------------------------------------------------------
@@ -447,12 +449,12 @@ class _Worker:
         self.process = context.Process(target=worker_main, args=(child, dict(worker_config)), daemon=True)
         self.process.start()
         child.close()
-        self.task: Mapping[str, Any] | None = None
+        self.task: Task | None = None
         self.deadline = math.inf
 
-    def assign(self, task: Mapping[str, Any]) -> None:
+    def assign(self, task: Task) -> None:
         self.task = task
-        self.deadline = time.monotonic() + float(task.get("prepare_timeout_s", PREPARE_TIMEOUT_S))
+        self.deadline = time.monotonic() + task.prepare_timeout_s
         self.conn.send(task)
 
     def kill(self) -> None:
@@ -462,14 +464,14 @@ class _Worker:
         self.conn.close()
 
 
-def step_budget(task: Mapping[str, Any]) -> float:
+def step_budget(task: Task) -> float:
     """Seconds one step of a task may take before its worker is killed: every solve at its limit,
     plus a grace for what is not a solve (a first import, scoring). The per-solve alarm is the
     usual stop; this kill is the backstop for hangs no signal handler can reach."""
-    return task["time_limit"] * (task["repeats"] + 1) + max(task.get("kill_grace_s", GRACE_S), task["time_limit"])
+    return task.time_limit * (task.repeats + 1) + max(task.kill_grace_s, task.time_limit)
 
 
-ResultHandler = Callable[[Mapping[str, Any], dict[str, Any]], None]
+ResultHandler = Callable[[Task, dict[str, Any]], None]
 
 
 class LocalPool:
@@ -502,7 +504,7 @@ class LocalPool:
         self.workers[index].kill()
         self.workers[index] = self._start()
 
-    def run(self, tasks: Iterable[Mapping[str, Any]], on_result: ResultHandler) -> None:
+    def run(self, tasks: Iterable[Task], on_result: ResultHandler) -> None:
         from multiprocessing.connection import wait
 
         pending = iter(tasks)
@@ -541,11 +543,11 @@ class LocalPool:
                     self._replace(index)
                 elif worker.task is not None and time.monotonic() > worker.deadline:
                     task = worker.task
-                    message = f"killed after exceeding the time limit ({task['time_limit']:g} s per solve)"
+                    message = f"killed after exceeding the time limit ({task.time_limit:g} s per solve)"
                     on_result(task, {"fault": (Status.TIME_LIMIT, message)})
                     self._replace(index)
 
-    def run_one(self, task: Mapping[str, Any]) -> dict[str, Any]:
+    def run_one(self, task: Task) -> dict[str, Any]:
         """One task's answer (its result, or a ``fault`` when its worker died or was killed)."""
         answers: list[dict[str, Any]] = []
         self.run([task], lambda _task, result: answers.append(dict(result)))
@@ -583,11 +585,11 @@ class LocalPool:
             worker.kill()
 
 
-def result_rows(task: Mapping[str, Any], result: Mapping[str, Any]) -> dict[str, Any]:
+def result_rows(task: Task, result: Mapping[str, Any]) -> dict[str, Any]:
     """A worker's answer normalized: a fault becomes fault rows (cells) or a fault marker (refs)."""
     if "fault" in result:
         status, message = result["fault"]
-        if task["kind"] == "cell":
+        if isinstance(task, CellTask):
             return {"rows": fault_rows(task, status, message)}
         return {"refs": [], "fault": (status, message)}
     return dict(result)
@@ -599,7 +601,7 @@ def result_rows(task: Mapping[str, Any], result: Mapping[str, Any]) -> dict[str,
 _local = threading.local()  # per Dask worker thread: the local worker process its cells run in
 
 
-def dask_execute(task: Mapping[str, Any], worker_config: Mapping[str, Any]) -> dict[str, Any]:
+def dask_execute(task: Task, worker_config: Mapping[str, Any]) -> dict[str, Any]:
     """What a Dask worker runs: the task in a local worker process of its own (``LocalPool``), so
     each cell's deadline, memory limit and crash isolation hold where the cell runs, as in a local
     sweep. A hanging method costs its own cell; the Dask worker thread is free at its deadline."""
@@ -640,7 +642,7 @@ def _restart_worker_of(client: Any, future: Any) -> None:
 
 
 def run_dask(
-    address: Any, tasks: list[Mapping[str, Any]], worker_config: Mapping[str, Any], on_result: ResultHandler
+    address: Any, tasks: list[Task], worker_config: Mapping[str, Any], on_result: ResultHandler
 ) -> None:
     """Run tasks on a Dask cluster (an address or a Client), streaming results back to ``on_result``.
 
@@ -660,7 +662,7 @@ def run_dask(
     try:
         slots = max(1, sum(client.nthreads().values()))
         queue = list(tasks)
-        in_flight: dict[Any, tuple[Mapping[str, Any], float, float]] = {}
+        in_flight: dict[Any, tuple[Task, float, float]] = {}
         retried: set[str] = set()
         last_restart = -math.inf
         while queue or in_flight:
@@ -669,7 +671,7 @@ def run_dask(
                 future = client.submit(dask_execute, task, dict(worker_config), pure=False)
                 # The cell's own deadline is kept where it runs (dask_execute); this one is the
                 # backstop for a Dask worker that is itself stuck.
-                budget = 2 * (PREPARE_TIMEOUT_S + step_budget(task) * max(1, len(task.get("ids", [0]))))
+                budget = 2 * (PREPARE_TIMEOUT_S + step_budget(task) * task.steps)
                 in_flight[future] = (task, time.monotonic() + budget, time.monotonic())
             try:
                 done, _ = wait(list(in_flight), timeout=0.5, return_when="FIRST_COMPLETED")
@@ -680,8 +682,8 @@ def run_dask(
                 try:
                     result = future.result()
                 except Exception as err:
-                    if submitted < last_restart and task["key"] not in retried:
-                        retried.add(task["key"])  # lost to a restart made for another cell: run it again
+                    if submitted < last_restart and task.key not in retried:
+                        retried.add(task.key)  # lost to a restart made for another cell: run it again
                         queue.append(task)
                         continue
                     name = type(err).__name__

@@ -132,7 +132,7 @@ def test_an_option_grid_with_a_repeated_value_is_one_setting(tmp_path) -> None:
         {"methods": ["qp-clarabel"], "families": ["pinch"], "faces": [4], "problems_per_cell": 1, "options": options}
     )
     tasks = cell_tasks(config, expand_cases(config), ["qp-clarabel"])
-    assert len(tasks) == len({t["key"] for t in tasks}) == 1
+    assert len(tasks) == len({t.key for t in tasks}) == 1
 
 
 # --- where a run or an export goes ---------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """The one declaration of the result row, the statuses and the tolerances (problems.contract), and
 the layering that lets every package read it: the store's schema, the report's defaults, the
-worker's rows, the test fixture and the README's column table all agree with it."""
+worker's rows, the test fixture and the README's column table all agree with it. And the sweep's
+tasks, typed records."""
 
 from __future__ import annotations
 
@@ -161,7 +162,7 @@ def test_a_method_claiming_crashed_is_an_error_in_its_row() -> None:
                               "problems_per_cell": 1, "repeats": 1})
     (task,) = cell_tasks(config, expand_cases(config), [ClaimsCrashed.name])
     worker._state.update(initialized=True, prepared={})
-    (row,) = worker.execute_task({**task, "refs": {}})["rows"]
+    (row,) = worker.execute_task(task.with_refs({}))["rows"]
     assert row["status"] == "error" and "runner's own" in row["message"], row
 
 
@@ -214,7 +215,7 @@ def test_the_worker_rows_have_exactly_the_declared_columns() -> None:
     tasks = cell_tasks(config, expand_cases(config), ["qp-clarabel", "socp-clarabel"])
     worker._state.update(initialized=True, prepared={})
     expected = set(ROW_NAMES) - set(contract.columns_from("sweep"))
-    rows = [row for task in tasks for row in worker.execute_task({**task, "refs": {}})["rows"]]
+    rows = [row for task in tasks for row in worker.execute_task(task.with_refs({}))["rows"]]
     assert len(rows) == 2 * (1 + 2)
     for row in rows:
         assert set(row) == expected, (set(row) ^ expected)
@@ -259,3 +260,35 @@ def test_the_readme_column_table_is_the_declared_row() -> None:
         "  python -c 'from graspbench.problems.contract import columns_markdown; print(columns_markdown())'\n"
         f"between the markers:\n{expected}"
     )
+
+
+# --- the sweep's tasks -----------------------------------------------------------------------------
+
+
+def test_tasks_are_typed_immutable_records() -> None:
+    import dataclasses
+    import pickle
+
+    from graspbench.runners import sweep
+    from graspbench.runners.tasks import CellTask, RefsTask
+
+    config = validate_config({"methods": ["qp-clarabel"], "families": ["pinch"], "faces": [4, 8],
+                              "problems_per_cell": 1, "repeats": 3})
+    cases = expand_cases(config)
+    cells = cell_tasks(config, cases, ["qp-clarabel"])
+    refs = sweep.reference_tasks(config, cases, set())
+    assert len(cells) == 2 and all(type(t) is CellTask and t.kind == "cell" for t in cells)
+    assert len(refs) == 1 and type(refs[0]) is RefsTask and refs[0].grid == ((4, "outer"), (8, "outer"))
+    cell = cells[0]
+    assert (cell.repeats, cell.faces, cell.kill_grace_s, cell.steps) == (3, 4, config["kill_grace_s"], 1)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cell.faces = 8  # type: ignore[misc]
+    pid = cell.ids[0]
+    stored = {f"{pid}|4|outer": {"status": "optimal", "objective": 1.0}, f"{pid}|0|exact": {"status": "optimal"},
+              f"{pid}|8|outer": {"status": "optimal"}, "other|4|outer": {"status": "optimal"}}
+    judged = cell.with_refs(stored)
+    assert set(judged.refs) == {f"{pid}|4|outer", f"{pid}|0|exact"} and cell.refs == {}
+    copy = pickle.loads(pickle.dumps(judged))  # what a local worker or Dask receives
+    assert type(copy) is CellTask and copy.key == judged.key and copy.refs == judged.refs
+    with pytest.raises(TypeError, match="not a task"):
+        worker.execute_task({"kind": "cell"})  # type: ignore[arg-type]

@@ -295,12 +295,12 @@ def test_a_demoted_claim_still_warm_starts_the_next_step_a_broken_one_does_not()
     )  # fmt: skip
     (task,) = cell_tasks(config, expand_cases(config), ["test-warm-liar"])
     worker._state.update(initialized=True, prepared={})
-    rows = worker.execute_task({**task, "refs": {}})["rows"]
+    rows = worker.execute_task(task.with_refs({}))["rows"]
     assert [row["status"] for row in rows] == ["inaccurate"] * 3
     assert [row["message"].split(";")[0] for row in rows] == ["warm=False", "warm=True", "warm=True"]
     WarmLiar.broken = True
     worker._state.update(prepared={})
-    rows = worker.execute_task({**task, "refs": {}})["rows"]
+    rows = worker.execute_task(task.with_refs({}))["rows"]
     assert [row["status"] for row in rows] == ["error"] * 3
 
 

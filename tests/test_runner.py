@@ -416,7 +416,7 @@ def test_prepare_runs_once_per_worker_and_options() -> None:
     _Counting.prepares = 0
     worker._state.update(initialized=True, prepared={})
     for task in tasks:
-        worker.execute_task({**task, "refs": {}})
+        worker.execute_task(task.with_refs({}))
     assert len(tasks) == 3 * 2 and _Counting.prepares == 1
 
 
@@ -458,9 +458,9 @@ def test_option_lists_are_grids_of_settings() -> None:
         }
     )
     tasks = cell_tasks(config, expand_cases(config), ["paper-dual"])
-    settings = {(json.loads(t["options"])["eps"], json.loads(t["options"])["alpha"]) for t in tasks}
+    settings = {(json.loads(t.options)["eps"], json.loads(t.options)["alpha"]) for t in tasks}
     assert settings == {(1e-4, 0.5), (1e-4, 0.7), (1e-8, 0.5), (1e-8, 0.7)}
-    assert len({t["key"] for t in tasks}) == len(tasks)  # each setting is its own cell
+    assert len({t.key for t in tasks}) == len(tasks)  # each setting is its own cell
 
 
 def test_bad_run_input_leaves_no_run_folder(tmp_path, capsys) -> None:
