@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from graspbench.problems.contract import ACCURACY, BRACKET_TOLERANCE, DEFAULT_ACCURACY
+from graspbench.problems.contract import BRACKET_TOLERANCE
 
 from . import figures, stats, tables
 from .families import family_section
@@ -130,17 +130,12 @@ def _int(value: object) -> str:
     return "" if _missing(value) else f"{float(value):.0f}"
 
 
-def _tolerance(df: pd.DataFrame) -> tuple[str, float]:
-    accuracy = df["accuracy"].mode().iloc[0] if len(df) and df["accuracy"].ne("").any() else DEFAULT_ACCURACY
-    return accuracy, ACCURACY.get(accuracy, ACCURACY[DEFAULT_ACCURACY])
-
-
 def _verdict_section(df: pd.DataFrame) -> Section:
     s = Section("verdict", SECTION_TITLES["verdict"])
     verdict = tables.verdict_table(df)
     if verdict.empty:
         return s.add(Text("This run has no least-norm solves of feasible problems: no verdict."))
-    _, tolerance = _tolerance(df)
+    _, tolerance = tables.run_accuracy(df)
     has_build = "build_median_s" in verdict.columns
     s.add(Text(
         "For each contact count n, face count m, pyramid and accuracy preset of this run, and for the exact cone "
@@ -266,7 +261,7 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict
 
 def _accuracy_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Section:
     s = Section("accuracy", SECTION_TITLES["accuracy"])
-    accuracy, tolerance = _tolerance(df)
+    accuracy, tolerance = tables.run_accuracy(df)
     errors = tables.linearization_error(df)
     violation = tables.outer_cone_violation(df)
     bracket = tables.bracket_table(refs)
@@ -433,7 +428,7 @@ def _deadline_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str
 
 def _pareto_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str]) -> Section:
     s = Section("pareto", SECTION_TITLES["pareto"])
-    accuracy, tolerance = _tolerance(df)
+    accuracy, tolerance = tables.run_accuracy(df)
     points = tables.pareto_points(df, tolerance)
     if points.empty:
         return s.add(Text("No optimal answers with an exact-cone reference: no accuracy-time plot."))

@@ -538,6 +538,12 @@ def profile_table(ratios: pd.DataFrame, taus: tuple[float, ...] = (1.0, 2.0, 4.0
     )
 
 
+def run_accuracy(df: pd.DataFrame) -> tuple[str, float]:
+    """The run's accuracy preset (its most common one) and that preset's tolerance."""
+    accuracy = df["accuracy"].mode().iloc[0] if len(df) and df["accuracy"].ne("").any() else DEFAULT_ACCURACY
+    return str(accuracy), ACCURACY.get(str(accuracy), ACCURACY[DEFAULT_ACCURACY])
+
+
 def pareto_points(df: pd.DataFrame, tolerance: float | None = None) -> pd.DataFrame:
     """Section 5: per problem size n, method and m (exact-cone methods: one point, faces 0): median
     solve time and median |gap to the exact cone| over optimal answers on feasible L2 problems (the
@@ -545,8 +551,7 @@ def pareto_points(df: pd.DataFrame, tolerance: float | None = None) -> pd.DataFr
     point joins it only when it is more accurate than every faster front point by more than
     ``tolerance`` (the accuracy preset's; gaps below it are equal, solver noise, not accuracy)."""
     if tolerance is None:
-        accuracy = str(df["accuracy"].mode().iloc[0]) if len(df) else DEFAULT_ACCURACY
-        tolerance = ACCURACY.get(accuracy, ACCURACY[DEFAULT_ACCURACY])
+        _, tolerance = run_accuracy(df)
     rows = df[df["timed"] & (df["objective_kind"] == "l2") & df["cone_gap"].notna() & df["static"]]
     if rows.empty:
         return pd.DataFrame(columns=["n", "label", "faces", "time_s", "error", "pareto"])
