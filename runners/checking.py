@@ -8,9 +8,10 @@ One set of functions, used by sweeps (``worker.cell_rows``), ``graspbench solve`
   cache a method could write to). Scores and checks use only these.
 - ``input_fingerprint`` before and after a solve: a method that wrote into its inputs (the
   formulation's arrays, the problem's, the options) is an ``error``, whatever it claimed.
-- ``validate_result``: the return value's contract (a ``MethodResult``; a known status; finite
-  real forces of shape 3n; an iteration count that is an int in [0, 2^63); a message that is a
-  string). A broken promise is an ``error`` with the reason, never a crash.
+- ``validate_result``: the return value's contract (a ``MethodResult``; a method's status, never
+  one of the runner's own such as ``crashed`` or ``inaccurate``; finite real forces of shape 3n; an
+  iteration count that is an int in [0, 2^63); a message that is a string). A broken promise is an
+  ``error`` with the reason, never a crash.
 - ``verify``: a claimed ``optimal`` stands only when the forces balance the wrench and lie in the
   method's cone within the tolerance, relative to the problem's own force scale (``force_scale``),
   and (``||f||`` methods) the objective is not above a trustworthy reference. Without one the cell
