@@ -240,6 +240,9 @@ def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: py
     for column in RESULT_ROW:
         if column.required:
             assert row[column.name] is not None, column.name
+    # An optimal qp-clarabel cell fills every column (its multipliers give the duality gap, it reports
+    # its own time) but the one that only a cut-short timing sets: a declared column no code fills fails.
+    assert [name for name, value in row.items() if value is None] == ["repeats_limited_by"]
     frame, _ = store.load_results(out)
     assert list(frame.columns) == list(ROW_NAMES)
 
