@@ -18,15 +18,17 @@ from typing import Any
 import numpy as np
 from graspbench.methods import ACCURACY, Cone, Method, MethodResult, Objective, Status, get_method
 from graspbench.problems import Contact, Formulation, Grasp, GraspProblem, build_formulation
+from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.paper import paper_example
 
 from . import checking
 from .errors import UsageError
 from .options import parse_key_values
 from .solve_cmd import KILL_GRACE_S, add_time_limit, check_time_limit, run_method
+from .tasks import CheckTask
 
 HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
-FEASIBILITY_TOLERANCE = 1e-6
+FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
 
 
 @dataclass(frozen=True)
@@ -70,11 +72,11 @@ def default_rtol(options: dict[str, Any]) -> float:
     """Relative objective tolerance: from the method's accuracy preset when it has one."""
     accuracy = options.get("accuracy")
     if accuracy in ACCURACY:
-        return max(1e-6, 100.0 * ACCURACY[accuracy])
+        return max(FEASIBILITY_TOLERANCE, 100.0 * ACCURACY[accuracy])
     eps = options.get("eps")
     if isinstance(eps, float):  # paper-dual: its stop ||dlam|| < eps bounds what it promises
-        return max(1e-6, 10.0 * eps)
-    return 1e-6
+        return max(FEASIBILITY_TOLERANCE, 10.0 * eps)
+    return FEASIBILITY_TOLERANCE
 
 
 def objective_value(kind: Objective, forces: np.ndarray) -> float:
@@ -253,16 +255,16 @@ def run_battery(method_cls: type[Method], options: dict[str, Any], rtol: float |
 _prepared_here: set[str] = set()
 
 
-def check_task(task: dict[str, Any], beat: Callable[[], None] | None = None) -> dict[str, Any]:
+def check_task(task: CheckTask, beat: Callable[[], None] | None = None) -> dict[str, Any]:
     """What a worker process runs for ``graspbench check-method``: one check of the battery."""
-    method_cls = get_method(task["method"])
-    options = method_cls.resolve_options(json.loads(task["options"]))
-    if task["options"] not in _prepared_here:
+    method_cls = get_method(task.method)
+    options = method_cls.resolve_options(json.loads(task.options))
+    if task.options not in _prepared_here:
         method_cls().prepare(options)
-        _prepared_here.add(task["options"])
-    _RUN.update(time_limit=task["time_limit"], beat=beat)
+        _prepared_here.add(task.options)
+    _RUN.update(time_limit=task.time_limit, beat=beat)
     try:
-        name, fn = list(_checks(method_cls, options, task["rtol"]))[task["index"]]
+        name, fn = list(_checks(method_cls, options, task.rtol))[task.index]
         detail = _run_check(fn)
     finally:
         _RUN.update(time_limit=None, beat=None)
@@ -283,21 +285,20 @@ def run_battery_isolated(
     results = []
     try:
         for index, name in enumerate(names):
-            task = {
-                "kind": "check",
-                "key": f"check-{index}",
-                "method": method_cls.name,
-                "options": options_json(options),
-                "rtol": rtol,
-                "index": index,
-                "time_limit": time_limit,
-                "repeats": 1,
-                "kill_grace_s": KILL_GRACE_S,
-            }
+            task = CheckTask(
+                key=f"check-{index}",
+                method=method_cls.name,
+                options=options_json(options),
+                rtol=rtol,
+                index=index,
+                time_limit=time_limit,
+                repeats=1,
+                kill_grace_s=KILL_GRACE_S,
+            )
             answer = pool.run_one(task)
             if "fault" in answer:
                 status, message = answer["fault"]
-                what = "the method's process died" if status == "crashed" else status
+                what = "the method's process died" if status == Status.CRASHED else status
                 results.append(CheckResult(name, False, f"{what}: {message}"))
             else:
                 results.append(CheckResult(**answer["check"]))
