@@ -11,8 +11,9 @@ from importlib.metadata import entry_points
 from .base import Method
 
 ENTRY_POINT_GROUP = "graspbench.methods"
-# Modules of this package that hold no methods.
-NOT_METHOD_MODULES = {"base", "registry"}
+# The subpackages that hold the built-in methods: adapters of external solvers and our own methods
+# (``compiled`` holds kernels, no methods).
+METHOD_PACKAGES = ("adapters", "native")
 
 _registry: dict[str, type[Method]] = {}
 _loaded = False
@@ -41,22 +42,25 @@ def _add(method: type[Method]) -> type[Method]:
 
 
 def builtin_methods() -> list[type[Method]]:
-    """Every public Method subclass with a name defined in a module of this package, by name;
-    a module is a solver's adapter (qpsolvers style), so adding one needs no registration."""
+    """Every public Method subclass with a name defined in a public module of
+    :data:`METHOD_PACKAGES`, by name; a module is a solver's adapter (qpsolvers style) or one of our
+    methods, so adding one needs no registration."""
     package = __name__.rpartition(".")[0]
     found: list[type[Method]] = []
-    for info in sorted(pkgutil.iter_modules(importlib.import_module(package).__path__), key=lambda m: m.name):
-        if info.name in NOT_METHOD_MODULES or info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{package}.{info.name}")
-        for _, obj in inspect.getmembers(module, inspect.isclass):
-            if (
-                obj.__module__ == module.__name__
-                and issubclass(obj, Method)
-                and not obj.__name__.startswith("_")
-                and getattr(obj, "name", "")
-            ):
-                found.append(obj)
+    for subpackage in METHOD_PACKAGES:
+        path = importlib.import_module(f"{package}.{subpackage}").__path__
+        for info in sorted(pkgutil.iter_modules(path), key=lambda m: m.name):
+            if info.name.startswith("_"):
+                continue
+            module = importlib.import_module(f"{package}.{subpackage}.{info.name}")
+            for _, obj in inspect.getmembers(module, inspect.isclass):
+                if (
+                    obj.__module__ == module.__name__
+                    and issubclass(obj, Method)
+                    and not obj.__name__.startswith("_")
+                    and getattr(obj, "name", "")
+                ):
+                    found.append(obj)
     return sorted(found, key=lambda m: m.name)
 
 

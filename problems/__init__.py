@@ -3,11 +3,11 @@
 This package imports no other graspbench package.
 """
 
-from ._setup_kernel import warm_up
 from .formulation import Formulation, NullSpace, build_formulation
 from .io import dumps_problem, load_problem, loads_problem, problem_from_dict, problem_to_dict, save_problem
 from .model import Contact, Grasp, GraspProblem, ProblemError, default_tangents, skew
 from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
+from .setup_kernel import warm_up
 
 __all__ = [
     "Contact",

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from ._setup_kernel import QR_RANK_RTOL, compiled_namespace, compiled_setup, unpack_setup
 from .model import GraspProblem
 from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
+from .setup_kernel import QR_RANK_RTOL, compiled_namespace, compiled_setup, unpack_setup
 
 # Singular values (or pivoted-QR diagonal entries) below RANK_RTOL times the largest count as zero.
 RANK_RTOL = QR_RANK_RTOL

@@ -211,7 +211,7 @@ def target_dual_class_overhead(rounds: int) -> Iterator[Target]:
     """What ``dual-active-set``'s class adds over its compiled kernel: the median solve phase through
     the runner's timing loop minus the median bare kernel call on the same prepared arguments, each
     on a fresh build (made untimed: a reused workspace keeps the last solve's factorizations)."""
-    from graspbench.methods.dual_active_set import NO_ACTIVE_SET
+    from graspbench.methods.native.dual_active_set import NO_ACTIVE_SET
 
     method, options = solver("dual-active-set")
     f = build_formulation(feasible(random_grasps(20, 3, seed=304), 4)[0], 4)
@@ -433,8 +433,8 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
     other's answer: the kernel from its active set (in the workspace the trajectory shares, which
     keeps that set's factorization), DAQP from its multipliers (``dual_start``); also the kernel
     with nothing kept (its warm set factorized again, as DAQP does)."""
-    from graspbench.methods import _kernels as kernels
-    from graspbench.methods.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
+    from graspbench.methods.compiled import kernels
+    from graspbench.methods.native.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
 
     out: dict[str, Any] = {"cold": [], "allocating": [], "warm": [], "refactoring": [], "ours_s": [], "daqp_s": []}
     out.update(cold_call=[], cold_model=[], warm_call=[], warm_model=[])
@@ -585,7 +585,7 @@ def target_batch(count: int, repeats: int) -> Iterator[Target]:
     qp-daqp over a sample of the same grasps, timed round by round. The measure is the ratio of
     the fastest rounds (timeit's rule: the minimum is what the code costs, slower rounds are other
     work on the machine); the median of the per-round ratios is printed beside it."""
-    from graspbench.methods.batched import max_threads, prepare_batch, solve_stacked, stack_problems
+    from graspbench.methods.native.batched import max_threads, prepare_batch, solve_stacked, stack_problems
 
     prepare_batch()
     problems = random_grasps(count, 4, seed=42)
@@ -646,8 +646,8 @@ def clarabel_bare_solve(f: Formulation) -> Callable[[], Any]:
     solver object set up once): what is left is ``solver.solve()``, a cold solve every call."""
     import clarabel
     import scipy.sparse as sp
-    from graspbench.methods._qp_data import cone_data
-    from graspbench.methods.clarabel_solver import clarabel_settings
+    from graspbench.methods.adapters.clarabel_solver import clarabel_settings
+    from graspbench.methods.adapters.qp_data import cone_data
 
     cd = cone_data(f, "reduced")
     a = np.vstack([cd.eq_matrix, -(cd.scale[:, None] * cd.basis)])
@@ -770,7 +770,7 @@ def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
     Python loop of setup plus socp-ipm (the fastest single-grasp exact method) over a sample of the
     same grasps, round by round; the ratio of the fastest rounds, the median of the rounds' ratios
     beside it (as ``target_batch``)."""
-    from graspbench.methods.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
+    from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
 
     prepare_exact_batch()
     problems = random_grasps(count, 4, seed=42)

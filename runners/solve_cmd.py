@@ -348,7 +348,7 @@ def batch_records(
 ) -> list[dict]:
     """Records of one batched solve (``methods.batched``) on at most ``threads`` threads (default:
     every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.batched import prepare_batch, solve_stacked, stack_problems
+    from graspbench.methods.native.batched import prepare_batch, solve_stacked, stack_problems
 
     tol = checking.tolerance_for(options)
     prepare_batch()  # compile or load the kernel before the clock starts
@@ -370,7 +370,7 @@ def exact_batch_records(
 ) -> list[dict]:
     """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled socp-ipm),
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
+    from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
 
     tol = checking.tolerance_for(options)
     prepare_exact_batch()  # compile or load the kernel before the clock starts
@@ -411,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
         if not args.batch:
             raise UsageError("--threads goes with --batch")
-        from graspbench.methods.batched import check_threads
+        from graspbench.methods.native.batched import check_threads
 
         try:
             check_threads(args.threads)

@@ -11,8 +11,8 @@ import importlib.util
 import numpy as np
 import pytest
 from graspbench.methods import Status, get_method
-from graspbench.methods.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
-from graspbench.methods.paper_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
+from graspbench.methods.native.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
+from graspbench.methods.native.paper_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 from graspbench.problems import Grasp, GraspProblem, build_formulation
 from graspbench.runners.scoring import score
 
@@ -26,7 +26,7 @@ MAX_ITER = 10_000
 
 @pytest.fixture(scope="module")
 def kernels():
-    from graspbench.methods import _kernels
+    from graspbench.methods.compiled import kernels as _kernels
 
     return _kernels
 

@@ -9,7 +9,7 @@ from graspbench.runners.scoring import score
 from .grasps import cannot_hold_problem, pinch_problem, sphere_problem
 
 pytest.importorskip("numba")
-from graspbench.methods.batched import prepare_batch, solve_batch
+from graspbench.methods.native.batched import prepare_batch, solve_batch
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -93,8 +93,8 @@ def test_batch_blocks_threads_and_single_solves_agree(monkeypatch):
     """Grasps go LANES at a time through the lane setup, one at a time where a block holds a
     rank-deficient grasp or at the end of a share; every path, and every thread count, gives the
     single-grasp dual-active-set answer."""
-    from graspbench.methods import batched
-    from graspbench.problems._setup_kernel import LANES
+    from graspbench.methods.native import batched
+    from graspbench.problems.setup_kernel import LANES
 
     problems = [sphere_problem(seed, n=4) for seed in range(3 * LANES + 3)]
     problems[LANES + 2] = _rank_five_problem()  # the second block falls back to one at a time
@@ -121,7 +121,7 @@ def test_batch_blocks_threads_and_single_solves_agree(monkeypatch):
 def test_threads_must_fit_the_pool(tmp_path, capsys):
     import json
 
-    from graspbench.methods.batched import check_threads, max_threads
+    from graspbench.methods.native.batched import check_threads, max_threads
     from graspbench.problems import save_problem
     from graspbench.runners.cli import main
 

@@ -14,7 +14,7 @@ from tests.grasps import cannot_hold_problem, pinch_problem, sphere_problem
 
 pytest.importorskip("numba")
 
-from graspbench.methods.batched_exact import prepare_exact_batch, solve_exact_batch
+from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_batch
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -55,7 +55,7 @@ def test_batch_matches_single_solves_on_every_path():
 
 
 def test_batch_threads_agree(monkeypatch):
-    import graspbench.methods.batched as batched  # the thread sharing both batches use
+    import graspbench.methods.native.batched as batched  # the thread sharing both batches use
 
     problems = [sphere_problem(seed, n=3) for seed in range(40)]
     one = solve_exact_batch(problems, threads=1)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from graspbench.methods import OptionError, Status, get_method
 from graspbench.methods.base import ACCURACY
-from graspbench.methods.paper_dual import dual_lipschitz
+from graspbench.methods.native.paper_dual import dual_lipschitz
 from graspbench.problems import build_formulation
 from graspbench.problems.model import Contact, Grasp, GraspProblem
 from graspbench.problems.paper import paper_example
@@ -145,13 +145,13 @@ def test_numpy_backend_never_imports_numba() -> None:
     subprocess.run([sys.executable, "-c", without_numba], check=True, timeout=120)
     numpy_only = (
         "import sys\n"
-        "from graspbench.methods.paper_dual import PaperDual\n"
+        "from graspbench.methods.native.paper_dual import PaperDual\n"
         "from graspbench.problems import build_formulation\n"
         "from graspbench.problems.paper import paper_example\n"
         "f = build_formulation(paper_example(1), 12)\n"
         "m = PaperDual(); o = m.resolve_options({'backend': 'numpy'}); m.prepare(o)\n"
         "assert m.solve(f, o).iterations == 732\n"
-        "assert 'methods._kernels' not in sys.modules\n"
+        "assert 'graspbench.methods.compiled.kernels' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", numpy_only], check=True, timeout=60)
 
@@ -433,7 +433,7 @@ def test_deterministic(prepared: dict) -> None:
 @needs_numba
 def test_no_compile_inside_a_solve() -> None:
     """prepare() compiles every kernel a solve uses: solving adds no numba signature."""
-    from graspbench.methods import _kernels
+    from graspbench.methods.compiled import kernels as _kernels
 
     methods = []
     for name in ALL_METHODS:

@@ -147,8 +147,8 @@ def test_the_paper_step_on_the_exact_cone_numpy_and_numba_run_the_same_iterates(
 def test_the_dual_cone_projection_is_the_moreau_projection():
     """P(x) lies in C^* (friction 1/mu), x - P(x) in its polar cone -C, and the two are orthogonal;
     the numpy and compiled projections agree."""
-    from graspbench.methods._cone_kernels import project_dual_cone as compiled_projection
-    from graspbench.methods.paper_dual_exact import project_dual_cone
+    from graspbench.methods.compiled.cone_kernels import project_dual_cone as compiled_projection
+    from graspbench.methods.native.paper_dual_exact import project_dual_cone
 
     rng = np.random.default_rng(0)
     mu = rng.uniform(0.2, 1.5, size=50)

@@ -216,13 +216,13 @@ def _setup_cases():
 @pytest.mark.parametrize("interpreted", [False, True])
 def test_compiled_setup_agrees_with_the_svd(interpreted, monkeypatch):
     """The pivoted-QR setup (compiled, or its interpreted twin) equals numpy's SVD path."""
-    from graspbench.problems import _setup_kernel
+    from graspbench.problems import setup_kernel
 
     if interpreted:
-        monkeypatch.setattr(_setup_kernel, "compiled_setup", lambda: _setup_kernel.python_null_space_setup)
-        fallback = _setup_kernel.python_null_space_setup
+        monkeypatch.setattr(setup_kernel, "compiled_setup", lambda: setup_kernel.python_null_space_setup)
+        fallback = setup_kernel.python_null_space_setup
         monkeypatch.setattr("graspbench.problems.formulation.compiled_setup", lambda: fallback)
-    elif _setup_kernel.compiled_setup() is None:
+    elif setup_kernel.compiled_setup() is None:
         pytest.skip("numba not installed")
     for problem, faces in _setup_cases():
         fast, svd = build_formulation(problem, faces), build_formulation(problem, faces, compiled=False)

@@ -16,9 +16,9 @@ import numpy as np
 import scipy.sparse as sp
 from graspbench.problems import Formulation
 
-from ._qp_data import SolverAdapter, cone_data
-from .base import Cone, Objective, unbalanceable
+from ..base import Cone, Objective, unbalanceable
 from .clarabel_solver import _ClarabelPhases, clarabel_build
+from .qp_data import SolverAdapter, cone_data
 
 
 class _ExactConeLinear(_ClarabelPhases, SolverAdapter):

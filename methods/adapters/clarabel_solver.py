@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ._qp_data import (
+from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
+from .qp_data import (
     QpData,
     SolverAdapter,
     _QpMethod,
@@ -25,7 +26,6 @@ from ._qp_data import (
     to_csc,
     updated_cone_data,
 )
-from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 
 def clarabel_settings(accuracy: str, max_iter: int) -> Any:

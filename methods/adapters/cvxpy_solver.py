@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ._qp_data import SolverAdapter, cone_data, qp_data
-from .base import Cone, MethodResult, Status, unbalanceable
+from ..base import Cone, MethodResult, Status, unbalanceable
 from .clarabel_solver import clarabel_settings
+from .qp_data import SolverAdapter, cone_data, qp_data
 
 CACHE_SIZE = 64
 _problems: OrderedDict[tuple, tuple[Any, dict[str, Any], Any]] = OrderedDict()

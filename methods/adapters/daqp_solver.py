@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import BuiltQp, QpData, _QpMethod, row_bounds, warm_key
-from .base import ACCURACY, MethodResult, Status, check_choice
+from ..base import ACCURACY, MethodResult, Status, check_choice
+from .qp_data import BuiltQp, QpData, _QpMethod, row_bounds, warm_key
 
 DAQP_APIS = ("model", "call")
 ACTIVE_SENSE = 1  # DAQP's flag of a constraint in the working set

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import QpData, QuietStdout, _QpMethod, csc_parts, row_bounds, stacked_rows
-from .base import ACCURACY, MethodResult, Objective, Status
+from ..base import ACCURACY, MethodResult, Objective, Status
+from .qp_data import QpData, QuietStdout, _QpMethod, csc_parts, row_bounds, stacked_rows
 
 _banner_silenced = False
 

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import BuiltQp, QpData, _QpMethod, diagonal_csc, row_bounds, stacked_rows, to_csc, warm_key, warm_vectors
-from .base import ACCURACY, MethodResult, Status
+from ..base import ACCURACY, MethodResult, Status
+from .qp_data import BuiltQp, QpData, _QpMethod, diagonal_csc, row_bounds, stacked_rows, to_csc, warm_key, warm_vectors
 
 
 def osqp_settings(accuracy: str, max_iter: int) -> dict[str, Any]:

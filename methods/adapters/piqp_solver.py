@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import BuiltQp, QpData, _QpMethod
-from .base import ACCURACY, MethodResult, Status
+from ..base import ACCURACY, MethodResult, Status
+from .qp_data import BuiltQp, QpData, _QpMethod
 
 
 def piqp_status(code: Any) -> Status:

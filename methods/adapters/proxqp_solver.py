@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import BuiltQp, QpData, _QpMethod, warm_key, warm_vectors
-from .base import ACCURACY, MethodResult, Status
+from ..base import ACCURACY, MethodResult, Status
+from .qp_data import BuiltQp, QpData, _QpMethod, warm_key, warm_vectors
 
 NO_LOWER_BOUND = -1e20  # ProxQP's "no lower bound"
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import (
+from ..base import (
     ACCURACY,
     Cone,
     Method,

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ._qp_data import FORMS, BuiltQp, QpData, _QpMethod
-from .base import ACCURACY, MethodResult, Status, check_choice
+from ..base import ACCURACY, MethodResult, Status, check_choice
+from .qp_data import FORMS, BuiltQp, QpData, _QpMethod
 
 
 class QpQuadprog(_QpMethod):

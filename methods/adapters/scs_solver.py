@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ._qp_data import (
+from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
+from .qp_data import (
     ConeData,
     SolverAdapter,
     cone_data,
@@ -27,7 +28,6 @@ from ._qp_data import (
     updated_cone_data,
     warm_vectors,
 )
-from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 # SCS status values (scs/include/glbopts.h).
 SCS_STATUS = {

@@ -10,10 +10,10 @@ write into the same workspace grasp after grasp.
 from __future__ import annotations
 
 import numpy as np
-from graspbench.problems._setup_kernel import LANES, compiled_namespace
+from graspbench.problems.setup_kernel import LANES, compiled_namespace
 from numba import njit, prange
 
-from . import _kernels
+from . import kernels as _kernels
 
 _setup = compiled_namespace()
 _factor = _setup["_factor"]

@@ -12,10 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from graspbench.problems._setup_kernel import compiled_namespace
+from graspbench.problems.setup_kernel import compiled_namespace
 from numba import njit, prange
 
-from . import _cone_kernels
+from . import cone_kernels as _cone_kernels
 
 _setup = compiled_namespace()
 _factor = _setup["_factor"]

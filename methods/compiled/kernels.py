@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ._numba import interpreter, njit
+from .jit import interpreter, njit
 
 # The plain-Python version of a kernel (the numpy fallback): see ``methods._numba.interpreter``.
 interpreted = interpreter(globals(), lambda: NUMPY_HELPERS)

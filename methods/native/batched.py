@@ -23,7 +23,7 @@ from graspbench.problems import GraspProblem, check_faces, check_pyramid
 from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 from graspbench.problems.pyramid import pyramid_faces
 
-from .base import ACCURACY, Status
+from ..base import ACCURACY, Status
 from .dual_active_set import DEPENDENCE_TOLERANCE
 from .paper_dual import CERTIFICATE_RADIUS
 
@@ -58,7 +58,7 @@ class BatchResult:
 def batch_kernels() -> tuple[Callable, Callable]:
     """The compiled batch loops (numba, cached on disk): (on the calling thread, on numba's
     threads); :func:`prepare_batch` loads or compiles them outside any timing."""
-    from ._batch_kernel import run_batch, run_batch_serial
+    from ..compiled.batch_kernel import run_batch, run_batch_serial
 
     return run_batch_serial, run_batch
 

@@ -17,14 +17,14 @@ import numpy as np
 from graspbench.problems import GraspProblem
 from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
-from .base import ACCURACY
+from ..base import ACCURACY
 from .batched import BatchResult, run_shared
 from .paper_dual import CERTIFICATE_RADIUS
 
 
 def exact_batch_kernels() -> tuple[Callable, Callable]:
     """The compiled loops (numba, cached on disk): (on the calling thread, on numba's threads)."""
-    from ._cone_batch_kernel import run_exact_batch, run_exact_batch_serial
+    from ..compiled.cone_batch_kernel import run_exact_batch, run_exact_batch_serial
 
     return run_exact_batch_serial, run_exact_batch
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from .dual_first_order import BACKENDS, backend_kernel, resolve_backend
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
 
@@ -140,7 +140,7 @@ class DualActiveSet(Method):
             from graspbench.problems import build_formulation
             from graspbench.problems.paper import paper_example
 
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+            from ..compiled.kernels import prepare_grasp, prepared_settings, solve_prepared
 
             settings = prepared_settings(1e-9, 10, DEPENDENCE_TOLERANCE)
             for structured in (False, True):  # both cores, for the array types a build makes
@@ -155,7 +155,7 @@ class DualActiveSet(Method):
             return early
         accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
         if self.compiled(options):
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+            from ..compiled.kernels import prepare_grasp, prepared_settings, solve_prepared
 
             settings = prepared_settings(accuracy, max_iter, DEPENDENCE_TOLERANCE)
             return BuiltDualActiveSet(formulation, prepare_grasp(formulation), solve_prepared, (), settings, max_iter)
@@ -168,7 +168,7 @@ class DualActiveSet(Method):
         basis, the last active set's factorization) stays for the warm start."""
         if not isinstance(built, BuiltDualActiveSet) or built.prepared is None or unbalanceable(formulation):
             return False
-        from ._kernels import prepared_wrench
+        from ..compiled.kernels import prepared_wrench
 
         grasp, _, work, iwork = built.prepared
         built.prepared = (grasp, prepared_wrench(formulation), work, iwork)
@@ -190,7 +190,7 @@ class DualActiveSet(Method):
             return built.kernel(*formulation_arrays(built.formulation, True), warm, *built.settings)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
-        from ._kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, prepared_results
+        from ..compiled.kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, prepared_results
 
         if built.prepared is not None:
             k, iterations, code = raw

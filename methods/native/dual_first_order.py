@@ -33,7 +33,17 @@ from typing import Any, ClassVar
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
+from ..base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    OptionError,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
 from .paper_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
@@ -62,7 +72,7 @@ def resolve_backend(backend: str) -> str:
 def backend_kernel(name: str, backend: str) -> Callable[..., tuple]:
     """``methods._kernels.<name>`` compiled (backend numba, or auto with numba installed), or the
     same code interpreted (numpy); the kernels module is imported only here, on first use."""
-    from . import _kernels
+    from ..compiled import kernels as _kernels
 
     compiled = getattr(_kernels, name)
     return compiled if resolve_backend(backend) == "numba" else _kernels.interpreted(compiled)

@@ -23,7 +23,7 @@ from typing import Any
 
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from .dual_active_set import call_kernel, compile_for_formulations
 from .dual_first_order import BACKENDS, backend_kernel
 from .paper_dual import check_backend

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
+from ..base import Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
 
 # A dual increment v >= 0 with b.v > 0 proves that no feasible h has ||h|| < b.v / ||R^T v||;
 # beyond this many times the problem's force scale we call the grasp infeasible.
@@ -169,7 +169,7 @@ class PaperDual(Method):
 @functools.cache
 def _compiled_iterations() -> Callable[..., tuple[np.ndarray, np.ndarray, int, int]]:
     """``paper_iterations`` compiled: the numba kernel with the same signature and codes."""
-    from ._kernels import paper_steps
+    from ..compiled.kernels import paper_steps
 
     def iterate(
         r: np.ndarray, b: np.ndarray, lam: np.ndarray, alpha: float, eps: float, max_iter: int, blowup: float
@@ -182,7 +182,7 @@ def _compiled_iterations() -> Callable[..., tuple[np.ndarray, np.ndarray, int, i
 def compile_paper_kernel() -> None:
     """JIT-compile (or load from numba's cache) the kernel for the array types it will get:
     read-only C-contiguous R and b (see ``kernel_arrays``), a writable lam."""
-    from ._kernels import paper_steps
+    from ..compiled.kernels import paper_steps
 
     r, b = readonly(np.zeros((2, 1))), readonly(np.zeros(2))
     paper_steps(r, b, np.zeros(2), 0.5, 1e-3, 2, 1e12, CHECK_EVERY)

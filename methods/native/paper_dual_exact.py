@@ -31,7 +31,17 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
+from ..base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    OptionError,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
 from .dual_first_order import BACKENDS as AUTO_BACKENDS
 from .dual_first_order import RAY_CHECK_EVERY, resolve_backend
 from .paper_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, CHECK_EVERY, check_backend, force_scale
@@ -138,7 +148,7 @@ def divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, iter
 @functools.cache
 def exact_kernel(name: str, backend: str) -> Callable[..., tuple]:
     """``_cone_kernels.<name>`` compiled, or interpreted for the numpy backend (no numba compile)."""
-    from . import _cone_kernels
+    from ..compiled import cone_kernels as _cone_kernels
 
     kernel = getattr(_cone_kernels, name)
     return kernel if resolve_backend(backend) == "numba" else _cone_kernels.interpreted(kernel)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from .dual_first_order import BACKENDS, resolve_backend
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, readonly
 
@@ -47,7 +47,7 @@ CONVERGED = "converged: cone slack and duality gap (relative to the force scale)
 @functools.cache
 def ipm_kernel(backend: str) -> Callable[..., tuple]:
     """The compiled kernel, or (numpy backend, or no numba) the same code interpreted."""
-    from . import _cone_kernels
+    from ..compiled import cone_kernels as _cone_kernels
 
     kernel = _cone_kernels.socp_ipm
     if resolve_backend(backend) == "numba" or not hasattr(kernel, "py_func"):
