@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.methods import Status, get_method
+from graspbench.methods.compiled.codes import AS_OPTIMAL
 from graspbench.problems import Formulation, GraspProblem, build_formulation, warm_up
 from graspbench.problems.families import generate_cases
 from graspbench.problems.paper import paper_example
@@ -411,7 +412,7 @@ def pooled_ratio(ours: Callable[[], Any], make: Callable[[], Any], rounds: int, 
 def _agree(forces: np.ndarray, code: int, theirs: tuple, basis_fp: tuple) -> bool:
     """Both optimal with the same forces (DAQP's h mapped to f = f_p + N h) to 1e-6 relative."""
     basis, f_p = basis_fp
-    if code != 0 or theirs[2] != 1:
+    if code != AS_OPTIMAL or theirs[2] != 1:  # DAQP's exit flag 1: optimal
         return False
     expected = f_p + basis @ np.asarray(theirs[0])
     return bool(np.linalg.norm(forces - expected) <= 1e-6 * max(1.0, np.linalg.norm(expected)))

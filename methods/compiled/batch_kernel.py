@@ -14,6 +14,7 @@ from graspbench.problems.setup_kernel import LANES, compiled_namespace
 from numba import njit, prange
 
 from . import kernels as _kernels
+from .codes import AS_INFEASIBLE, AS_NUMERICAL, AS_OPTIMAL, BATCH_UNBALANCEABLE
 
 _setup = compiled_namespace()
 _factor = _setup["_factor"]
@@ -97,7 +98,7 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, fo
     accuracy, max_iter, dep_tol, range_tol, certificate = settings
     residual, _ = _range_residual(g, w, f_p)
     if residual > range_tol:
-        codes[i] = 4
+        codes[i] = BATCH_UNBALANCEABLE
         return
     size, d, rows = f_p.shape[0], basis_t.shape[0], offset.shape[0]
     tol = accuracy * max(1.0, _norm(w))
@@ -117,7 +118,7 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, fo
             reduced_t, offset, workspace[7], 0, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
         )
     iterations[i] = its
-    if code == 0:
+    if code == AS_OPTIMAL:
         x = vectors[1]
         for row in range(size):
             forces[i, row] = f_p[row]
@@ -129,10 +130,11 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, fo
                 coef = x[col]  # h
                 for row in range(size):
                     forces[i, row] += coef * basis_t[col, row]
-    elif code == 2:
+    elif code == AS_INFEASIBLE:
         scale = max(1.0, _norm(f_p), _norm(offset))
         scratch = workspace[2][5]  # 3n wide (R's workspace is only d wide)
-        code = 2 if _certificate_radius(faces, basis_t, offset, dual, scratch) > certificate * scale else 3
+        certified = _certificate_radius(faces, basis_t, offset, dual, scratch) > certificate * scale
+        code = AS_INFEASIBLE if certified else AS_NUMERICAL
     codes[i] = code
 
 

@@ -16,6 +16,7 @@ from graspbench.problems.setup_kernel import compiled_namespace
 from numba import njit, prange
 
 from . import cone_kernels as _cone_kernels
+from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL
 
 _setup = compiled_namespace()
 _factor = _setup["_factor"]
@@ -26,8 +27,6 @@ _range_residual = _setup["_range_residual"]
 _ipm = _cone_kernels.socp_ipm_core
 _work_size = _cone_kernels.ipm_work_size
 
-# Per-grasp codes (as methods.batched): optimal, capped, infeasible, numerical, w outside range(G).
-OPTIMAL, CAPPED, INFEASIBLE, NUMERICAL, UNBALANCEABLE = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, nogil=True)
@@ -39,8 +38,8 @@ def _trivial(f_p, mu, tol):
     limit = tol * max(1.0, math.sqrt(norm))
     for i in range(mu.shape[0]):
         if math.sqrt(f_p[3 * i + 1] ** 2 + f_p[3 * i + 2] ** 2) - mu[i] * f_p[3 * i] > limit:
-            return INFEASIBLE
-    return OPTIMAL
+            return BATCH_INFEASIBLE
+    return BATCH_OPTIMAL
 
 
 @njit(cache=True, nogil=True)
@@ -65,18 +64,18 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
         _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
         residual, _ = _range_residual(g, w, f_p)
         if residual > range_tol:
-            codes[j] = UNBALANCEABLE
+            codes[j] = BATCH_UNBALANCEABLE
             continue
         if d == 0:
             codes[j] = _trivial(f_p, mu_all[j], tol)
-            if codes[j] == OPTIMAL:
+            if codes[j] == BATCH_OPTIMAL:
                 for row in range(k):
                     forces[j, row] = f_p[row]
             continue
         its, code, _ = _ipm(basis_t.T, f_p, mu_all[j], tol, max_iter, certificate, work, forces[j], z)
         iterations[j] = its
         codes[j] = code
-        if code != OPTIMAL:
+        if code != IPM_OPTIMAL:
             for row in range(k):
                 forces[j, row] = np.nan
 

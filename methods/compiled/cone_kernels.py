@@ -19,6 +19,16 @@ import math
 
 import numpy as np
 
+from .codes import (
+    EXACT_BLOWUP,
+    EXACT_CAPPED,
+    EXACT_CONVERGED,
+    EXACT_RAY,
+    IPM_CAPPED,
+    IPM_INFEASIBLE,
+    IPM_NUMERICAL,
+    IPM_OPTIMAL,
+)
 from .jit import interpreter, njit
 
 # The plain-Python version of a kernel (the numpy fallback): see ``methods._numba.interpreter``.
@@ -27,12 +37,6 @@ interpreted = interpreter(globals())
 
 # Reassociation (vectorized reductions) and fused multiply-adds, but IEEE NaN/inf semantics kept.
 FAST = {"reassoc", "contract"}
-
-# Interior-point kernel codes.
-IPM_OPTIMAL = 0
-IPM_CAPPED = 1
-IPM_INFEASIBLE = 2
-IPM_NUMERICAL = 3
 
 # Fraction of the step to the cone's boundary taken by the interior-point method.
 STEP_FRACTION = 0.99
@@ -532,11 +536,6 @@ def socp_ipm_core(
 #   q(lam) = -||N^T lam||^2 / 4 - f_p.lam,   h = N^T lam / 2,   grad q = -(f_p + N h) = -f(lam),
 # Lipschitz with L = 1/2 (N has orthonormal columns), and the duality gap of (h, lam) is lam.f.
 # A lam in C^* with N^T lam ~ 0 and f_p.lam < 0 is a Farkas ray: ||h|| >= -f_p.lam / ||N^T lam||.
-
-EXACT_CONVERGED = 0
-EXACT_CAPPED = 1
-EXACT_BLOWUP = 2
-EXACT_RAY = 3
 
 
 @njit(cache=True, nogil=True)

@@ -19,24 +19,27 @@ from typing import Any
 
 import numpy as np
 
+from .codes import (
+    AS_CAPPED,
+    AS_INFEASIBLE,
+    AS_NUMERICAL,
+    AS_OPTIMAL,
+    BLOWUP,
+    CAPPED,
+    CONVERGED,
+    KKT_BUDGET,
+    KKT_FOUND,
+    KKT_NONE,
+    RAY,
+    STALLED,
+)
 from .jit import interpreter, njit
 
 # The plain-Python version of a kernel (the numpy fallback): see ``methods._numba.interpreter``.
 interpreted = interpreter(globals(), lambda: NUMPY_HELPERS)
 
 
-# Kernel return codes shared by the first-order kernels (and, for 0-3, the paper's kernel).
-CONVERGED = 0
-CAPPED = 1
-BLOWUP = 2
-RAY = 3  # a direction that may be a Farkas ray; the driver certifies it
-STALLED = 4  # no ascent direction left before the stopping rule held (rounding)
-
-# Dual active-set codes.
-AS_OPTIMAL = 0
-AS_CAPPED = 1
-AS_INFEASIBLE = 2
-AS_NUMERICAL = 3
+# Kernel return codes: methods/compiled/codes.py.
 MAX_REFINEMENTS = 8  # re-entries of the main loop after the exact recomputation
 
 
@@ -91,12 +94,12 @@ def paper_steps(
         lam, new = new, lam
         delta = np.sqrt(delta2)
         if delta < eps:
-            return lam, step, t, 0
+            return lam, step, t, CONVERGED
         if not delta <= blowup:  # also catches NaN
-            return lam, step, t, 2
+            return lam, step, t, BLOWUP
         if t % check_every == 0 and gain > 0.0 and nonnegative:
-            return lam, step, t, 3
-    return lam, step, max_iter, 1
+            return lam, step, t, RAY
+    return lam, step, max_iter, CAPPED
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1396,11 +1399,6 @@ def _forces(basis: np.ndarray, particular: np.ndarray, h: np.ndarray) -> np.ndar
 
 # ---------------------------------------------------------------------------------------------
 # The paper's Section 3.2: enumerate active sets by size, solve each least-norm system.
-
-
-KKT_FOUND = 0
-KKT_BUDGET = 1
-KKT_NONE = 2
 
 
 @njit(cache=True, nogil=True)

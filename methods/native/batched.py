@@ -24,6 +24,7 @@ from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 from graspbench.problems.pyramid import pyramid_faces
 
 from ..base import ACCURACY, Status
+from ..compiled.codes import BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_OPTIMAL, BATCH_UNBALANCEABLE
 from .dual_active_set import DEPENDENCE_TOLERANCE
 from .paper_dual import CERTIFICATE_RADIUS
 
@@ -32,8 +33,6 @@ from .paper_dual import CERTIFICATE_RADIUS
 # few grasps).
 SHARES_PER_THREAD = 16
 MIN_GRASPS_PER_THREAD = 256
-# Per-grasp codes of the batch kernel.
-BATCH_OPTIMAL, BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_UNBALANCEABLE = 0, 1, 2, 3, 4
 STATUS_OF_CODE = {
     BATCH_OPTIMAL: Status.OPTIMAL,
     BATCH_CAPPED: Status.ITERATION_LIMIT,

@@ -30,6 +30,7 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
 from .dual_first_order import BACKENDS, backend_kernel, resolve_backend
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
 
@@ -190,7 +191,7 @@ class DualActiveSet(Method):
             return built.kernel(*formulation_arrays(built.formulation, True), warm, *built.settings)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
-        from ..compiled.kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, prepared_results
+        from ..compiled.kernels import prepared_results
 
         if built.prepared is not None:
             k, iterations, code = raw

@@ -44,6 +44,7 @@ from ..base import (
     check_positive,
     unbalanceable,
 )
+from ..compiled.codes import BLOWUP, CONVERGED, RAY, STALLED
 from .paper_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
@@ -135,7 +136,7 @@ class _DualFirstOrder(Method):
                 r, b, lam, step, tol_viol, tol, fp2, max_iter - total, RAY_CHECK_EVERY, certify, BLOWUP_FACTOR * scale
             )
             total += steps
-            if code == 0:  # converged
+            if code == CONVERGED:
                 return MethodResult(
                     Status.OPTIMAL,
                     formulation.forces_from_dual(lam),
@@ -144,12 +145,12 @@ class _DualFirstOrder(Method):
                     lam,
                     multipliers=np.array(lam, dtype=float),
                 )
-            if code == 2 or (code == 3 and farkas_radius(formulation, direction) > certify):  # blow-up or ray
+            if code == BLOWUP or (code == RAY and farkas_radius(formulation, direction) > certify):
                 result = classify_divergence(formulation, lam, direction, step)
                 return MethodResult(result.status, None, total, result.message)
-            if code == 3 and total < max_iter:
+            if code == RAY and total < max_iter:
                 continue  # the kernel's ray test did not survive the exact check: go on
-            if code == 4:
+            if code == STALLED:
                 return MethodResult(
                     Status.NUMERICAL_ERROR,
                     None,

@@ -24,6 +24,7 @@ from typing import Any
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import KKT_BUDGET, KKT_FOUND
 from .dual_active_set import call_kernel, compile_for_formulations
 from .dual_first_order import BACKENDS, backend_kernel
 from .paper_dual import check_backend
@@ -62,7 +63,7 @@ class KktEnumeration(Method):
             kernel, formulation, accuracy, budget, DEPENDENCE_TOLERANCE
         )
         info = {"systems_solved": solved, "dependent_sets_skipped": skipped}
-        if code == 0:
+        if code == KKT_FOUND:
             return MethodResult(
                 Status.OPTIMAL,
                 forces,
@@ -72,7 +73,7 @@ class KktEnumeration(Method):
                 None,
                 {**info, "dual": lam, "active": active},
             )
-        if code == 1:
+        if code == KKT_BUDGET:
             return MethodResult(
                 Status.BUDGET_EXHAUSTED,
                 None,

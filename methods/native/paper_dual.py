@@ -23,6 +23,7 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import BLOWUP, CAPPED, CONVERGED, RAY
 
 # A dual increment v >= 0 with b.v > 0 proves that no feasible h has ||h|| < b.v / ||R^T v||;
 # beyond this many times the problem's force scale we call the grasp infeasible.
@@ -94,8 +95,8 @@ def initial_dual(formulation: Formulation, warm_start: Any) -> np.ndarray:
 def paper_iterations(
     r: np.ndarray, b: np.ndarray, lam: np.ndarray, alpha: float, eps: float, max_iter: int, blowup: float
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """Run Steps 2-3 from ``lam``. Returns (lam, last step, steps, code): code 0 converged,
-    1 iteration cap, 2 blow-up, 3 a step that may be a dual ray (the caller tests it)."""
+    """Run Steps 2-3 from ``lam``. Returns (lam, last step, steps, code): CONVERGED, CAPPED,
+    BLOWUP, or RAY (a step that may be a dual ray: the caller tests it)."""
     rt = r.T
     step = np.zeros_like(lam)
     for t in range(1, max_iter + 1):
@@ -106,13 +107,13 @@ def paper_iterations(
         lam = new
         delta = float(np.sqrt(step @ step))
         if delta < eps:
-            return lam, step, t, 0
+            return lam, step, t, CONVERGED
         if not delta <= blowup:  # also catches NaN
-            return lam, step, t, 2
+            return lam, step, t, BLOWUP
         if t % CHECK_EVERY == 0 and float(b @ step) > 0.0 and np.all(step >= 0.0):
             # A nonnegative step that still gains: possibly a dual ray; the caller tests it.
-            return lam, step, t, 3
-    return lam, step, max_iter, 1
+            return lam, step, t, RAY
+    return lam, step, max_iter, CAPPED
 
 
 class PaperDual(Method):
@@ -145,14 +146,14 @@ class PaperDual(Method):
         while True:
             lam, step, steps, code = iterate(r, b, lam, alpha, eps, max_iter - total, blowup)
             total += steps
-            if code == 0:
+            if code == CONVERGED:
                 forces = formulation.forces_from_dual(lam)
                 return MethodResult(
                     Status.OPTIMAL, forces, total, f"converged: ||dlam|| < {eps:g}", lam.copy(), multipliers=lam.copy()
                 )
-            if code == 2:
+            if code == BLOWUP:
                 return _with_iterations(classify_divergence(formulation, lam, step, alpha), total)
-            if code == 3:
+            if code == RAY:
                 if farkas_radius(formulation, step) > CERTIFICATE_RADIUS * force_scale(formulation):
                     return _with_iterations(classify_divergence(formulation, lam, step, alpha), total)
                 if total < max_iter:

@@ -42,13 +42,12 @@ from ..base import (
     check_positive,
     unbalanceable,
 )
+from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_RAY
 from .dual_first_order import BACKENDS as AUTO_BACKENDS
 from .dual_first_order import RAY_CHECK_EVERY, resolve_backend
 from .paper_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, CHECK_EVERY, check_backend, force_scale
 from .socp_ipm import cone_arrays
 
-# Kernel codes (as in methods._cone_kernels).
-EXACT_CONVERGED, EXACT_CAPPED, EXACT_BLOWUP, EXACT_RAY = 0, 1, 2, 3
 LIPSCHITZ = 0.5  # of grad q = -(f_p + N N^T lam / 2): N has orthonormal columns
 
 

@@ -34,14 +34,13 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import IPM_CAPPED, IPM_INFEASIBLE, IPM_OPTIMAL
 from .dual_first_order import BACKENDS, resolve_backend
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, readonly
 
-# Codes of the kernel (as in methods._cone_kernels).
-IPM_OPTIMAL, IPM_CAPPED, IPM_INFEASIBLE, IPM_NUMERICAL = 0, 1, 2, 3
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
 TRIVIAL_SLACK = 1.0
-CONVERGED = "converged: cone slack and duality gap (relative to the force scale) within tol"
+CONVERGED_MESSAGE = "converged: cone slack and duality gap (relative to the force scale) within tol"
 
 
 @functools.cache
@@ -156,7 +155,7 @@ class SocpIpm(Method):
         max_iter = int(options["max_iter"])
         vector, iterations, code, measure = call_ipm(ipm_kernel(options["backend"]), formulation, tol, max_iter)
         if code == IPM_OPTIMAL:
-            return MethodResult(Status.OPTIMAL, vector, iterations, CONVERGED, None, {"gap": measure})
+            return MethodResult(Status.OPTIMAL, vector, iterations, CONVERGED_MESSAGE, None, {"gap": measure})
         if code == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, vector)
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):
