@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from graspbench.methods import Status, get_method
 from graspbench.methods.native.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
-from graspbench.methods.native.paper_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
+from graspbench.methods.native.reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 from graspbench.problems import Grasp, GraspProblem, build_formulation
 from graspbench.runners.scoring import score
 

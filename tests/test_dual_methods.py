@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from graspbench.methods import OptionError, Status, get_method
 from graspbench.methods.base import ACCURACY
-from graspbench.methods.native.paper_dual import dual_lipschitz
+from graspbench.methods.native.reduced_dual import dual_lipschitz
 from graspbench.problems import build_formulation
 from graspbench.problems.model import Contact, Grasp, GraspProblem
 from graspbench.problems.paper import paper_example

@@ -26,7 +26,7 @@ from graspbench.problems.pyramid import pyramid_faces
 from ..base import ACCURACY, Status
 from ..compiled.codes import BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_OPTIMAL, BATCH_UNBALANCEABLE
 from .dual_active_set import DEPENDENCE_TOLERANCE
-from .paper_dual import CERTIFICATE_RADIUS
+from .reduced_dual import CERTIFICATE_RADIUS
 
 # Grasps are split into this many shares per thread (see solve_stacked); a batch uses no more
 # threads than it has MIN_GRASPS_PER_THREAD grasps per thread (waking a thread costs more than a

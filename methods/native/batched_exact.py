@@ -19,7 +19,7 @@ from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
 from ..base import ACCURACY
 from .batched import BatchResult, run_shared
-from .paper_dual import CERTIFICATE_RADIUS
+from .reduced_dual import CERTIFICATE_RADIUS
 
 
 def exact_batch_kernels() -> tuple[Callable, Callable]:

@@ -31,8 +31,8 @@ from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
-from .dual_first_order import BACKENDS, backend_kernel, resolve_backend
-from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
+from .backend import BACKENDS, backend_kernel, check_backend, resolve_backend
+from .reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
 # treated as dependent (it cannot enter; a partial step or the certificate follows).

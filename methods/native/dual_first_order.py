@@ -25,8 +25,6 @@ the same kernels run as numpy code.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
@@ -45,38 +43,16 @@ from ..base import (
     unbalanceable,
 )
 from ..compiled.codes import BLOWUP, CONVERGED, RAY, STALLED
-from .paper_dual import (
+from .backend import BACKENDS, backend_kernel, check_backend, kernel_arrays, readonly
+from .reduced_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
-    check_backend,
+    RAY_CHECK_EVERY,
     classify_divergence,
     farkas_radius,
     force_scale,
     initial_dual,
-    kernel_arrays,
-    readonly,
 )
-
-BACKENDS = ("auto", "numba", "numpy")
-# How often (iterations) the kernels test the dual's growth for a Farkas ray and a blow-up.
-RAY_CHECK_EVERY = 16
-
-
-def resolve_backend(backend: str) -> str:
-    """``auto`` -> numba when installed, else numpy."""
-    if backend == "auto":
-        return "numba" if importlib.util.find_spec("numba") is not None else "numpy"
-    return backend
-
-
-@functools.cache
-def backend_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``methods._kernels.<name>`` compiled (backend numba, or auto with numba installed), or the
-    same code interpreted (numpy); the kernels module is imported only here, on first use."""
-    from ..compiled import kernels as _kernels
-
-    compiled = getattr(_kernels, name)
-    return compiled if resolve_backend(backend) == "numba" else _kernels.interpreted(compiled)
 
 
 def lipschitz(r: np.ndarray) -> float:

@@ -25,9 +25,8 @@ from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from ..compiled.codes import KKT_BUDGET, KKT_FOUND
+from .backend import BACKENDS, backend_kernel, check_backend
 from .dual_active_set import call_kernel, compile_for_formulations
-from .dual_first_order import BACKENDS, backend_kernel
-from .paper_dual import check_backend
 
 # A row within this relative distance of the span of the rows chosen before it is dependent.
 DEPENDENCE_TOLERANCE = 1e-9

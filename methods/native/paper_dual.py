@@ -15,81 +15,26 @@ arithmetic in loops, returning the same codes to the same driver below); it is c
 from __future__ import annotations
 
 import functools
-import importlib.util
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
+from ..base import Cone, Method, MethodResult, Status, check_positive, unbalanceable
 from ..compiled.codes import BLOWUP, CAPPED, CONVERGED, RAY
+from .backend import PAPER_BACKENDS, check_backend, kernel_arrays, readonly
+from .reduced_dual import (
+    BLOWUP_FACTOR,
+    CERTIFICATE_RADIUS,
+    classify_divergence,
+    farkas_radius,
+    force_scale,
+    initial_dual,
+)
 
-# A dual increment v >= 0 with b.v > 0 proves that no feasible h has ||h|| < b.v / ||R^T v||;
-# beyond this many times the problem's force scale we call the grasp infeasible.
-CERTIFICATE_RADIUS = 1e6
-# ||lam|| beyond this many times the force scale is a blow-up, not progress.
-BLOWUP_FACTOR = 1e12
+# How often (steps) the paper's iteration tests a step for a dual ray (paper-dual-exact too).
 CHECK_EVERY = 32
-BACKENDS = ("numpy", "numba")
-
-
-def check_backend(options: Mapping[str, Any], backends: tuple[str, ...] = BACKENDS) -> None:
-    """Reject an unknown backend, and ``numba`` when numba is not installed (an optional extra)."""
-    check_choice(options, "backend", backends)
-    if options["backend"] == "numba" and importlib.util.find_spec("numba") is None:
-        raise OptionError(
-            "option backend=numba needs the optional package numba (pip install 'graspbench[fast]'); use backend=numpy"
-        )
-
-
-def dual_lipschitz(formulation: Formulation) -> float:
-    """L = lambda_max(R R^T) / 2, the Lipschitz constant of the dual gradient."""
-    r = formulation.reduced_matrix
-    if r.size == 0:
-        return 0.0
-    return float(np.linalg.norm(r, 2) ** 2 / 2.0)
-
-
-def force_scale(formulation: Formulation) -> float:
-    return max(1.0, float(np.linalg.norm(formulation.particular)), float(np.linalg.norm(formulation.reduced_offset)))
-
-
-def farkas_radius(formulation: Formulation, direction: np.ndarray) -> float:
-    """For v >= 0 with b.v > 0: no h with R h + b <= 0 has ||h|| below the returned radius."""
-    v = np.maximum(direction, 0.0)
-    bv = float(formulation.reduced_offset @ v)
-    if bv <= 0.0:
-        return 0.0
-    rv = float(np.linalg.norm(formulation.reduced_matrix.T @ v))
-    return np.inf if rv == 0.0 else bv / rv
-
-
-def classify_divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, alpha: float) -> MethodResult:
-    """Status for a dual that ran away: infeasible if it left a Farkas certificate, else a blow-up."""
-    scale = force_scale(formulation)
-    for direction in (step, lam):
-        if np.all(np.isfinite(direction)) and farkas_radius(formulation, direction) > CERTIFICATE_RADIUS * scale:
-            return MethodResult.failure(
-                Status.INFEASIBLE,
-                "the dual is unbounded along a Farkas ray: no forces inside the pyramids balance the wrench",
-            )
-    lip = dual_lipschitz(formulation)
-    return MethodResult.failure(
-        Status.NUMERICAL_ERROR,
-        f"diverged: the fixed step alpha={alpha:g} exceeds 2/L={2.0 / lip:.4g} (L = lambda_max(R R^T)/2 = {lip:.4g})"
-        if alpha * lip > 2.0
-        else "diverged without a certificate of infeasibility",
-    )
-
-
-def initial_dual(formulation: Formulation, warm_start: Any) -> np.ndarray:
-    rows = formulation.reduced_matrix.shape[0]
-    if warm_start is not None:
-        lam = np.asarray(warm_start, dtype=float)
-        if lam.shape == (rows,) and np.all(np.isfinite(lam)):
-            return np.maximum(lam, 0.0)
-    return np.zeros(rows)
 
 
 def paper_iterations(
@@ -127,7 +72,7 @@ class PaperDual(Method):
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
         check_positive(options, "alpha", "eps", "max_iter")
-        check_backend(options)
+        check_backend(options, PAPER_BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":
@@ -189,25 +134,8 @@ def compile_paper_kernel() -> None:
     paper_steps(r, b, np.zeros(2), 0.5, 1e-3, 2, 1e12, CHECK_EVERY)
 
 
-def readonly(arr: np.ndarray) -> np.ndarray:
-    arr.setflags(write=False)
-    return arr
-
-
-def kernel_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray]:
-    """R and b as the kernels are compiled for them: read-only C-contiguous float64, as a built
-    formulation holds them (copied only if not, so no solve ever triggers a new compile)."""
-
-    def canonical(arr: np.ndarray) -> np.ndarray:
-        if arr.flags.c_contiguous and arr.dtype == np.float64 and not arr.flags.writeable:
-            return arr
-        return readonly(np.array(arr, dtype=np.float64, order="C"))
-
-    return canonical(formulation.reduced_matrix), canonical(formulation.reduced_offset)
-
-
 def _with_iterations(result: MethodResult, iterations: int) -> MethodResult:
     return MethodResult(result.status, result.forces, iterations, result.message, None, result.info)
 
 
-__all__ = ["OptionError", "PaperDual", "classify_divergence", "dual_lipschitz", "farkas_radius"]
+__all__ = ["PaperDual", "paper_iterations"]

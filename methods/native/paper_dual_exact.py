@@ -43,9 +43,9 @@ from ..base import (
     unbalanceable,
 )
 from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_RAY
-from .dual_first_order import BACKENDS as AUTO_BACKENDS
-from .dual_first_order import RAY_CHECK_EVERY, resolve_backend
-from .paper_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, CHECK_EVERY, check_backend, force_scale
+from .backend import BACKENDS, PAPER_BACKENDS, check_backend, resolve_backend
+from .paper_dual import CHECK_EVERY
+from .reduced_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, RAY_CHECK_EVERY, force_scale
 from .socp_ipm import cone_arrays
 
 LIPSCHITZ = 0.5  # of grad q = -(f_p + N N^T lam / 2): N has orthonormal columns
@@ -174,7 +174,7 @@ class PaperDualExact(Method):
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
         check_positive(options, "alpha", "eps", "max_iter")
-        check_backend(options)
+        check_backend(options, PAPER_BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":
@@ -226,7 +226,7 @@ class DualExactFista(Method):
         check_positive(options, "max_iter")
         if options["tol"] < 0.0:
             raise OptionError(f"option 'tol' must be >= 0 (0: use accuracy), got {options['tol']!r}")
-        check_backend(options, AUTO_BACKENDS)
+        check_backend(options, BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         compile_exact(exact_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)

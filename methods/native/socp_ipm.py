@@ -35,8 +35,8 @@ from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from ..compiled.codes import IPM_CAPPED, IPM_INFEASIBLE, IPM_OPTIMAL
-from .dual_first_order import BACKENDS, resolve_backend
-from .paper_dual import CERTIFICATE_RADIUS, check_backend, readonly
+from .backend import BACKENDS, check_backend, readonly, resolve_backend
+from .reduced_dual import CERTIFICATE_RADIUS
 
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
 TRIVIAL_SLACK = 1.0
