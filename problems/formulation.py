@@ -7,7 +7,7 @@
 - Exact-cone SOCP:      min ||f||^2   s.t.  G f = -w,  ||ft_i|| <= mu_i fn_i
 
 One decomposition of G gives its rank, the pseudo-inverse applied to w and the null space: a
-compiled pivoted QR of G^T when numba is installed (``problems._setup_kernel``), numpy's SVD
+compiled pivoted QR of G^T when numba is installed (``problems.setup_kernel``), numpy's SVD
 otherwise. The wrench is
 balanceable only when it lies in range(G) (``equilibrium_feasible``); otherwise every method must
 answer ``infeasible``.
@@ -25,7 +25,7 @@ import numpy as np
 
 from .model import GraspProblem
 from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
-from .setup_kernel import QR_RANK_RTOL, compiled_namespace, compiled_setup, unpack_setup
+from .setup_kernel import QR_RANK_RTOL, compiled_kernels, compiled_setup, unpack_setup
 
 # Singular values (or pivoted-QR diagonal entries) below RANK_RTOL times the largest count as zero.
 RANK_RTOL = QR_RANK_RTOL
@@ -150,11 +150,11 @@ class Formulation:
         offset = self.face_matrix @ f_p
         f_p.setflags(write=False)
         offset.setflags(write=False)
-        kernels = compiled_namespace()
+        kernels = compiled_kernels()
         if kernels is None:
             residual = _range_residual(self.grasp_matrix, f_p, w, self.null_space.grasp_norm)
         else:  # the same quantity compiled: numpy's small-array calls would cost more than the step
-            residual = kernels["_range_residual"](self.grasp_matrix, w, f_p)[0]
+            residual = kernels.range_residual(self.grasp_matrix, w, f_p)[0]
         fields = {name: getattr(self, name) for name in FORMULATION_FIELDS}
         fields.update(problem=problem, wrench=w, particular=f_p, reduced_offset=offset, range_residual=residual)
         return _frozen(Formulation, fields)

@@ -6,15 +6,19 @@ one decomposition; then R = F N and b = F f_p blockwise, contact by contact. The
 equality rows are rows perm[:r] of G itself (R_11 is triangular, so P^T G = R^T Q^T holds row by
 row), and pinv(G) = Q_1 R_11^{-T} P_1^T.
 
-The helpers work on preallocated arrays, so that the batched solver (``methods._batch_kernel``)
-runs them grasp after grasp with no allocation, and their ``_lanes`` twins set up LANES grasps at
-once with the grasp as the innermost index (SIMD across grasps). :func:`_null_space_setup` (one
-grasp) packs all its outputs into one array, because each array a compiled function returns costs
-a few hundred nanoseconds to hand to Python. For n <= 5 this is a few microseconds where numpy's
-SVD alone costs 10-25. Without numba, ``problems.formulation`` uses numpy's SVD instead.
+The helpers work on preallocated arrays, so that the batched solver
+(``methods.compiled.batch_kernel``) runs them grasp after grasp with no allocation; its twins that
+set up LANES grasps at once (SIMD across grasps) are ``methods.compiled.setup_lanes``, since only
+the batch uses them. :func:`null_space_setup` (one grasp) packs all its outputs into one array,
+because each array a compiled function returns costs a few hundred nanoseconds to hand to Python.
+For n <= 5 this is a few microseconds where numpy's SVD alone costs 10-25. Without numba,
+``problems.formulation`` uses numpy's SVD instead.
 
-The functions here are plain Python; :func:`compiled_namespace` compiles them on first use, so
-that importing ``problems`` never imports numba.
+The functions here are plain Python; :func:`compiled_kernels` compiles them on first use (and
+hands them to the batch by name, as :class:`SetupKernels`), so that importing ``problems`` never
+imports numba. This is the one compiled code in ``problems``, with its own compile-on-first-use
+rather than ``methods.compiled.jit``: ``build_formulation`` needs it, and ``problems`` imports no
+other graspbench package.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import math
 import types
 from collections.abc import Callable
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -31,14 +35,14 @@ import numpy as np
 QR_RANK_RTOL = 1e-12
 
 
-def _factor_workspace(k):  # pragma: no cover - compiled
-    """(at, vecs, betas, norms, rhs, perm): the arrays :func:`_factor` and
-    :func:`_particular_and_basis` work in, for 3n = k."""
+def factor_workspace(k):  # pragma: no cover - compiled
+    """(at, vecs, betas, norms, rhs, perm): the arrays :func:`factor` and
+    :func:`particular_and_basis` work in, for 3n = k."""
     small = np.empty(18)
     return np.empty((6, k)), np.empty((6, k)), small[:6], small[6:12], small[12:], np.empty(6, np.int64)
 
 
-def _factor(g, at, vecs, betas, perm, norms):  # pragma: no cover - compiled
+def factor(g, at, vecs, betas, perm, norms):  # pragma: no cover - compiled
     """Pivoted Householder QR of G^T, kept transposed: ``at`` (6 x 3n) starts as G and ends with
     R^T in its lower triangle (R[i, c] = at[c, i]); reflector j is I - betas[j] v v^T with
     v = vecs[j] (zero before j). Returns the number of reflectors, min(3n, 6)."""
@@ -92,7 +96,7 @@ def _factor(g, at, vecs, betas, perm, norms):  # pragma: no cover - compiled
     return steps
 
 
-def _rank(at, steps, tol):  # pragma: no cover - compiled
+def numerical_rank(at, steps, tol):  # pragma: no cover - compiled
     """Numerical rank: leading diagonal entries of R above tol * |R_00|."""
     lead = abs(at[0, 0]) if steps > 0 else 0.0
     rank = 0
@@ -130,7 +134,7 @@ def _lower_solve(at, rank, rhs, y):  # pragma: no cover - compiled
         y[i] = s / at[i, i]
 
 
-def _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t):  # pragma: no cover
+def particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t):  # pragma: no cover
     """f_p = Q [R_11^{-T} (-P^T w)_{1..r}; 0] (the minimum-norm balancing force, ``rhs`` is scratch
     of 6) and N^T = Q[:, r:]^T ((3n - r) x 3n: N's columns as contiguous rows)."""
     k = f_p.shape[0]
@@ -146,7 +150,7 @@ def _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis
         _apply_q(vecs, betas, steps, column)
 
 
-def _reduce(faces, basis_t, f_p, reduced, offset):  # pragma: no cover - compiled
+def reduce_faces(faces, basis_t, f_p, reduced, offset):  # pragma: no cover - compiled
     """R = F N and b = F f_p, contact by contact (F is block diagonal: n blocks of m x 3), from
     N^T."""
     n, m = faces.shape[0], faces.shape[1]
@@ -161,7 +165,7 @@ def _reduce(faces, basis_t, f_p, reduced, offset):  # pragma: no cover - compile
                 reduced[row, c] = f0 * basis_t[c, i] + f1 * basis_t[c, i + 1] + f2 * basis_t[c, i + 2]
 
 
-def _range_residual(g, w, f_p):  # pragma: no cover - compiled
+def range_residual(g, w, f_p):  # pragma: no cover - compiled
     """(||G f_p + w|| / max(1, ||w||, ||G||_F ||f_p||), ||G||_F): zero (to round-off) when w lies
     in range(G)."""
     k = g.shape[1]
@@ -178,133 +182,8 @@ def _range_residual(g, w, f_p):  # pragma: no cover - compiled
     return math.sqrt(res2) / max(1.0, math.sqrt(w2), math.sqrt(g2 * fp2)), math.sqrt(g2)
 
 
-# Grasps set up together by the batch (``methods._batch_kernel``): the same steps as above, with
-# the grasp as the innermost, contiguous index of every array, so that each arithmetic step runs
-# over LANES grasps at once in SIMD registers (a constant, so that the compiler can unroll it).
-LANES = 8
-
-
-def _factor_lanes(g_all, first, at, vecs, betas, perm, norms, dots):  # pragma: no cover - compiled
-    """:func:`_factor` of the grasps first..first+LANES-1 of ``g_all`` (K x 6 x 3n) at once, each
-    array with a last axis of LANES (``at`` 6 x 3n x LANES, ``perm`` 6 x LANES, ...). Returns the
-    number of reflectors, min(3n, 6)."""
-    k = g_all.shape[2]
-    for c in range(6):
-        for i in range(k):
-            for lane in range(LANES):
-                at[c, i, lane] = g_all[first + lane, c, i]
-        for lane in range(LANES):
-            norms[c, lane] = 0.0
-            perm[c, lane] = c
-        for i in range(k):
-            for lane in range(LANES):
-                norms[c, lane] += at[c, i, lane] * at[c, i, lane]
-    steps = min(k, 6)
-    for j in range(steps):
-        for lane in range(LANES):  # the pivot differs from grasp to grasp: one at a time
-            p = j
-            for c in range(j + 1, 6):
-                if norms[c, lane] > norms[p, lane]:
-                    p = c
-            if p != j:
-                for i in range(k):
-                    at[j, i, lane], at[p, i, lane] = at[p, i, lane], at[j, i, lane]
-                perm[j, lane], perm[p, lane] = perm[p, lane], perm[j, lane]
-                norms[j, lane], norms[p, lane] = norms[p, lane], norms[j, lane]
-        for lane in range(LANES):
-            dots[lane] = 0.0
-        for i in range(j):
-            for lane in range(LANES):
-                vecs[j, i, lane] = 0.0
-        for i in range(j, k):
-            for lane in range(LANES):
-                vecs[j, i, lane] = at[j, i, lane]
-                dots[lane] += at[j, i, lane] * at[j, i, lane]
-        for lane in range(LANES):
-            xnorm2 = dots[lane]
-            betas[j, lane] = 0.0
-            if xnorm2 != 0.0:
-                xnorm = math.sqrt(xnorm2)
-                alpha = -xnorm if at[j, j, lane] >= 0.0 else xnorm
-                vecs[j, j, lane] -= alpha
-                betas[j, lane] = 2.0 / (xnorm2 - 2.0 * alpha * at[j, j, lane] + alpha * alpha)
-        for c in range(j, 6):
-            for lane in range(LANES):
-                dots[lane] = 0.0
-            for i in range(j, k):
-                for lane in range(LANES):
-                    dots[lane] += vecs[j, i, lane] * at[c, i, lane]
-            for lane in range(LANES):
-                dots[lane] *= betas[j, lane]
-            for i in range(j, k):
-                for lane in range(LANES):
-                    at[c, i, lane] -= dots[lane] * vecs[j, i, lane]
-        for c in range(j + 1, 6):
-            for lane in range(LANES):
-                norms[c, lane] = 0.0
-            for i in range(j + 1, k):
-                for lane in range(LANES):
-                    norms[c, lane] += at[c, i, lane] * at[c, i, lane]
-    return steps
-
-
-def _apply_q_lanes(vecs, betas, steps, x, dots):  # pragma: no cover - compiled
-    """:func:`_apply_q` for LANES grasps: x (3n x LANES) <- Q x, grasp by grasp."""
-    k = x.shape[0]
-    for j in range(steps - 1, -1, -1):
-        for lane in range(LANES):
-            dots[lane] = 0.0
-        for i in range(j, k):
-            for lane in range(LANES):
-                dots[lane] += vecs[j, i, lane] * x[i, lane]
-        for lane in range(LANES):
-            dots[lane] *= betas[j, lane]
-        for i in range(j, k):
-            for lane in range(LANES):
-                x[i, lane] -= dots[lane] * vecs[j, i, lane]
-
-
-def _particular_and_basis_lanes(w_all, first, at, vecs, betas, perm, steps, x, dots, f_p, basis_t):  # pragma: no cover
-    """:func:`_particular_and_basis` for LANES grasps of full rank ``steps``: f_p (LANES x 3n) and
-    N^T (LANES x (3n - steps) x 3n) per grasp, through the scratch x (3n x LANES)."""
-    k = x.shape[0]
-    for i in range(k):
-        for lane in range(LANES):
-            x[i, lane] = 0.0
-    for i in range(steps):  # forward substitution R_11^T y = -(P^T w)_{1..r}, all grasps at once
-        for lane in range(LANES):
-            s = -w_all[first + lane, perm[i, lane]]
-            for c in range(i):
-                s -= at[i, c, lane] * x[c, lane]
-            x[i, lane] = s / at[i, i, lane]
-    _apply_q_lanes(vecs, betas, steps, x, dots)
-    for i in range(k):
-        for lane in range(LANES):
-            f_p[lane, i] = x[i, lane]
-    for c in range(k - steps):
-        for i in range(k):
-            for lane in range(LANES):
-                x[i, lane] = 0.0
-        for lane in range(LANES):
-            x[steps + c, lane] = 1.0
-        _apply_q_lanes(vecs, betas, steps, x, dots)
-        for lane in range(LANES):
-            for i in range(k):
-                basis_t[lane, c, i] = x[i, lane]
-
-
-def _full_rank_lanes(at, steps, tol):  # pragma: no cover - compiled
-    """Whether every one of the LANES grasps has rank ``steps`` (then the lane path applies)."""
-    for lane in range(LANES):
-        lead = abs(at[0, 0, lane])
-        for j in range(steps):
-            if not abs(at[j, j, lane]) > tol * lead:
-                return False
-    return True
-
-
 def _packed_ends(k, rank, rows):
-    """Where each part of :func:`_null_space_setup`'s packed array ends, in order: N (3n x d),
+    """Where each part of :func:`null_space_setup`'s packed array ends, in order: N (3n x d),
     pinv(G) (3n x 6), E (rank x 3n), T (rank x 6), f_p (3n), R (rows x d), b (rows); d = 3n - rank.
     The kernel (compiled) and :func:`unpack_setup` (Python) share this one layout."""
     d = k - rank
@@ -317,14 +196,14 @@ def _packed_ends(k, rank, rows):
     return e_basis, e_pinv, e_eq, e_map, e_fp, e_reduced, e_reduced + rows
 
 
-def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
+def null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
     """(rank, packed, range residual, ||G||_F) for G (6 x 3n), w (6) and face blocks (n x m x 3);
     ``packed`` holds N, pinv(G), E, T, f_p, R, b one after another (:func:`unpack_setup`)."""
     k = g.shape[1]
     rows = faces.shape[0] * faces.shape[1]
-    at, vecs, betas, norms, rhs, perm = _factor_workspace(k)
-    steps = _factor(g, at, vecs, betas, perm, norms)
-    rank = _rank(at, steps, tol)
+    at, vecs, betas, norms, rhs, perm = factor_workspace(k)
+    steps = factor(g, at, vecs, betas, perm, norms)
+    rank = numerical_rank(at, steps, tol)
     d = k - rank
     e_basis, e_pinv, e_eq, e_map, e_fp, e_reduced, total = _packed_ends(k, rank, rows)
     packed = np.zeros(total)
@@ -336,7 +215,7 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
     reduced = packed[e_fp:e_reduced].reshape((rows, d))
     offset = packed[e_reduced:]
     basis_t = np.empty((d, k))
-    _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
+    particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
     for i in range(k):
         for c in range(d):
             basis[i, c] = basis_t[c, i]
@@ -352,8 +231,8 @@ def _null_space_setup(g, w, faces, tol):  # pragma: no cover - compiled
             pinv[i, perm[r]] = column[i]
             eq_matrix[r, i] = g[perm[r], i]
         eq_map[r, perm[r]] = 1.0
-    _reduce(faces, basis_t, f_p, reduced, offset)
-    residual, g_norm = _range_residual(g, w, f_p)
+    reduce_faces(faces, basis_t, f_p, reduced, offset)
+    residual, g_norm = range_residual(g, w, f_p)
     return rank, packed, residual, g_norm
 
 
@@ -372,32 +251,43 @@ def unpack_setup(packed: np.ndarray, k: int, rank: int, rows: int) -> tuple[np.n
 
 # Every function above, in call order; compiled together so that they call each other compiled.
 KERNEL_FUNCTIONS = (
-    "_factor_workspace",
-    "_factor",
-    "_rank",
+    "factor_workspace",
+    "factor",
+    "numerical_rank",
     "_apply_q",
     "_lower_solve",
-    "_particular_and_basis",
-    "_reduce",
-    "_range_residual",
+    "particular_and_basis",
+    "reduce_faces",
+    "range_residual",
     "_packed_ends",
-    "_null_space_setup",
-    "_factor_lanes",
-    "_apply_q_lanes",
-    "_particular_and_basis_lanes",
-    "_full_rank_lanes",
+    "null_space_setup",
 )
+
+
+class SetupKernels(NamedTuple):
+    """The compiled setup (numba dispatchers): one grasp's null space in a single call
+    (``null_space_setup``, what ``build_formulation`` runs), its steps on preallocated arrays for
+    a batch loop that sets up grasp after grasp (``methods.compiled.batch_kernel``), and the range
+    check of a trajectory step."""
+
+    factor_workspace: Callable
+    factor: Callable
+    numerical_rank: Callable
+    particular_and_basis: Callable
+    reduce_faces: Callable
+    range_residual: Callable
+    null_space_setup: Callable
 
 
 def python_null_space_setup(g: np.ndarray, w: np.ndarray, faces: np.ndarray, tol: float) -> tuple[Any, ...]:
     """The same code, interpreted (for tests)."""
-    return _null_space_setup(g, w, faces, tol)
+    return null_space_setup(g, w, faces, tol)
 
 
 @cache
-def compiled_namespace() -> dict[str, Callable] | None:
-    """The functions of :data:`KERNEL_FUNCTIONS` compiled (numba, cached on disk), by name; None
-    without numba. numba is imported here, on first use: call :func:`warm_up` before timing."""
+def compiled_kernels() -> SetupKernels | None:
+    """The functions of :data:`KERNEL_FUNCTIONS` compiled (numba, cached on disk); None without
+    numba. numba is imported here, on first use: call :func:`warm_up` before timing."""
     try:
         from numba import njit
     except ImportError:  # numba is the optional extra "fast"
@@ -409,24 +299,24 @@ def compiled_namespace() -> dict[str, Callable] | None:
         twin.__qualname__ = func.__qualname__
         twin.__module__ = func.__module__
         namespace[name] = njit(cache=True, nogil=True)(twin)
-    return {name: namespace[name] for name in KERNEL_FUNCTIONS}
+    return SetupKernels(**{name: namespace[name] for name in SetupKernels._fields})
 
 
 def compiled_setup() -> Callable | None:
     """The compiled one-grasp setup, or None without numba."""
-    namespace = compiled_namespace()
-    return None if namespace is None else namespace["_null_space_setup"]
+    kernels = compiled_kernels()
+    return None if kernels is None else kernels.null_space_setup
 
 
 def warm_up() -> bool:
     """Compile (or load from numba's cache) the setup kernels now; True when they are available."""
-    namespace = compiled_namespace()
-    if namespace is None:
+    kernels = compiled_kernels()
+    if kernels is None:
         return False
     # The same array types as real calls (read-only, C-contiguous), so nothing compiles later.
     g, w, blocks = np.eye(6), np.zeros(6), np.zeros((2, 3, 3))
     for arr in (g, w, blocks):
         arr.setflags(write=False)
-    namespace["_null_space_setup"](g, w, blocks, QR_RANK_RTOL)
-    namespace["_range_residual"](g, w, w)  # a trajectory step's (Formulation.with_wrench)
+    kernels.null_space_setup(g, w, blocks, QR_RANK_RTOL)
+    kernels.range_residual(g, w, w)  # a trajectory step's (Formulation.with_wrench)
     return True

@@ -1,4 +1,4 @@
-"""The compiled dual active set's entry points (methods._kernels): on R (``dual_active_set``), on
+"""The compiled dual active set's entry points (methods.compiled.kernels): on R (``dual_active_set``), on
 the grasp's faces (``dual_active_set_grasp``) and in a prepared workspace (``solve_prepared``)
 agree on statuses and forces; the faces path keeps rank-deficient G, null_dim = 0 and Farkas
 certificates exact; a reused workspace gives the answers of a fresh one (trajectories, and a

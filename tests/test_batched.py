@@ -93,8 +93,8 @@ def test_batch_blocks_threads_and_single_solves_agree(monkeypatch):
     """Grasps go LANES at a time through the lane setup, one at a time where a block holds a
     rank-deficient grasp or at the end of a share; every path, and every thread count, gives the
     single-grasp dual-active-set answer."""
+    from graspbench.methods.compiled.setup_lanes import LANES
     from graspbench.methods.native import batched
-    from graspbench.problems.setup_kernel import LANES
 
     problems = [sphere_problem(seed, n=4) for seed in range(3 * LANES + 3)]
     problems[LANES + 2] = _rank_five_problem()  # the second block falls back to one at a time

@@ -1,6 +1,6 @@
 """The compiled batch loop of ``methods.batched`` (imported only when a batch is solved: it imports
 numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems._setup_kernel``, ``methods._kernels``): clear ``__pycache__`` after changing them.
+(``problems.setup_kernel``, ``methods.compiled.kernels``): clear ``__pycache__`` after changing them.
 
 Every array is allocated once per share of the grasps (again for R's workspace when a grasp's rank
 differs from the last one's), so the per-grasp cost is the arithmetic: the setup helpers and the active-set core
@@ -10,22 +10,24 @@ write into the same workspace grasp after grasp.
 from __future__ import annotations
 
 import numpy as np
-from graspbench.problems.setup_kernel import LANES, compiled_namespace
+from graspbench.problems.setup_kernel import compiled_kernels
 from numba import njit, prange
 
 from . import kernels as _kernels
+from . import setup_lanes
 from .codes import AS_INFEASIBLE, AS_NUMERICAL, AS_OPTIMAL, BATCH_UNBALANCEABLE
 
-_setup = compiled_namespace()
-_factor = _setup["_factor"]
-_factor_workspace = _setup["_factor_workspace"]
-_factor_lanes = _setup["_factor_lanes"]
-_full_rank_lanes = _setup["_full_rank_lanes"]
-_particular_and_basis_lanes = _setup["_particular_and_basis_lanes"]
-_rank = _setup["_rank"]
-_particular_and_basis = _setup["_particular_and_basis"]
-_range_residual = _setup["_range_residual"]
-_reduce = _setup["_reduce"]
+_setup = compiled_kernels()
+_factor = _setup.factor
+_factor_workspace = _setup.factor_workspace
+_rank = _setup.numerical_rank
+_particular_and_basis = _setup.particular_and_basis
+_range_residual = _setup.range_residual
+_reduce = _setup.reduce_faces
+LANES = setup_lanes.LANES
+_factor_lanes = setup_lanes.factor_lanes
+_full_rank_lanes = setup_lanes.full_rank_lanes
+_particular_and_basis_lanes = setup_lanes.particular_and_basis_lanes
 _workspace = _kernels.active_set_workspace
 _active_set = _kernels.active_set_core
 _equality_basis = _kernels.equality_basis
@@ -63,7 +65,7 @@ def _face_offset(faces, f_p, offset):
 
 @njit(cache=True, nogil=True)
 def _certificate_radius(faces, basis_t, offset, dual, scratch):
-    """Farkas radius of v = max(dual, 0) (``methods._kernels.ray_radius`` on R = F N and b, from
+    """Farkas radius of v = max(dual, 0) (``methods.compiled.kernels.ray_radius`` on R = F N and b, from
     the structure): b.v / ||N^T F^T v||; ``scratch`` holds F^T v (3n)."""
     n, m = faces.shape[0], faces.shape[1]
     bv = 0.0
@@ -90,7 +92,7 @@ def _certificate_radius(faces, basis_t, offset, dual, scratch):
 
 @njit(cache=True, nogil=True)
 def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, forces, codes, iterations):
-    """Grasp i from its f_p and N^T: the range check, then as ``methods._kernels``'s
+    """Grasp i from its f_p and N^T: the range check, then as ``methods.compiled.kernels``'s
     ``dual_active_set_grasp``: where ``uses_structure`` says so, b = F f_p, E = range(G^T) and
     the dual active set on the faces themselves (x = f - f_p, in ``workspace``; R = F N is never
     formed), else R^T = (F N)^T, C-ordered, and the active set on R with the full Q (``dense``:

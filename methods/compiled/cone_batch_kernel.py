@@ -1,6 +1,6 @@
 """The compiled batch loop of ``methods.batched_exact`` (imported only when a batch is solved: it
 imports numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems._setup_kernel``, ``methods._cone_kernels``): clear ``__pycache__`` after changing them.
+(``problems.setup_kernel``, ``methods.compiled.cone_kernels``): clear ``__pycache__`` after changing them.
 
 Per grasp: the compiled null-space setup of one grasp (a pivoted Householder QR of G^T: rank, f_p and
 N), the range check, then the interior-point core of ``socp-ipm`` in a work buffer allocated once per
@@ -12,18 +12,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from graspbench.problems.setup_kernel import compiled_namespace
+from graspbench.problems.setup_kernel import compiled_kernels
 from numba import njit, prange
 
 from . import cone_kernels as _cone_kernels
 from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL
 
-_setup = compiled_namespace()
-_factor = _setup["_factor"]
-_factor_workspace = _setup["_factor_workspace"]
-_rank = _setup["_rank"]
-_particular_and_basis = _setup["_particular_and_basis"]
-_range_residual = _setup["_range_residual"]
+_setup = compiled_kernels()
+_factor = _setup.factor
+_factor_workspace = _setup.factor_workspace
+_rank = _setup.numerical_rank
+_particular_and_basis = _setup.particular_and_basis
+_range_residual = _setup.range_residual
 _ipm = _cone_kernels.socp_ipm_core
 _work_size = _cone_kernels.ipm_work_size
 

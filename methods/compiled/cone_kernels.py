@@ -1,6 +1,6 @@
 """Compiled kernels of the exact-cone methods (numba, ``cache=True``); a helper module, not a method.
 
-Like ``methods._kernels``: importing it imports numba when installed, else the decorator is the
+Like ``methods.compiled.kernels``: importing it imports numba when installed, else the decorator is the
 identity and the kernels run as plain Python (slow, the same code). The methods import it lazily.
 
 The reduced exact-cone problem: with D = diag(mu_i, 1, 1) per contact, A = D N and c = D f_p,
@@ -31,7 +31,7 @@ from .codes import (
 )
 from .jit import interpreter, njit
 
-# The plain-Python version of a kernel (the numpy fallback): see ``methods._numba.interpreter``.
+# The plain-Python version of a kernel (the numpy fallback): see ``methods.compiled.jit.interpreter``.
 interpreted = interpreter(globals())
 
 

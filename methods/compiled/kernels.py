@@ -35,7 +35,7 @@ from .codes import (
 )
 from .jit import interpreter, njit
 
-# The plain-Python version of a kernel (the numpy fallback): see ``methods._numba.interpreter``.
+# The plain-Python version of a kernel (the numpy fallback): see ``methods.compiled.jit.interpreter``.
 interpreted = interpreter(globals(), lambda: NUMPY_HELPERS)
 
 
@@ -159,7 +159,7 @@ def dual_stop(lam: np.ndarray, g: np.ndarray, u: np.ndarray, tol_viol: float, to
 @njit(cache=True, nogil=True)
 def ray_radius(r: np.ndarray, b: np.ndarray, direction: np.ndarray) -> float:
     """Farkas radius of v = max(direction, 0): b.v / ||R^T v|| (0 when b.v <= 0). No feasible h is
-    shorter; the driver certifies with ``paper_dual.farkas_radius``."""
+    shorter; the driver certifies with ``reduced_dual.farkas_radius``."""
     v = np.maximum(direction, 0.0)
     bv = np.dot(b, v)
     if not bv > 0.0:

@@ -1,8 +1,8 @@
 """Batched solving: K grasps of the same n and m at once, setup and solve in one compiled loop.
 
-For each grasp the loop runs the compiled null-space setup (``problems._setup_kernel``: one
+For each grasp the loop runs the compiled null-space setup (``problems.setup_kernel``: one
 pivoted QR of G^T, R = F N, b = F f_p) and the compiled dual active set of ``dual-active-set``
-(``methods._kernels.dual_active_set``), with no Python between grasps. The statuses follow
+(``methods.compiled.kernels.dual_active_set``), with no Python between grasps. The statuses follow
 ``dual-active-set``: ``optimal`` only with a verified KKT point; ``infeasible`` with a Farkas
 certificate (or a wrench outside range(G)); ``iteration_limit`` and ``numerical_error`` otherwise.
 

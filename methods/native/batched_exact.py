@@ -1,7 +1,7 @@
 """Batched exact-cone solving: K grasps of the same n, setup and ``socp-ipm`` in one compiled loop.
 
-For each grasp the loop runs the compiled null-space setup of one grasp (``problems._setup_kernel``)
-and the interior-point core of ``socp-ipm`` (``methods._cone_kernels.socp_ipm_core``) in a work
+For each grasp the loop runs the compiled null-space setup of one grasp (``problems.setup_kernel``)
+and the interior-point core of ``socp-ipm`` (``methods.compiled.cone_kernels.socp_ipm_core``) in a work
 buffer allocated once per share of the grasps, with no Python between grasps. Statuses as
 ``socp-ipm``: ``optimal`` only when its stopping test held (cone slack and true duality gap within
 tol), ``infeasible`` with a Farkas certificate (or a wrench outside range(G)), ``iteration_limit``

@@ -5,7 +5,7 @@ lam >= 0) by moving through dual feasible points: from the unconstrained minimum
 warm active set) the most violated face enters the active set; a step that would make an active
 multiplier negative drops that face instead. The active normals are kept as a QR factorization
 updated by Givens rotations (O(dim h ^ 2) per change), so a solve of n <= 5 contacts is a few
-microseconds of compiled code (``methods._kernels.dual_active_set``).
+microseconds of compiled code (``methods.compiled.kernels.dual_active_set``).
 
 At the end h and the multipliers are recomputed from the final active set (the exact solution
 of a finite active set, to rounding) and the KKT conditions are checked: no face violated by more
@@ -13,7 +13,7 @@ than tol * max(1, ||w||) and no multiplier below -tol (tol from ``accuracy``, de
 
 - ``infeasible``: a face that must enter is a nonnegative combination of the active ones with no
   room left, which gives a Farkas certificate v >= 0, R^T v = 0, b.v > 0 (checked with
-  ``paper_dual.farkas_radius`` before it is reported).
+  ``reduced_dual.farkas_radius`` before it is reported).
 - ``iteration_limit``: the cycle guard ``max_iter`` (active-set changes) was reached.
 - Warm start: the previous solve's active set (its ``warm_state``), or a dual vector lam of any
   dual method (its support is the active set); trajectories re-solve in a step or two.

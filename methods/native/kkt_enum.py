@@ -12,7 +12,7 @@ skipped): beyond it the answer is ``budget_exhausted``; ``iterations`` is the nu
 solved. When every set up to size dim h fails, the answer is ``infeasible``: a convex QP with a
 feasible point has a KKT point with at most dim h linearly independent active constraints.
 
-Compiled with numba when installed (``methods._kernels.kkt_enumerate``), else the same code runs
+Compiled with numba when installed (``methods.compiled.kernels.kkt_enumerate``), else the same code runs
 as Python. Warm starts are meaningless for an enumeration and are ignored.
 """
 

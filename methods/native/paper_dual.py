@@ -7,7 +7,7 @@ The iteration uses R in factored form (O(n m (3n-6)) a step, S never formed). Di
 a dual ray (a Farkas certificate that no forces satisfy the pyramid) gives ``infeasible``; a blow-up
 without one (alpha > 2/L) gives ``numerical_error``, with L = lambda_max(R R^T)/2 in the message.
 
-``backend=numba`` runs the same steps compiled (``methods._kernels.paper_steps``, the same
+``backend=numba`` runs the same steps compiled (``methods.compiled.kernels.paper_steps``, the same
 arithmetic in loops, returning the same codes to the same driver below); it is compiled in
 ``prepare`` and needs the optional extra numba. ``backend=numpy`` never imports numba.
 """

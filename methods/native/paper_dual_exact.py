@@ -3,7 +3,7 @@
 The exact-cone problem min ||h||^2 s.t. f = f_p + N h in C_1 x ... x C_n (mu_i fn >= ||ft||) has the
 dual max q(lam) = -||N^T lam||^2 / 4 - f_p.lam over lam_i in C_i^*, the cone of friction 1/mu_i
 (the multipliers of the forces, one 3-vector per contact), with h = N^T lam / 2 and
-grad q = -f(lam). The projection onto C_i^* is closed-form (``_cone_kernels.project_dual_cone``),
+grad q = -f(lam). The projection onto C_i^* is closed-form (``compiled.cone_kernels.project_dual_cone``),
 so the paper's Steps 1-3 run unchanged with it in place of max(0, .):
 
     lam_0 = 0;  lam_{t+1} = P_{C^*}(lam_t - alpha f(lam_t));  stop when ||lam_{t+1} - lam_t|| < eps
@@ -99,7 +99,7 @@ def exact_iterations(
     check_every: int,
     certify_radius: float,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """The numpy reference of ``_cone_kernels.paper_exact_steps`` (same steps, same codes)."""
+    """The numpy reference of ``compiled.cone_kernels.paper_exact_steps`` (same steps, same codes)."""
     basis_t = basis.T
     step = np.zeros_like(lam)
     for t in range(1, max_iter + 1):
@@ -146,7 +146,7 @@ def divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, iter
 
 @functools.cache
 def exact_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``_cone_kernels.<name>`` compiled, or interpreted for the numpy backend (no numba compile)."""
+    """``compiled.cone_kernels.<name>`` compiled, or interpreted for the numpy backend (no numba compile)."""
     from ..compiled import cone_kernels as _cone_kernels
 
     kernel = getattr(_cone_kernels, name)

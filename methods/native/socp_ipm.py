@@ -3,7 +3,7 @@
     min ||h||^2   s.t.   D (f_p + N h) in K,   D = diag(mu_i, 1, 1),  K = n copies of SOC(3)
 
 (f = f_p + N h balances the wrench by construction; mu_i fn_i >= ||ft_i|| is the true friction cone).
-The kernel (``methods._cone_kernels.socp_ipm``) is the textbook method for such small dense cone QPs:
+The kernel (``methods.compiled.cone_kernels.socp_ipm``) is the textbook method for such small dense cone QPs:
 Nesterov-Todd scaling per cone, Mehrotra's predictor-corrector, one dense Cholesky factorization of
 the normal matrix 2 I + A^T W^{-2} A (dim h square, dim h = 3n - rank G) per iteration, shared by
 both steps, with one step of iterative refinement; all work arrays are allocated once per solve.
@@ -85,7 +85,7 @@ def cone_slack(formulation: Formulation, forces: np.ndarray) -> float:
 
 def certificate_radius(formulation: Formulation, z: np.ndarray) -> float:
     """For z in K (the D-scaled dual): no feasible h has ||h|| below -c.z / ||A^T z||; 0 if z is
-    not in K or c.z >= 0. The same radius as ``paper_dual.farkas_radius`` for the pyramid."""
+    not in K or c.z >= 0. The same radius as ``reduced_dual.farkas_radius`` for the pyramid."""
     zz = np.asarray(z).reshape(-1, 3)
     if np.any(zz[:, 0] < np.hypot(zz[:, 1], zz[:, 2])):
         return 0.0
