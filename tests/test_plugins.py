@@ -15,13 +15,18 @@ from graspbench.runners.check_method import run_battery
 from graspbench.runners.cli import main
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+METHODS_README = Path(__file__).resolve().parents[1] / "methods" / "README.md"
+
+
+def example_source(path: Path, marker: str) -> str:
+    text = path.read_text(encoding="utf-8")
+    match = re.search(rf"<!-- {marker} -->\s*```python\n(.*?)```", text, re.S)
+    assert match, f"{path.name} has no {marker} block"
+    return match.group(1)
 
 
 def readme_plugin_source() -> str:
-    text = README.read_text(encoding="utf-8")
-    match = re.search(r"<!-- plugin-example -->\s*```python\n(.*?)```", text, re.S)
-    assert match, "README.md has no plugin example block"
-    return match.group(1)
+    return example_source(README, "plugin-example")
 
 
 @pytest.fixture
@@ -53,6 +58,24 @@ def test_readme_plugin_runs_as_shown(tmp_path, clean_registry, monkeypatch):
     expected = np.linalg.norm(ref().solve(f, ref.resolve_options()).forces)
     assert np.linalg.norm(result.forces) == pytest.approx(expected, rel=1e-7)
     assert all(r.passed for r in run_battery(plugin, {})), run_battery(plugin, {})
+
+
+def test_external_qp_example_runs_as_shown(clean_registry, capsys):
+    """methods/README.md's ExternalQpMethod example: it solves, agrees with qp-clarabel, and passes
+    the conformance battery through ``graspbench check-method``."""
+    pytest.importorskip("quadprog")
+    namespace: dict = {}
+    exec(compile(example_source(METHODS_README, "external-qp-example"), "methods/README.md", "exec"), namespace)
+    plugin = namespace["QuadprogPlugin"]
+    register(plugin)
+    assert get_method("my-quadprog") is plugin
+    f = build_formulation(paper_example(1), 12)
+    result = plugin().solve(f, plugin.resolve_options())
+    assert result.status is Status.OPTIMAL
+    ref = get_method("qp-clarabel")
+    expected = np.linalg.norm(ref().solve(f, ref.resolve_options()).forces)
+    assert np.linalg.norm(result.forces) == pytest.approx(expected, rel=1e-7)
+    assert main(["check-method", "my-quadprog"]) == 0, capsys.readouterr()
 
 
 def test_entry_point_discovery(tmp_path, clean_registry, capsys, monkeypatch):

@@ -16,9 +16,9 @@ from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 from .qp_data import (
+    ExternalQpMethod,
     QpData,
     SolverAdapter,
-    _QpMethod,
     cone_data,
     cone_rhs,
     diagonal_csc,
@@ -165,7 +165,7 @@ class SocpClarabel(_ClarabelMethod):
         return True
 
 
-class QpClarabel(_ClarabelPhases, _QpMethod):
+class QpClarabel(_ClarabelPhases, ExternalQpMethod):
     name = "qp-clarabel"
     description = "The pyramid QP through Clarabel's own API (the pyramid reference)"
     family = "interior-point"

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status, check_choice
-from .qp_data import BuiltQp, QpData, _QpMethod, row_bounds, warm_key
+from .qp_data import BuiltQp, ExternalQpMethod, QpData, row_bounds, warm_key
 
 DAQP_APIS = ("model", "call")
 ACTIVE_SENSE = 1  # DAQP's flag of a constraint in the working set
@@ -38,7 +38,7 @@ EXITFLAGS = {
 }
 
 
-class QpDaqp(_QpMethod):
+class QpDaqp(ExternalQpMethod):
     name = "qp-daqp"
     description = "The pyramid QP through DAQP's own API (dual active set); warm start from multipliers"
     family = "active-set"

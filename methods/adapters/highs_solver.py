@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Objective, Status
-from .qp_data import QpData, QuietStdout, _QpMethod, csc_parts, row_bounds, stacked_rows
+from .qp_data import ExternalQpMethod, QpData, QuietStdout, csc_parts, row_bounds, stacked_rows
 
 _banner_silenced = False
 
@@ -154,7 +154,7 @@ class _HighsPhases:
         return MethodResult(status, built.data.to_forces(x), iterations, message, None, solver_time)
 
 
-class QpHighs(_HighsPhases, _QpMethod):
+class QpHighs(_HighsPhases, ExternalQpMethod):
     name = "qp-highs"
     description = "The pyramid QP through HiGHS's QP solver (highspy, own API)"
     family = "active-set"
@@ -172,7 +172,7 @@ class QpHighs(_HighsPhases, _QpMethod):
         return True
 
 
-class _NormalForceLp(_HighsPhases, _QpMethod):
+class _NormalForceLp(_HighsPhases, ExternalQpMethod):
     """min sum_i fn_i or max_i fn_i over the pyramid, in f (full) or h (reduced)."""
 
     family = "lp"

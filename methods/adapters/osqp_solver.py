@@ -16,7 +16,17 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
-from .qp_data import BuiltQp, QpData, _QpMethod, diagonal_csc, row_bounds, stacked_rows, to_csc, warm_key, warm_vectors
+from .qp_data import (
+    BuiltQp,
+    ExternalQpMethod,
+    QpData,
+    diagonal_csc,
+    row_bounds,
+    stacked_rows,
+    to_csc,
+    warm_key,
+    warm_vectors,
+)
 
 
 def osqp_settings(accuracy: str, max_iter: int) -> dict[str, Any]:
@@ -49,7 +59,7 @@ def osqp_status(code: int) -> Status:
     return table.get(code, Status.NUMERICAL_ERROR)
 
 
-class QpOsqp(_QpMethod):
+class QpOsqp(ExternalQpMethod):
     name = "qp-osqp"
     description = "The pyramid QP through OSQP's own API (ADMM, polished); warm start from x, y"
     family = "first-order"

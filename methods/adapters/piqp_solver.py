@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
-from .qp_data import BuiltQp, QpData, _QpMethod
+from .qp_data import BuiltQp, ExternalQpMethod, QpData
 
 
 def piqp_status(code: Any) -> Status:
@@ -28,7 +28,7 @@ def piqp_status(code: Any) -> Status:
     return table.get(code, Status.NUMERICAL_ERROR)
 
 
-class QpPiqp(_QpMethod):
+class QpPiqp(ExternalQpMethod):
     name = "qp-piqp"
     description = "The pyramid QP through PIQP's dense interface (proximal interior point)"
     family = "interior-point"

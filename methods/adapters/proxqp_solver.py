@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
-from .qp_data import BuiltQp, QpData, _QpMethod, warm_key, warm_vectors
+from .qp_data import BuiltQp, ExternalQpMethod, QpData, warm_key, warm_vectors
 
 NO_LOWER_BOUND = -1e20  # ProxQP's "no lower bound"
 
@@ -33,7 +33,7 @@ def proxqp_status(code: Any) -> Status:
     return table.get(code, Status.NUMERICAL_ERROR)
 
 
-class QpProxqp(_QpMethod):
+class QpProxqp(ExternalQpMethod):
     name = "qp-proxqp"
     description = "The pyramid QP through ProxQP (proxsuite, dense backend); warm start from x, y, z"
     family = "aug-lagrangian"

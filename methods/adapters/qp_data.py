@@ -213,10 +213,17 @@ def early_answer(formulation: Formulation, form: str) -> MethodResult | None:
     return early
 
 
-class _QpMethod(SolverAdapter):
-    """Template of a pyramid-QP adapter: shared options, early answers, the two forms. Subclasses
-    implement ``build_qp`` (the solver's setup on the QP's arrays), ``solve_built`` (the solver's
-    call) and ``to_result``; those that can change their solver in place implement ``update_qp``."""
+class ExternalQpMethod(SolverAdapter):
+    """The base class for wrapping an external QP solver (``graspbench.methods.ExternalQpMethod``;
+    every built-in QP adapter is one). It gives the options ``accuracy``, ``form`` and
+    ``max_iter``, the answers that need no solver (:func:`early_answer`: a wrench outside
+    range(G), an empty null space) and the pyramid QP as plain arrays in either form
+    (:class:`QpData`). A subclass implements ``build_qp(data, options)`` (the solver's setup on
+    ``data``, returned as a :class:`BuiltQp`, never timed as the solve), ``solve_built(built,
+    options, warm_start)`` (the solver's call and nothing else) and ``to_result(built, raw,
+    options)`` (its status and ``built.data.to_forces(x)``); one that can change its solver's
+    vectors in place for the next wrench of a trajectory implements ``update_qp(built, data)``.
+    Example: ``methods/README.md``."""
 
     family = "qp"
     cone = Cone.PYRAMID

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status, check_choice
-from .qp_data import FORMS, BuiltQp, QpData, _QpMethod
+from .qp_data import FORMS, BuiltQp, ExternalQpMethod, QpData
 
 
-class QpQuadprog(_QpMethod):
+class QpQuadprog(ExternalQpMethod):
     name = "qp-quadprog"
     description = "The pyramid QP through quadprog (Goldfarb-Idnani); no tolerances, no warm start"
     family = "active-set"
