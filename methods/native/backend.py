@@ -38,12 +38,22 @@ def resolve_backend(backend: str) -> str:
 
 @functools.cache
 def backend_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``methods.compiled.kernels.<name>`` compiled (backend numba, or auto with numba installed),
-    or the same code interpreted (numpy); the kernels module is imported only here, on first use."""
+    """``methods.compiled.kernels.<name>`` (the pyramid's kernels) compiled (backend numba, or auto
+    with numba installed), or the same code interpreted (numpy); the kernels module is imported
+    only here, on first use."""
     from ..compiled import kernels
 
     compiled = getattr(kernels, name)
     return compiled if resolve_backend(backend) == "numba" else kernels.interpreted(compiled)
+
+
+@functools.cache
+def cone_kernel(name: str, backend: str) -> Callable[..., tuple]:
+    """The same for ``methods.compiled.cone_kernels.<name>`` (the exact cone's kernels)."""
+    from ..compiled import cone_kernels
+
+    compiled = getattr(cone_kernels, name)
+    return compiled if resolve_backend(backend) == "numba" else cone_kernels.interpreted(compiled)
 
 
 def readonly(arr: np.ndarray) -> np.ndarray:

@@ -24,7 +24,6 @@ previous lam (its ``warm_state``).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -43,7 +42,7 @@ from ..base import (
     unbalanceable,
 )
 from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_RAY
-from .backend import BACKENDS, PAPER_BACKENDS, check_backend, resolve_backend
+from .backend import BACKENDS, PAPER_BACKENDS, check_backend, cone_kernel
 from .paper_dual import CHECK_EVERY
 from .reduced_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, RAY_CHECK_EVERY, force_scale
 from .socp_ipm import cone_arrays
@@ -144,15 +143,6 @@ def divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, iter
     return MethodResult.failure(Status.NUMERICAL_ERROR, "diverged without a certificate of infeasibility", iterations)
 
 
-@functools.cache
-def exact_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``compiled.cone_kernels.<name>`` compiled, or interpreted for the numpy backend (no numba compile)."""
-    from ..compiled import cone_kernels as _cone_kernels
-
-    kernel = getattr(_cone_kernels, name)
-    return kernel if resolve_backend(backend) == "numba" else _cone_kernels.interpreted(kernel)
-
-
 def compile_exact(kernel: Callable[..., tuple], *extra: Any) -> None:
     """Compile (or load from numba's cache) ``kernel(N, f_p, mu, lam, *extra)`` for a built
     formulation's array types (read-only N, f_p, mu; a writable lam)."""
@@ -178,7 +168,7 @@ class PaperDualExact(Method):
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":
-            compile_exact(exact_kernel("paper_exact_steps", "numba"), 0.7, 1e-4, 3, 1e12, CHECK_EVERY, 1e6)
+            compile_exact(cone_kernel("paper_exact_steps", "numba"), 0.7, 1e-4, 3, 1e12, CHECK_EVERY, 1e6)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -188,7 +178,7 @@ class PaperDualExact(Method):
         basis, particular, mu = cone_arrays(formulation)
         lam = initial_multipliers(formulation, warm_start)
         blowup = BLOWUP_FACTOR * force_scale(formulation)
-        iterate = exact_iterations if options["backend"] == "numpy" else exact_kernel("paper_exact_steps", "numba")
+        iterate = exact_iterations if options["backend"] == "numpy" else cone_kernel("paper_exact_steps", "numba")
         certify = CERTIFICATE_RADIUS * force_scale(formulation)
         total = 0
         while True:
@@ -229,7 +219,7 @@ class DualExactFista(Method):
         check_backend(options, BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
-        compile_exact(exact_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)
+        compile_exact(cone_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -240,7 +230,7 @@ class DualExactFista(Method):
         tol_viol = tol * max(1.0, float(np.linalg.norm(formulation.wrench)))
         scale = force_scale(formulation)
         certify = CERTIFICATE_RADIUS * scale
-        kernel = exact_kernel("dual_exact_fista", options["backend"])
+        kernel = cone_kernel("dual_exact_fista", options["backend"])
         lam = initial_multipliers(formulation, warm_start)
         total = 0
         while True:
