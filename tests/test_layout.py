@@ -15,6 +15,12 @@ ROOT = Path(__file__).resolve().parent.parent
 # The repository's folders and the packages they are installed as.
 FOLDERS = {"problems": "graspbench.problems", "methods": "graspbench.methods", "runners": "graspbench.runners",
            "report": "graspbench.report", "tests": "tests"}
+# Every built-in method and its home (``graspbench list methods`` before the layout moved them).
+OURS = ("dual-active-set", "dual-bb", "dual-exact-fista", "dual-fista", "dual-safe-step", "kkt-enum", "paper-dual",
+        "paper-dual-exact", "socp-ipm")
+ADAPTERS = ("lp-max-normal", "lp-sum-normal", "qp-clarabel", "qp-cvxpy", "qp-daqp", "qp-highs", "qp-osqp", "qp-piqp",
+            "qp-proxqp", "qp-quadprog", "socp-clarabel", "socp-cvxpy", "socp-max-normal", "socp-scs", "socp-sum-normal")
+BUILT_IN = {**dict.fromkeys(OURS, "native"), **dict.fromkeys(ADAPTERS, "adapters")}
 # What each layer may import of graspbench (beyond itself).
 ALLOWED = {
     "graspbench.problems": set(),
@@ -118,8 +124,8 @@ def test_methods_live_in_adapters_or_native() -> None:
     """Every built-in method is an external solver's adapter or one of ours; the compiled layer
     defines no classes (kernels, their codes and the numba mechanism only)."""
     methods = builtin_methods()
-    assert len(methods) >= 21
-    assert {cls.__module__.split(".")[2] for cls in methods} == {"adapters", "native"}
+    homes = {cls.name: cls.__module__.split(".")[2] for cls in methods}
+    assert homes == BUILT_IN
     for cls in methods:
         assert issubclass(cls, Method) and not cls.__module__.split(".")[-1].startswith("_")
     for path in (ROOT / "methods" / "compiled").glob("*.py"):
