@@ -1,4 +1,4 @@
-"""The compiled dual active set's entry points (methods._kernels): on R (``dual_active_set``), on
+"""The compiled dual active set's entry points (methods.compiled.kernels): on R (``dual_active_set``), on
 the grasp's faces (``dual_active_set_grasp``) and in a prepared workspace (``solve_prepared``)
 agree on statuses and forces; the faces path keeps rank-deficient G, null_dim = 0 and Farkas
 certificates exact; a reused workspace gives the answers of a fresh one (trajectories, and a
@@ -11,8 +11,8 @@ import importlib.util
 import numpy as np
 import pytest
 from graspbench.methods import Status, get_method
-from graspbench.methods.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
-from graspbench.methods.paper_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
+from graspbench.methods.native.dual_active_set import DEPENDENCE_TOLERANCE, NO_ACTIVE_SET
+from graspbench.methods.native.reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 from graspbench.problems import Grasp, GraspProblem, build_formulation
 from graspbench.runners.scoring import score
 
@@ -26,7 +26,7 @@ MAX_ITER = 10_000
 
 @pytest.fixture(scope="module")
 def kernels():
-    from graspbench.methods import _kernels
+    from graspbench.methods.compiled import kernels as _kernels
 
     return _kernels
 

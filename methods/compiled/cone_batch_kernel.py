@@ -1,6 +1,6 @@
 """The compiled batch loop of ``methods.batched_exact`` (imported only when a batch is solved: it
 imports numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems._setup_kernel``, ``methods._cone_kernels``): clear ``__pycache__`` after changing them.
+(``problems.setup_kernel``, ``methods.compiled.cone_kernels``): clear ``__pycache__`` after changing them.
 
 Per grasp: the compiled null-space setup of one grasp (a pivoted Householder QR of G^T: rank, f_p and
 N), the range check, then the interior-point core of ``socp-ipm`` in a work buffer allocated once per
@@ -12,22 +12,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from graspbench.problems._setup_kernel import compiled_namespace
+from graspbench.problems.setup_kernel import compiled_kernels
 from numba import njit, prange
 
-from . import _cone_kernels
+from . import cone_kernels as _cone_kernels
+from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL
 
-_setup = compiled_namespace()
-_factor = _setup["_factor"]
-_factor_workspace = _setup["_factor_workspace"]
-_rank = _setup["_rank"]
-_particular_and_basis = _setup["_particular_and_basis"]
-_range_residual = _setup["_range_residual"]
+_setup = compiled_kernels()
+_factor = _setup.factor
+_factor_workspace = _setup.factor_workspace
+_rank = _setup.numerical_rank
+_particular_and_basis = _setup.particular_and_basis
+_range_residual = _setup.range_residual
 _ipm = _cone_kernels.socp_ipm_core
 _work_size = _cone_kernels.ipm_work_size
 
-# Per-grasp codes (as methods.batched): optimal, capped, infeasible, numerical, w outside range(G).
-OPTIMAL, CAPPED, INFEASIBLE, NUMERICAL, UNBALANCEABLE = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, nogil=True)
@@ -39,8 +38,8 @@ def _trivial(f_p, mu, tol):
     limit = tol * max(1.0, math.sqrt(norm))
     for i in range(mu.shape[0]):
         if math.sqrt(f_p[3 * i + 1] ** 2 + f_p[3 * i + 2] ** 2) - mu[i] * f_p[3 * i] > limit:
-            return INFEASIBLE
-    return OPTIMAL
+            return BATCH_INFEASIBLE
+    return BATCH_OPTIMAL
 
 
 @njit(cache=True, nogil=True)
@@ -65,18 +64,18 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
         _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
         residual, _ = _range_residual(g, w, f_p)
         if residual > range_tol:
-            codes[j] = UNBALANCEABLE
+            codes[j] = BATCH_UNBALANCEABLE
             continue
         if d == 0:
             codes[j] = _trivial(f_p, mu_all[j], tol)
-            if codes[j] == OPTIMAL:
+            if codes[j] == BATCH_OPTIMAL:
                 for row in range(k):
                     forces[j, row] = f_p[row]
             continue
         its, code, _ = _ipm(basis_t.T, f_p, mu_all[j], tol, max_iter, certificate, work, forces[j], z)
         iterations[j] = its
         codes[j] = code
-        if code != OPTIMAL:
+        if code != IPM_OPTIMAL:
             for row in range(k):
                 forces[j, row] = np.nan
 

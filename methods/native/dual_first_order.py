@@ -25,47 +25,34 @@ the same kernels run as numpy code.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
-from .paper_dual import (
+from ..base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    OptionError,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
+from ..compiled.codes import BLOWUP, CONVERGED, RAY, STALLED
+from .backend import BACKENDS, backend_kernel, check_backend, kernel_arrays, readonly
+from .reduced_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
-    check_backend,
+    RAY_CHECK_EVERY,
     classify_divergence,
     farkas_radius,
     force_scale,
     initial_dual,
-    kernel_arrays,
-    readonly,
 )
-
-BACKENDS = ("auto", "numba", "numpy")
-# How often (iterations) the kernels test the dual's growth for a Farkas ray and a blow-up.
-RAY_CHECK_EVERY = 16
-
-
-def resolve_backend(backend: str) -> str:
-    """``auto`` -> numba when installed, else numpy."""
-    if backend == "auto":
-        return "numba" if importlib.util.find_spec("numba") is not None else "numpy"
-    return backend
-
-
-@functools.cache
-def backend_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``methods._kernels.<name>`` compiled (backend numba, or auto with numba installed), or the
-    same code interpreted (numpy); the kernels module is imported only here, on first use."""
-    from . import _kernels
-
-    compiled = getattr(_kernels, name)
-    return compiled if resolve_backend(backend) == "numba" else _kernels.interpreted(compiled)
 
 
 def lipschitz(r: np.ndarray) -> float:
@@ -125,7 +112,7 @@ class _DualFirstOrder(Method):
                 r, b, lam, step, tol_viol, tol, fp2, max_iter - total, RAY_CHECK_EVERY, certify, BLOWUP_FACTOR * scale
             )
             total += steps
-            if code == 0:  # converged
+            if code == CONVERGED:
                 return MethodResult(
                     Status.OPTIMAL,
                     formulation.forces_from_dual(lam),
@@ -134,12 +121,12 @@ class _DualFirstOrder(Method):
                     lam,
                     multipliers=np.array(lam, dtype=float),
                 )
-            if code == 2 or (code == 3 and farkas_radius(formulation, direction) > certify):  # blow-up or ray
+            if code == BLOWUP or (code == RAY and farkas_radius(formulation, direction) > certify):
                 result = classify_divergence(formulation, lam, direction, step)
                 return MethodResult(result.status, None, total, result.message)
-            if code == 3 and total < max_iter:
+            if code == RAY and total < max_iter:
                 continue  # the kernel's ray test did not survive the exact check: go on
-            if code == 4:
+            if code == STALLED:
                 return MethodResult(
                     Status.NUMERICAL_ERROR,
                     None,

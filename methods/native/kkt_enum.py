@@ -12,7 +12,7 @@ skipped): beyond it the answer is ``budget_exhausted``; ``iterations`` is the nu
 solved. When every set up to size dim h fails, the answer is ``infeasible``: a convex QP with a
 feasible point has a KKT point with at most dim h linearly independent active constraints.
 
-Compiled with numba when installed (``methods._kernels.kkt_enumerate``), else the same code runs
+Compiled with numba when installed (``methods.compiled.kernels.kkt_enumerate``), else the same code runs
 as Python. Warm starts are meaningless for an enumeration and are ignored.
 """
 
@@ -23,10 +23,10 @@ from typing import Any
 
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import KKT_BUDGET, KKT_FOUND
+from .backend import BACKENDS, backend_kernel, check_backend
 from .dual_active_set import call_kernel, compile_for_formulations
-from .dual_first_order import BACKENDS, backend_kernel
-from .paper_dual import check_backend
 
 # A row within this relative distance of the span of the rows chosen before it is dependent.
 DEPENDENCE_TOLERANCE = 1e-9
@@ -62,7 +62,7 @@ class KktEnumeration(Method):
             kernel, formulation, accuracy, budget, DEPENDENCE_TOLERANCE
         )
         info = {"systems_solved": solved, "dependent_sets_skipped": skipped}
-        if code == 0:
+        if code == KKT_FOUND:
             return MethodResult(
                 Status.OPTIMAL,
                 forces,
@@ -72,7 +72,7 @@ class KktEnumeration(Method):
                 None,
                 {**info, "dual": lam, "active": active},
             )
-        if code == 1:
+        if code == KKT_BUDGET:
             return MethodResult(
                 Status.BUDGET_EXHAUSTED,
                 None,

@@ -5,7 +5,7 @@ lam >= 0) by moving through dual feasible points: from the unconstrained minimum
 warm active set) the most violated face enters the active set; a step that would make an active
 multiplier negative drops that face instead. The active normals are kept as a QR factorization
 updated by Givens rotations (O(dim h ^ 2) per change), so a solve of n <= 5 contacts is a few
-microseconds of compiled code (``methods._kernels.dual_active_set``).
+microseconds of compiled code (``methods.compiled.kernels.dual_active_set``).
 
 At the end h and the multipliers are recomputed from the final active set (the exact solution
 of a finite active set, to rounding) and the KKT conditions are checked: no face violated by more
@@ -13,7 +13,7 @@ than tol * max(1, ||w||) and no multiplier below -tol (tol from ``accuracy``, de
 
 - ``infeasible``: a face that must enter is a nonnegative combination of the active ones with no
   room left, which gives a Farkas certificate v >= 0, R^T v = 0, b.v > 0 (checked with
-  ``paper_dual.farkas_radius`` before it is reported).
+  ``reduced_dual.farkas_radius`` before it is reported).
 - ``iteration_limit``: the cycle guard ``max_iter`` (active-set changes) was reached.
 - Warm start: the previous solve's active set (its ``warm_state``), or a dual vector lam of any
   dual method (its support is the active set); trajectories re-solve in a step or two.
@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from .dual_first_order import BACKENDS, backend_kernel, resolve_backend
-from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
+from .backend import BACKENDS, backend_kernel, check_backend, resolve_backend
+from .reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
 # treated as dependent (it cannot enter; a partial step or the certificate follows).
@@ -140,7 +141,7 @@ class DualActiveSet(Method):
             from graspbench.problems import build_formulation
             from graspbench.problems.paper import paper_example
 
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+            from ..compiled.kernels import prepare_grasp, prepared_settings, solve_prepared
 
             settings = prepared_settings(1e-9, 10, DEPENDENCE_TOLERANCE)
             for structured in (False, True):  # both cores, for the array types a build makes
@@ -155,7 +156,7 @@ class DualActiveSet(Method):
             return early
         accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
         if self.compiled(options):
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+            from ..compiled.kernels import prepare_grasp, prepared_settings, solve_prepared
 
             settings = prepared_settings(accuracy, max_iter, DEPENDENCE_TOLERANCE)
             return BuiltDualActiveSet(formulation, prepare_grasp(formulation), solve_prepared, (), settings, max_iter)
@@ -168,7 +169,7 @@ class DualActiveSet(Method):
         basis, the last active set's factorization) stays for the warm start."""
         if not isinstance(built, BuiltDualActiveSet) or built.prepared is None or unbalanceable(formulation):
             return False
-        from ._kernels import prepared_wrench
+        from ..compiled.kernels import prepared_wrench
 
         grasp, _, work, iwork = built.prepared
         built.prepared = (grasp, prepared_wrench(formulation), work, iwork)
@@ -190,7 +191,7 @@ class DualActiveSet(Method):
             return built.kernel(*formulation_arrays(built.formulation, True), warm, *built.settings)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
-        from ._kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, prepared_results
+        from ..compiled.kernels import prepared_results
 
         if built.prepared is not None:
             k, iterations, code = raw

@@ -3,7 +3,7 @@
 The exact-cone problem min ||h||^2 s.t. f = f_p + N h in C_1 x ... x C_n (mu_i fn >= ||ft||) has the
 dual max q(lam) = -||N^T lam||^2 / 4 - f_p.lam over lam_i in C_i^*, the cone of friction 1/mu_i
 (the multipliers of the forces, one 3-vector per contact), with h = N^T lam / 2 and
-grad q = -f(lam). The projection onto C_i^* is closed-form (``_cone_kernels.project_dual_cone``),
+grad q = -f(lam). The projection onto C_i^* is closed-form (``compiled.cone_kernels.project_dual_cone``),
 so the paper's Steps 1-3 run unchanged with it in place of max(0, .):
 
     lam_0 = 0;  lam_{t+1} = P_{C^*}(lam_t - alpha f(lam_t));  stop when ||lam_{t+1} - lam_t|| < eps
@@ -24,21 +24,29 @@ previous lam (its ``warm_state``).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, OptionError, Status, check_choice, check_positive, unbalanceable
-from .dual_first_order import BACKENDS as AUTO_BACKENDS
-from .dual_first_order import RAY_CHECK_EVERY, resolve_backend
-from .paper_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, CHECK_EVERY, check_backend, force_scale
+from ..base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    OptionError,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
+from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_RAY
+from .backend import BACKENDS, PAPER_BACKENDS, check_backend, cone_kernel
+from .paper_dual import CHECK_EVERY
+from .reduced_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, RAY_CHECK_EVERY, force_scale
 from .socp_ipm import cone_arrays
 
-# Kernel codes (as in methods._cone_kernels).
-EXACT_CONVERGED, EXACT_CAPPED, EXACT_BLOWUP, EXACT_RAY = 0, 1, 2, 3
 LIPSCHITZ = 0.5  # of grad q = -(f_p + N N^T lam / 2): N has orthonormal columns
 
 
@@ -90,7 +98,7 @@ def exact_iterations(
     check_every: int,
     certify_radius: float,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """The numpy reference of ``_cone_kernels.paper_exact_steps`` (same steps, same codes)."""
+    """The numpy reference of ``compiled.cone_kernels.paper_exact_steps`` (same steps, same codes)."""
     basis_t = basis.T
     step = np.zeros_like(lam)
     for t in range(1, max_iter + 1):
@@ -135,15 +143,6 @@ def divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, iter
     return MethodResult.failure(Status.NUMERICAL_ERROR, "diverged without a certificate of infeasibility", iterations)
 
 
-@functools.cache
-def exact_kernel(name: str, backend: str) -> Callable[..., tuple]:
-    """``_cone_kernels.<name>`` compiled, or interpreted for the numpy backend (no numba compile)."""
-    from . import _cone_kernels
-
-    kernel = getattr(_cone_kernels, name)
-    return kernel if resolve_backend(backend) == "numba" else _cone_kernels.interpreted(kernel)
-
-
 def compile_exact(kernel: Callable[..., tuple], *extra: Any) -> None:
     """Compile (or load from numba's cache) ``kernel(N, f_p, mu, lam, *extra)`` for a built
     formulation's array types (read-only N, f_p, mu; a writable lam)."""
@@ -165,11 +164,11 @@ class PaperDualExact(Method):
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
         check_positive(options, "alpha", "eps", "max_iter")
-        check_backend(options)
+        check_backend(options, PAPER_BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":
-            compile_exact(exact_kernel("paper_exact_steps", "numba"), 0.7, 1e-4, 3, 1e12, CHECK_EVERY, 1e6)
+            compile_exact(cone_kernel("paper_exact_steps", "numba"), 0.7, 1e-4, 3, 1e12, CHECK_EVERY, 1e6)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -179,7 +178,7 @@ class PaperDualExact(Method):
         basis, particular, mu = cone_arrays(formulation)
         lam = initial_multipliers(formulation, warm_start)
         blowup = BLOWUP_FACTOR * force_scale(formulation)
-        iterate = exact_iterations if options["backend"] == "numpy" else exact_kernel("paper_exact_steps", "numba")
+        iterate = exact_iterations if options["backend"] == "numpy" else cone_kernel("paper_exact_steps", "numba")
         certify = CERTIFICATE_RADIUS * force_scale(formulation)
         total = 0
         while True:
@@ -217,10 +216,10 @@ class DualExactFista(Method):
         check_positive(options, "max_iter")
         if options["tol"] < 0.0:
             raise OptionError(f"option 'tol' must be >= 0 (0: use accuracy), got {options['tol']!r}")
-        check_backend(options, AUTO_BACKENDS)
+        check_backend(options, BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
-        compile_exact(exact_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)
+        compile_exact(cone_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         early = unbalanceable(formulation)
@@ -231,7 +230,7 @@ class DualExactFista(Method):
         tol_viol = tol * max(1.0, float(np.linalg.norm(formulation.wrench)))
         scale = force_scale(formulation)
         certify = CERTIFICATE_RADIUS * scale
-        kernel = exact_kernel("dual_exact_fista", options["backend"])
+        kernel = cone_kernel("dual_exact_fista", options["backend"])
         lam = initial_multipliers(formulation, warm_start)
         total = 0
         while True:

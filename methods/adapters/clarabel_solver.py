@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ._qp_data import (
+from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
+from .qp_data import (
+    ExternalQpMethod,
     QpData,
     SolverAdapter,
-    _QpMethod,
     cone_data,
     cone_rhs,
     diagonal_csc,
@@ -25,7 +26,6 @@ from ._qp_data import (
     to_csc,
     updated_cone_data,
 )
-from .base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 
 
 def clarabel_settings(accuracy: str, max_iter: int) -> Any:
@@ -165,7 +165,7 @@ class SocpClarabel(_ClarabelMethod):
         return True
 
 
-class QpClarabel(_ClarabelPhases, _QpMethod):
+class QpClarabel(_ClarabelPhases, ExternalQpMethod):
     name = "qp-clarabel"
     description = "The pyramid QP through Clarabel's own API (the pyramid reference)"
     family = "interior-point"

@@ -1,7 +1,7 @@
 """Batched exact-cone solving: K grasps of the same n, setup and ``socp-ipm`` in one compiled loop.
 
-For each grasp the loop runs the compiled null-space setup of one grasp (``problems._setup_kernel``)
-and the interior-point core of ``socp-ipm`` (``methods._cone_kernels.socp_ipm_core``) in a work
+For each grasp the loop runs the compiled null-space setup of one grasp (``problems.setup_kernel``)
+and the interior-point core of ``socp-ipm`` (``methods.compiled.cone_kernels.socp_ipm_core``) in a work
 buffer allocated once per share of the grasps, with no Python between grasps. Statuses as
 ``socp-ipm``: ``optimal`` only when its stopping test held (cone slack and true duality gap within
 tol), ``infeasible`` with a Farkas certificate (or a wrench outside range(G)), ``iteration_limit``
@@ -17,14 +17,14 @@ import numpy as np
 from graspbench.problems import GraspProblem
 from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
-from .base import ACCURACY
+from ..base import ACCURACY
 from .batched import BatchResult, run_shared
-from .paper_dual import CERTIFICATE_RADIUS
+from .reduced_dual import CERTIFICATE_RADIUS
 
 
 def exact_batch_kernels() -> tuple[Callable, Callable]:
     """The compiled loops (numba, cached on disk): (on the calling thread, on numba's threads)."""
-    from ._cone_batch_kernel import run_exact_batch, run_exact_batch_serial
+    from ..compiled.cone_batch_kernel import run_exact_batch, run_exact_batch_serial
 
     return run_exact_batch_serial, run_exact_batch
 

@@ -3,7 +3,7 @@
     min ||h||^2   s.t.   D (f_p + N h) in K,   D = diag(mu_i, 1, 1),  K = n copies of SOC(3)
 
 (f = f_p + N h balances the wrench by construction; mu_i fn_i >= ||ft_i|| is the true friction cone).
-The kernel (``methods._cone_kernels.socp_ipm``) is the textbook method for such small dense cone QPs:
+The kernel (``methods.compiled.cone_kernels.socp_ipm``) is the textbook method for such small dense cone QPs:
 Nesterov-Todd scaling per cone, Mehrotra's predictor-corrector, one dense Cholesky factorization of
 the normal matrix 2 I + A^T W^{-2} A (dim h square, dim h = 3n - rank G) per iteration, shared by
 both steps, with one step of iterative refinement; all work arrays are allocated once per solve.
@@ -33,21 +33,20 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from .dual_first_order import BACKENDS, resolve_backend
-from .paper_dual import CERTIFICATE_RADIUS, check_backend, readonly
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import IPM_CAPPED, IPM_INFEASIBLE, IPM_OPTIMAL
+from .backend import BACKENDS, check_backend, readonly, resolve_backend
+from .reduced_dual import CERTIFICATE_RADIUS
 
-# Codes of the kernel (as in methods._cone_kernels).
-IPM_OPTIMAL, IPM_CAPPED, IPM_INFEASIBLE, IPM_NUMERICAL = 0, 1, 2, 3
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
 TRIVIAL_SLACK = 1.0
-CONVERGED = "converged: cone slack and duality gap (relative to the force scale) within tol"
+CONVERGED_MESSAGE = "converged: cone slack and duality gap (relative to the force scale) within tol"
 
 
 @functools.cache
 def ipm_kernel(backend: str) -> Callable[..., tuple]:
     """The compiled kernel, or (numpy backend, or no numba) the same code interpreted."""
-    from . import _cone_kernels
+    from ..compiled import cone_kernels as _cone_kernels
 
     kernel = _cone_kernels.socp_ipm
     if resolve_backend(backend) == "numba" or not hasattr(kernel, "py_func"):
@@ -86,7 +85,7 @@ def cone_slack(formulation: Formulation, forces: np.ndarray) -> float:
 
 def certificate_radius(formulation: Formulation, z: np.ndarray) -> float:
     """For z in K (the D-scaled dual): no feasible h has ||h|| below -c.z / ||A^T z||; 0 if z is
-    not in K or c.z >= 0. The same radius as ``paper_dual.farkas_radius`` for the pyramid."""
+    not in K or c.z >= 0. The same radius as ``reduced_dual.farkas_radius`` for the pyramid."""
     zz = np.asarray(z).reshape(-1, 3)
     if np.any(zz[:, 0] < np.hypot(zz[:, 1], zz[:, 2])):
         return 0.0
@@ -156,7 +155,7 @@ class SocpIpm(Method):
         max_iter = int(options["max_iter"])
         vector, iterations, code, measure = call_ipm(ipm_kernel(options["backend"]), formulation, tol, max_iter)
         if code == IPM_OPTIMAL:
-            return MethodResult(Status.OPTIMAL, vector, iterations, CONVERGED, None, {"gap": measure})
+            return MethodResult(Status.OPTIMAL, vector, iterations, CONVERGED_MESSAGE, None, {"gap": measure})
         if code == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, vector)
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):

@@ -1,8 +1,8 @@
 """Batched solving: K grasps of the same n and m at once, setup and solve in one compiled loop.
 
-For each grasp the loop runs the compiled null-space setup (``problems._setup_kernel``: one
+For each grasp the loop runs the compiled null-space setup (``problems.setup_kernel``: one
 pivoted QR of G^T, R = F N, b = F f_p) and the compiled dual active set of ``dual-active-set``
-(``methods._kernels.dual_active_set``), with no Python between grasps. The statuses follow
+(``methods.compiled.kernels.dual_active_set``), with no Python between grasps. The statuses follow
 ``dual-active-set``: ``optimal`` only with a verified KKT point; ``infeasible`` with a Farkas
 certificate (or a wrench outside range(G)); ``iteration_limit`` and ``numerical_error`` otherwise.
 
@@ -23,17 +23,16 @@ from graspbench.problems import GraspProblem, check_faces, check_pyramid
 from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 from graspbench.problems.pyramid import pyramid_faces
 
-from .base import ACCURACY, Status
+from ..base import ACCURACY, Status
+from ..compiled.codes import BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_OPTIMAL, BATCH_UNBALANCEABLE
 from .dual_active_set import DEPENDENCE_TOLERANCE
-from .paper_dual import CERTIFICATE_RADIUS
+from .reduced_dual import CERTIFICATE_RADIUS
 
 # Grasps are split into this many shares per thread (see solve_stacked); a batch uses no more
 # threads than it has MIN_GRASPS_PER_THREAD grasps per thread (waking a thread costs more than a
 # few grasps).
 SHARES_PER_THREAD = 16
 MIN_GRASPS_PER_THREAD = 256
-# Per-grasp codes of the batch kernel.
-BATCH_OPTIMAL, BATCH_CAPPED, BATCH_INFEASIBLE, BATCH_NUMERICAL, BATCH_UNBALANCEABLE = 0, 1, 2, 3, 4
 STATUS_OF_CODE = {
     BATCH_OPTIMAL: Status.OPTIMAL,
     BATCH_CAPPED: Status.ITERATION_LIMIT,
@@ -58,7 +57,7 @@ class BatchResult:
 def batch_kernels() -> tuple[Callable, Callable]:
     """The compiled batch loops (numba, cached on disk): (on the calling thread, on numba's
     threads); :func:`prepare_batch` loads or compiles them outside any timing."""
-    from ._batch_kernel import run_batch, run_batch_serial
+    from ..compiled.batch_kernel import run_batch, run_batch_serial
 
     return run_batch_serial, run_batch
 
