@@ -1,11 +1,10 @@
-"""The one declaration of the result row, the statuses and the tolerances (problems.contract), and
-the layering that lets every package read it: the store's schema, the report's defaults, the
+"""The one declaration of the result row, the statuses and the tolerances (problems.contract), which
+every package may read (the layering is checked in test_layout): the store's schema, the report's defaults, the
 worker's rows, the test fixture and the README's column table all agree with it. And the sweep's
 tasks, typed records."""
 
 from __future__ import annotations
 
-import ast
 import importlib.util
 import re
 import sqlite3
@@ -42,49 +41,6 @@ def _clean_registry():
     yield
     reload_plugins()
     worker._state.update(initialized=False, prepared={})
-
-
-# --- the layers ------------------------------------------------------------------------------------
-
-# What each package may import of graspbench (problems: nothing else; methods: problems; report:
-# problems only, it takes tables and never reaches into the runner or the methods).
-MAY_IMPORT = {"problems": set(), "methods": {"problems"}, "report": {"problems"}}
-PACKAGES = ("problems", "methods", "runners", "report")
-
-
-def _imported_packages(path: Path, package: str) -> set[str]:
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:  # relative: inside its own package (level 1) or a parent's
-                if node.level > 1 and node.module:
-                    found.add(node.module.split(".")[0])
-                continue
-            names = [node.module or ""]
-        else:
-            continue
-        for name in names:
-            parts = name.split(".")
-            if parts[0] == "graspbench" and len(parts) > 1:
-                found.add(parts[1])
-            elif parts[0] in PACKAGES:
-                found.add(parts[0])
-    return found - {package}
-
-
-@pytest.mark.parametrize("package", sorted(MAY_IMPORT))
-def test_each_package_imports_only_the_layers_below_it(package: str) -> None:
-    for path in sorted((ROOT / package).rglob("*.py")):
-        extra = _imported_packages(path, package) - MAY_IMPORT[package]
-        assert not extra, f"{path.relative_to(ROOT)} imports {sorted(extra)}"
-
-
-def test_the_layer_check_sees_an_import_it_must_refuse(tmp_path: Path) -> None:
-    module = tmp_path / "m.py"
-    module.write_text("from graspbench.runners.store import Store\ndef f():\n    import graspbench.methods\n")
-    assert _imported_packages(module, "report") == {"runners", "methods"}
 
 
 # --- statuses and tolerances -----------------------------------------------------------------------

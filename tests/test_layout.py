@@ -114,10 +114,25 @@ def test_the_private_import_scan_can_fail() -> None:
 def test_layering(package: str) -> None:
     folder = next(f for f, p in FOLDERS.items() if p == package)
     for path in sorted((ROOT / folder).rglob("*.py")):
-        for target, _, line in imports_of(path.read_text(), package_of(module_name(path), path)):
-            if target.startswith("graspbench") and not target.startswith(package):
-                layer = ".".join(target.split(".")[:2])
-                assert layer in ALLOWED[package], f"{path.relative_to(ROOT)}:{line} imports {target}"
+        extra = layers_imported(path.read_text(), package_of(module_name(path), path)) - ALLOWED[package]
+        assert not extra, f"{path.relative_to(ROOT)} imports {sorted(extra)}"
+
+
+def layers_imported(source: str, package: str) -> set[str]:
+    """The other graspbench layers (``graspbench.x``) a module of ``package`` imports."""
+    layer = ".".join(package.split(".")[:2])
+    return {
+        ".".join(target.split(".")[:2])
+        for target, _, _ in imports_of(source, package)
+        if target.startswith("graspbench.") and not target.startswith(layer)
+    }
+
+
+def test_the_layering_scan_can_fail() -> None:
+    source = "from graspbench.runners.store import Store\ndef f():\n    import graspbench.methods\n"
+    assert layers_imported(source, "graspbench.report") == {"graspbench.runners", "graspbench.methods"}
+    assert layers_imported("from ...runners import cli\n", "graspbench.methods.native") == {"graspbench.runners"}
+    assert not layers_imported("from ..base import Method\n", "graspbench.methods.adapters")
 
 
 def test_methods_live_in_adapters_or_native() -> None:
