@@ -15,6 +15,7 @@ method's logic; the codes are listed per kernel).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -736,12 +737,16 @@ def active_set_core(
             x[i] = 0.0
 
     refinements = 0
+    exact = True  # x and u are the exact solution of the active set (no step since it was made)
     while True:
         p = _row_values(faces, offset, x, c)
         if rows == 0 or c[p] <= tol:
-            # Recompute the exact solution of the active set and verify the KKT conditions.
-            _exact_solution(qt, t, n_eq, k, offset, active, x, u, y)
-            p = _row_values(faces, offset, x, c)
+            # Recompute the exact solution of the active set (unless no step was taken since it
+            # was made, as on a trajectory step whose active set stays) and verify the KKT conditions.
+            if not exact:
+                _exact_solution(qt, t, n_eq, k, offset, active, x, u, y)
+                p = _row_values(faces, offset, x, c)
+                exact = True
             worst = _most_negative(u, k)
             dual_ok = k == 0 or u[worst] >= -tol
             if (rows == 0 or c[p] <= tol) and dual_ok:
@@ -757,6 +762,7 @@ def active_set_core(
                 _exact_solution(qt, t, n_eq, k, offset, active, x, u, y)
                 for j in range(k):
                     u[j] = max(u[j], 0.0)
+                exact = False
                 continue
         u_p = 0.0
         while True:  # partial steps until p joins the active set
@@ -790,6 +796,7 @@ def active_set_core(
                     dual[active[j]] = max(-rr[j], 0.0)
                 return k, iterations, AS_INFEASIBLE
             step = min(full, partial)
+            exact = False
             if step > 0.0:
                 for e in range(size):
                     x[e] -= step * z[e]
@@ -906,6 +913,20 @@ def _constraint_values(rt: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarr
         if c[i] > best:
             best = c[i]
             worst = i
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _scaled_worst(c: np.ndarray, scale: np.ndarray, tol: float) -> int:
+    """The row whose value c_i > tol is largest relative to its normal's length (c_i * scale_i), or -1."""
+    worst = -1
+    best = 0.0
+    for i in range(c.shape[0]):
+        if c[i] > tol:
+            s = c[i] * scale[i]
+            if s > best:
+                best = s
+                worst = i
     return worst
 
 
@@ -1119,6 +1140,196 @@ def givens_core(
             k = _givens_drop(q, t, k, leave, active, u, is_active)
 
 
+# ---------------------------------------------------------------------------------------------
+# Dual active set on R with only range(N_A) stored (Gram-Schmidt, as on the faces, no E): the
+# small grasps' path. Against the full Q of givens_core, a face's entry costs two passes over the
+# k active rows (2 k dim) instead of Q^T a and dim - k rotations of Q's rows (about 8 dim^2 flops
+# at small k), which is most of an iteration's work while few faces are active.
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _dense_dot(qt: np.ndarray, row: int, z: np.ndarray) -> float:
+    """qt[row].z, summed in whatever order vectorizes."""
+    total = 0.0
+    for e in range(z.shape[0]):
+        total += qt[row, e] * z[e]
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _dense_project(rt: np.ndarray, p: int, qt: np.ndarray, k: int, v: np.ndarray, z: np.ndarray) -> tuple[float, float]:
+    """z = a_p minus its components along qt's first k (orthonormal) rows, which go to v[:k], and
+    a second pass where the first cancelled more than half of ||a_p||^2 (DGKS), so that z can
+    become a basis row as it is. Returns (||z||^2, ||a_p||^2); ||z||^2 is 0 below the passes'
+    rounding (ROUNDING_FLOOR ||a_p||^2: a_p in the rows' span)."""
+    dim = z.shape[0]
+    a2 = 0.0
+    for e in range(dim):
+        z[e] = rt[e, p]
+        a2 += z[e] * z[e]
+    for row in range(k):
+        v[row] = _dense_dot(qt, row, z)
+    for row in range(k):
+        coef = v[row]
+        for e in range(dim):
+            z[e] -= coef * qt[row, e]
+    z2 = 0.0
+    for e in range(dim):
+        z2 += z[e] * z[e]
+    if z2 < REORTHOGONALIZE * a2:
+        for row in range(k):
+            total = _dense_dot(qt, row, z)
+            v[row] += total
+            for e in range(dim):
+                z[e] -= total * qt[row, e]
+        z2 = 0.0
+        for e in range(dim):
+            z2 += z[e] * z[e]
+    if not z2 > ROUNDING_FLOOR * a2:
+        z2 = 0.0
+    return z2, a2
+
+
+@njit(cache=True, nogil=True)
+def dense_core(
+    rt: np.ndarray,
+    b: np.ndarray,
+    scale: np.ndarray,
+    warm: np.ndarray,
+    kept: int,
+    tol: float,
+    max_iter: int,
+    dep_tol: float,
+    qt: np.ndarray,
+    t: np.ndarray,
+    vectors: np.ndarray,
+    c: np.ndarray,
+    dual: np.ndarray,
+    active: np.ndarray,
+    is_active: np.ndarray,
+) -> tuple[int, int, int]:
+    """Goldfarb-Idnani on min 1/2||h||^2 s.t. R h + b <= 0 from R^T (dim x rows, C-ordered), the
+    same iterations and returns as :func:`givens_core` except that the face that enters is the
+    one violated most relative to its normal's length (c_i ||a_i||^-1, ``scale`` = those inverse
+    lengths: the distance of h to the face's plane), and that only range(N_A) is stored (qt's
+    first k rows, orthonormal, N_A = Q_A^T T). ``vectors`` has 6 rows (u, h, v, rr, y, z)."""
+    dim, rows = rt.shape
+    u, h, v, rr, y, z = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5]
+    for i in range(dim):
+        h[i] = 0.0
+    for i in range(rows):
+        dual[i] = 0.0
+        is_active[i] = False
+    for j in range(kept):
+        is_active[active[j]] = True
+    k = kept
+    iterations = 0
+    threshold = dep_tol * dep_tol
+
+    # Warm start: independent rows of the given set (or the ``kept`` rows already factorized),
+    # then drop negative multipliers.
+    if kept == 0:
+        for idx in warm:
+            if 0 <= idx < rows and not is_active[idx] and k < dim:
+                z2, a2 = _dense_project(rt, idx, qt, k, v, z)
+                if z2 > threshold * a2 and z2 > 0.0:
+                    _append_active(qt, t, 0, k, v, z, z2)
+                    active[k] = idx
+                    is_active[idx] = True
+                    k += 1
+    while k > 0:
+        _exact_solution(qt, t, 0, k, b, active, h, u, y)
+        worst = _most_negative(u, k)
+        if u[worst] >= 0.0:
+            break
+        iterations += 1
+        k = _drop_active(qt, t, 0, k, worst, active, u, is_active)
+    if k == 0:
+        for i in range(dim):
+            h[i] = 0.0
+
+    refinements = 0
+    exact = True  # x and u are the exact solution of the active set (no step since it was made)
+    while True:
+        p = _constraint_values(rt, b, h, c)
+        if rows > 0 and c[p] > tol:
+            p = _scaled_worst(c, scale, tol)
+        if rows == 0 or c[p] <= tol:
+            # Recompute the exact solution of the active set (unless no step was taken since it
+            # was made, as on a trajectory step whose active set stays) and verify the KKT conditions.
+            if not exact:
+                _exact_solution(qt, t, 0, k, b, active, h, u, y)
+                p = _constraint_values(rt, b, h, c)
+                exact = True
+            worst = _most_negative(u, k)
+            dual_ok = k == 0 or u[worst] >= -tol
+            if (rows == 0 or c[p] <= tol) and dual_ok:
+                for j in range(k):
+                    dual[active[j]] = 2.0 * max(u[j], 0.0)
+                return k, iterations, AS_OPTIMAL
+            refinements += 1
+            if refinements > MAX_REFINEMENTS:
+                return k, iterations, AS_NUMERICAL
+            if not dual_ok:
+                # Rounding left a negative multiplier: drop it, as in the warm start, and go on.
+                k = _drop_active(qt, t, 0, k, worst, active, u, is_active)
+                _exact_solution(qt, t, 0, k, b, active, h, u, y)
+                for j in range(k):
+                    u[j] = max(u[j], 0.0)
+                exact = False
+                continue
+        u_p = 0.0
+        while True:  # partial steps until p joins the active set
+            iterations += 1
+            if iterations > max_iter:
+                return k, iterations - 1, AS_CAPPED
+            # z = a_p's part off range(N_A); rr = T^{-1} (its components along Q_A)
+            z2, a2 = _dense_project(rt, p, qt, k, v, z)
+            for i in range(k - 1, -1, -1):
+                s = v[i]
+                for j in range(i + 1, k):
+                    s -= t[i, j] * rr[j]
+                rr[i] = s / t[i, i]
+            violation = b[p]
+            for e in range(dim):
+                violation += rt[e, p] * h[e]
+            full = np.inf
+            independent = k < dim and z2 > threshold * a2 and z2 > 0.0
+            if independent:
+                full = max(violation, 0.0) / z2
+            partial = np.inf
+            leave = -1
+            for j in range(k):
+                if rr[j] > 0.0:
+                    ratio = max(u[j], 0.0) / rr[j]
+                    if ratio < partial:
+                        partial = ratio
+                        leave = j
+            if full == np.inf and partial == np.inf:
+                # a_p = N_A r with r <= 0: v = e_p - r on the active rows is a Farkas ray.
+                dual[p] = 1.0
+                for j in range(k):
+                    dual[active[j]] = max(-rr[j], 0.0)
+                return k, iterations, AS_INFEASIBLE
+            step = min(full, partial)
+            exact = False
+            if step > 0.0:
+                for e in range(dim):
+                    h[e] -= step * z[e]
+                for j in range(k):
+                    u[j] -= step * rr[j]
+                u_p += step
+            if full <= partial:
+                if independent:  # v and z are a_p's still: Q_A has not changed
+                    _append_active(qt, t, 0, k, v, z, z2)
+                    active[k] = p
+                    is_active[p] = True
+                    u[k] = u_p
+                    k += 1
+                break
+            k = _drop_active(qt, t, 0, k, leave, active, u, is_active)
+
+
 STRUCTURE_GAIN = 2.1  # the faces where the model below says R costs this many times more (measured)
 
 
@@ -1196,26 +1407,31 @@ def grasp_arrays(formulation: Any) -> tuple[np.ndarray, ...]:
 
 # A prepared solve: the arrays built once per grasp (a method's build phase), a workspace that
 # every solve of the grasp reuses, and results left in it (no array is allocated or returned,
-# each of which would cost a few hundred ns of a few-microsecond solve).
+# each of which would cost a few hundred ns of a few-microsecond solve; the call returns its code
+# alone, an int, and takes its settings from the workspace: a tuple return or one argument more
+# costs numba's dispatch ~150 ns or ~20 ns).
 #   grasp  (float): G (6 x size) | faces (rows x 3) | R^T (dim x rows, C-ordered) | N (size x dim)
+#                   | the inverse lengths of R's rows (rows)
 #   wrench (float): b (rows) | f_p (size) | w (6): a trajectory step with a fixed G changes only these
 #   work   (float): qt | t | vectors | c | dual | forces | the G and faces its basis was made from
+#                   | accuracy, dependence tolerance
 #   iwork  (int):   PREPARED_HEADER entries | active (width) | is_active (rows)
-# width = size on the faces (active_set_core), dim on R (givens_core). A solve reuses E's basis
+# width = size on the faces (active_set_core), dim on R (dense_core). A solve reuses E's basis
 # when G and the faces are those the workspace's basis was made from, and, when ``warm`` is the
 # last optimal solve's active set, that set's factorization as well (a trajectory step then costs
 # the exact solution and one check).
 HEADER_ROWS, HEADER_DIM, HEADER_SIZE, HEADER_CONTACTS, HEADER_FACES = 0, 1, 2, 3, 4
 HEADER_STRUCTURED, HEADER_STATE, HEADER_N_EQ, HEADER_KEPT = 5, 6, 7, 8
+HEADER_MAX_ITER, HEADER_REUSE, HEADER_K, HEADER_ITERATIONS = 9, 10, 11, 12  # settings and results
 PREPARED_HEADER = 16
 STATE_NONE, STATE_BASIS, STATE_FACTORED = 0, 1, 2
-SETTINGS_ACCURACY, SETTINGS_MAX_ITER, SETTINGS_DEP_TOL, SETTINGS_REUSE = 0, 1, 2, 3
+WORK_SETTINGS = 2  # accuracy, dependence tolerance: the last entries of ``work``
 
 
 @njit(cache=True, nogil=True)
 def prepared_layout(rows: int, dim: int, size: int, structured: bool) -> tuple[int, ...]:
-    """Ends of the parts of ``work`` (qt, t, vectors, c, dual, forces, G copy, faces copy) and
-    the workspace width."""
+    """Ends of the parts of ``work`` (qt, t, vectors, c, dual, forces, G copy, faces copy,
+    settings) and the workspace width."""
     width = max(size if structured else dim, 1)
     e_qt = width * width
     e_t = e_qt + max(width, 6) * width
@@ -1224,19 +1440,31 @@ def prepared_layout(rows: int, dim: int, size: int, structured: bool) -> tuple[i
     e_dual = e_c + rows
     e_f = e_dual + size
     e_g = e_f + 6 * size
-    return e_qt, e_t, e_vec, e_c, e_dual, e_f, e_g, e_g + 3 * rows, width
+    e_faces = e_g + 3 * rows
+    return e_qt, e_t, e_vec, e_c, e_dual, e_f, e_g, e_faces, e_faces + WORK_SETTINGS, width
 
 
-def prepare_grasp(formulation: Any, structured: bool | None = None) -> tuple[np.ndarray, ...]:
+def prepare_grasp(
+    formulation: Any,
+    accuracy: float,
+    max_iter: int,
+    dep_tol: float,
+    reuse: bool = True,
+    structured: bool | None = None,
+) -> tuple[np.ndarray, ...]:
     """(grasp, wrench, work, iwork) for :func:`solve_prepared` from a built formulation (see the
-    layout above); ``structured`` forces the faces (True) or R (False), default
-    :func:`uses_structure`."""
+    layout above), with its settings: tol = ``accuracy`` * max(1, ||w||), the cycle guard
+    ``max_iter``, the dependence tolerance, and ``reuse=False`` to recompute everything on every
+    solve (a cold solve as a new grasp would cost). ``structured`` forces the faces (True) or R
+    (False), default :func:`uses_structure`."""
     r, _, basis, f_p, _, g, blocks = grasp_arrays(formulation)
     rows, dim = r.shape
     size = f_p.shape[0]
     if structured is None or dim == 0:  # R with no columns: the faces
-        structured = bool(uses_structure(rows, dim, size))
-    grasp = np.concatenate([g.ravel(), blocks.ravel(), r.T.ravel(), basis.ravel()])
+        structured = bool(getattr(uses_structure, "py_func", uses_structure)(rows, dim, size))  # compiles nothing
+    lengths = np.sqrt(np.einsum("ij,ij->i", r, r))
+    inverse = np.divide(1.0, lengths, out=np.zeros(rows), where=lengths > 0.0)
+    grasp = np.concatenate([g.ravel(), blocks.ravel(), r.T.ravel(), basis.ravel(), inverse])
     ends = prepared_layout(rows, dim, size, structured)
     iwork = np.zeros(PREPARED_HEADER + ends[-1] + rows, dtype=np.int64)
     iwork[[HEADER_ROWS, HEADER_DIM, HEADER_SIZE, HEADER_CONTACTS, HEADER_FACES, HEADER_STRUCTURED]] = (
@@ -1247,7 +1475,10 @@ def prepare_grasp(formulation: Any, structured: bool | None = None) -> tuple[np.
         blocks.shape[1],
         int(structured),
     )
-    return grasp, prepared_wrench(formulation), np.zeros(ends[-2]), iwork
+    work = np.zeros(ends[-2])
+    work[-WORK_SETTINGS:] = accuracy, dep_tol
+    iwork[HEADER_MAX_ITER], iwork[HEADER_REUSE] = max_iter, int(reuse)
+    return grasp, prepared_wrench(formulation), work, iwork
 
 
 def prepared_wrench(formulation: Any) -> np.ndarray:
@@ -1262,28 +1493,27 @@ def prepared_wrench(formulation: Any) -> np.ndarray:
 
 def prepared_results(work: np.ndarray, iwork: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Views of a prepared solve's results: forces, dual (as :func:`dual_active_set`) and the
-    active rows' buffer (the first k of them, k from :func:`solve_prepared`)."""
+    active rows' buffer (the first k of them, k = ``iwork[HEADER_K]``; the iterations are
+    ``iwork[HEADER_ITERATIONS]``)."""
     rows, dim, size = (int(iwork[i]) for i in (HEADER_ROWS, HEADER_DIM, HEADER_SIZE))
     ends = prepared_layout(rows, dim, size, bool(iwork[HEADER_STRUCTURED]))
     return work[ends[4] : ends[5]], work[ends[3] : ends[4]], iwork[PREPARED_HEADER : PREPARED_HEADER + ends[-1]]
 
 
-def prepared_settings(accuracy: float, max_iter: int, dep_tol: float, reuse: bool = True) -> np.ndarray:
-    """The ``settings`` of :func:`solve_prepared`; ``reuse=False`` recomputes everything (a cold
-    solve as a new grasp would cost)."""
-    return np.array([accuracy, max_iter, dep_tol, 1.0 if reuse else 0.0])
+PREPARED_SIGNATURE = "int64(float64[::1], float64[::1], float64[::1], int64[::1], int64[::1])"
 
 
 @njit(cache=True, nogil=True)
-def solve_prepared(
-    grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwork: np.ndarray, warm: np.ndarray, settings: np.ndarray
-) -> tuple[int, int, int]:
-    """:func:`dual_active_set_grasp` in the arrays of :func:`prepare_grasp`: the same iterates
-    and codes, the results in ``work`` and ``iwork`` (:func:`prepared_results`). Returns
-    (k, iterations, code)."""
+def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwork: np.ndarray, warm: np.ndarray) -> int:
+    """:func:`dual_active_set_grasp` in the arrays of :func:`prepare_grasp`, with its settings:
+    the same codes, the results in ``work`` and ``iwork`` (:func:`prepared_results`; k and the
+    iterations at HEADER_K and HEADER_ITERATIONS). Returns the code. On R it runs
+    :func:`dense_core` (the most violated face relative to its length enters), on the faces
+    :func:`active_set_core`. Compiled for C-contiguous 1-D arrays only (see
+    :func:`prepared_entry`)."""
     rows, dim, size = iwork[HEADER_ROWS], iwork[HEADER_DIM], iwork[HEADER_SIZE]
     contacts, faces_per, structured = iwork[HEADER_CONTACTS], iwork[HEADER_FACES], iwork[HEADER_STRUCTURED] != 0
-    e_qt, e_t, e_vec, e_c, e_dual, e_f, e_g, e_faces, width = prepared_layout(rows, dim, size, structured)
+    e_qt, e_t, e_vec, e_c, e_dual, e_f, e_g, e_faces, _, width = prepared_layout(rows, dim, size, structured)
     qt = work[:e_qt].reshape((width, width))
     t = work[e_qt:e_t].reshape((max(width, 6), width))
     vectors = work[e_t:e_vec].reshape((6, width))
@@ -1294,15 +1524,12 @@ def solve_prepared(
     e1 = 6 * size
     e2 = e1 + 3 * rows
     e3 = e2 + rows * dim
-    g, faces, r_t, basis = grasp[:e1], grasp[e1:e2], grasp[e2:e3], grasp[e3 : e3 + size * dim]
+    e4 = e3 + size * dim
+    g, faces, r_t, basis, scale = grasp[:e1], grasp[e1:e2], grasp[e2:e3], grasp[e3:e4], grasp[e4 : e4 + rows]
     b, particular, w = wrench[:rows], wrench[rows : rows + size], wrench[rows + size : rows + size + 6]
-    accuracy, max_iter, dep_tol = (
-        settings[SETTINGS_ACCURACY],
-        int(settings[SETTINGS_MAX_ITER]),
-        settings[SETTINGS_DEP_TOL],
-    )
+    accuracy, dep_tol, max_iter = work[e_faces], work[e_faces + 1], iwork[HEADER_MAX_ITER]
 
-    same = settings[SETTINGS_REUSE] > 0.0 and iwork[HEADER_STATE] != STATE_NONE
+    same = iwork[HEADER_REUSE] != 0 and iwork[HEADER_STATE] != STATE_NONE
     if same:
         for i in range(e1):
             if g[i] != g_copy[i]:
@@ -1348,9 +1575,10 @@ def solve_prepared(
             is_active,
         )
     else:
-        k, iterations, code = givens_core(
+        k, iterations, code = dense_core(
             r_t.reshape((dim, rows)),
             b,
+            scale,
             warm,
             kept,
             tol,
@@ -1379,7 +1607,19 @@ def solve_prepared(
                 forces[i] += total
         iwork[HEADER_STATE] = STATE_FACTORED
         iwork[HEADER_KEPT] = k
-    return k, iterations, code
+    iwork[HEADER_K] = k
+    iwork[HEADER_ITERATIONS] = iterations
+    return code
+
+
+def prepared_entry() -> Callable[..., int]:
+    """:func:`solve_prepared`'s compiled entry point, called without numba's type dispatch (about
+    130 ns less a call). It reads its arguments as the signature's types without checking them:
+    only for the arrays of :func:`prepare_grasp` and a C-contiguous int64 ``warm``. Compiles (or
+    loads from numba's cache) that one signature."""
+    if not hasattr(solve_prepared, "compile"):  # the interpreted fallback (no numba)
+        return solve_prepared
+    return solve_prepared.compile(PREPARED_SIGNATURE)
 
 
 @njit(cache=True, nogil=True)

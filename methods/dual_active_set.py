@@ -30,7 +30,7 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from .base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from .dual_first_order import BACKENDS, backend_kernel, resolve_backend
+from .dual_first_order import BACKENDS, resolve_backend
 from .paper_dual import CERTIFICATE_RADIUS, check_backend, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
@@ -99,17 +99,15 @@ def call_kernel(kernel: Callable[..., tuple], formulation: Formulation, *extra: 
 
 @dataclass(eq=False, slots=True)
 class BuiltDualActiveSet:
-    """A problem made ready for the kernel once, so that the solve phase is one kernel call.
-
-    Compiled (numba): the prepared arrays of ``_kernels.prepare_grasp`` (the grasp's G, faces, R^T
-    and N; the wrench's b, f_p and w; a workspace the solves of this grasp reuse), and the kernel's
-    settings array. Interpreted (backend numpy): the kernel and the formulation's arrays."""
+    """A problem made ready for the kernel once, so that the solve phase is one kernel call: the
+    prepared arrays of ``_kernels.prepare_grasp`` (the grasp's G, faces, R^T, N and R's inverse
+    row lengths; the wrench's b, f_p and w; a workspace the solves of this grasp reuse, which holds
+    the settings and the results too) and ``solve_prepared``: its compiled entry point (numba), or
+    the same code interpreted (backend numpy)."""
 
     formulation: Formulation
-    prepared: tuple[np.ndarray, ...] | None  # grasp, wrench, work, iwork (compiled)
-    kernel: Callable[..., tuple]  # solve_prepared (compiled), or the interpreted kernel
-    arrays: tuple[np.ndarray, ...]  # R, b, N, f_p, w (interpreted)
-    settings: Any  # the prepared settings array, or (tolerance, max_iter, dependence tolerance)
+    prepared: tuple[np.ndarray, ...]  # grasp, wrench, work, iwork
+    kernel: Callable[..., int]
     max_iter: int
 
 
@@ -128,45 +126,40 @@ class DualActiveSet(Method):
         check_backend(options, BACKENDS)
 
     @staticmethod
-    def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:
-        return backend_kernel("dual_active_set", options["backend"])
+    def kernel(options: Mapping[str, Any]) -> Callable[..., int]:
+        """solve_prepared's compiled entry point, or its interpreted code (backend numpy)."""
+        from . import _kernels
 
-    @staticmethod
-    def compiled(options: Mapping[str, Any]) -> bool:
-        return resolve_backend(options["backend"]) == "numba"
+        if resolve_backend(options["backend"]) == "numba":
+            return _kernels.prepared_entry()  # compiles (or loads) it for the arrays a build makes
+        return _kernels.interpreted(_kernels.solve_prepared)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
-        if self.compiled(options):
-            from graspbench.problems import build_formulation
-            from graspbench.problems.paper import paper_example
+        from graspbench.problems import build_formulation
+        from graspbench.problems.paper import paper_example
 
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+        from ._kernels import prepare_grasp
 
-            settings = prepared_settings(1e-9, 10, DEPENDENCE_TOLERANCE)
-            for structured in (False, True):  # both cores, for the array types a build makes
-                solve_prepared(*prepare_grasp(build_formulation(paper_example(1), 4), structured), NO_ACTIVE_SET,
-                               settings)  # fmt: skip
-        else:
-            compile_for_formulations(self.kernel(options), NO_ACTIVE_SET, 1e-9, 10, DEPENDENCE_TOLERANCE)
+        solve = self.kernel(options)
+        for structured in (False, True):  # both cores
+            prepared = prepare_grasp(build_formulation(paper_example(1), 4), 1e-9, 10, DEPENDENCE_TOLERANCE,
+                                     structured=structured)  # fmt: skip
+            solve(*prepared, NO_ACTIVE_SET)
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
-        if self.compiled(options):
-            from ._kernels import prepare_grasp, prepared_settings, solve_prepared
+        from ._kernels import prepare_grasp
 
-            settings = prepared_settings(accuracy, max_iter, DEPENDENCE_TOLERANCE)
-            return BuiltDualActiveSet(formulation, prepare_grasp(formulation), solve_prepared, (), settings, max_iter)
-        settings = (accuracy, max_iter, DEPENDENCE_TOLERANCE)
-        arrays = formulation_arrays(formulation)
-        return BuiltDualActiveSet(formulation, None, self.kernel(options), arrays, settings, max_iter)
+        accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
+        prepared = prepare_grasp(formulation, accuracy, max_iter, DEPENDENCE_TOLERANCE)
+        return BuiltDualActiveSet(formulation, prepared, self.kernel(options), max_iter)
 
     def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
         """A trajectory step of the same grasp: only the wrench's arrays change; the workspace (E's
         basis, the last active set's factorization) stays for the warm start."""
-        if not isinstance(built, BuiltDualActiveSet) or built.prepared is None or unbalanceable(formulation):
+        if not isinstance(built, BuiltDualActiveSet) or unbalanceable(formulation):
             return False
         from ._kernels import prepared_wrench
 
@@ -178,26 +171,24 @@ class DualActiveSet(Method):
     def solve_built(self, built: BuiltDualActiveSet, options: Mapping[str, Any], warm_start: Any = None) -> Any:
         if warm_start is None:
             warm = NO_ACTIVE_SET
-        elif isinstance(warm_start, np.ndarray) and warm_start.dtype == np.int64 and warm_start.ndim == 1:
-            warm = warm_start  # an active set (the kernel skips indices out of range)
+        elif (
+            isinstance(warm_start, np.ndarray)
+            and warm_start.dtype == np.int64
+            and warm_start.ndim == 1
+            and warm_start.flags.c_contiguous
+        ):
+            warm = warm_start  # an active set (the kernel skips indices out of range), as the entry point reads it
         else:
             warm = np.ascontiguousarray(warm_active_set(built.formulation, warm_start))
-        if built.prepared is not None:
-            return built.kernel(*built.prepared, warm, built.settings)
-        try:
-            return built.kernel(*built.arrays, warm, *built.settings)
-        except TypeError:  # arrays of a type the kernel was not compiled for: read-only views
-            return built.kernel(*formulation_arrays(built.formulation, True), warm, *built.settings)
+        return built.kernel(*built.prepared, warm)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
-        from ._kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, prepared_results
+        from ._kernels import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL, HEADER_ITERATIONS, HEADER_K, prepared_results
 
-        if built.prepared is not None:
-            k, iterations, code = raw
-            forces, dual, active = prepared_results(built.prepared[2], built.prepared[3])
-            forces, dual, active = forces.copy(), dual.copy(), active[:k].copy()  # the workspace is reused
-        else:
-            forces, dual, active, iterations, code = raw
+        code, iwork = int(raw), built.prepared[3]
+        k, iterations = int(iwork[HEADER_K]), int(iwork[HEADER_ITERATIONS])
+        forces, dual, active = prepared_results(built.prepared[2], iwork)
+        forces, dual, active = forces.copy(), dual.copy(), active[:k].copy()  # the workspace is reused
         if code == AS_OPTIMAL:
             return MethodResult(
                 Status.OPTIMAL,

@@ -220,7 +220,7 @@ def target_dual_class_overhead(rounds: int) -> Iterator[Target]:
         through += timed_solves(method, f, options, 50, time_limit=0.0).times_ns
         for _ in range(50):
             built = method.build(f, options)
-            call, arguments = built.kernel, (*built.prepared, NO_ACTIVE_SET, built.settings)
+            call, arguments = built.kernel, (*built.prepared, NO_ACTIVE_SET)  # solve_prepared's entry point
             start = time.perf_counter_ns()
             call(*arguments)
             bare.append(time.perf_counter_ns() - start)
@@ -427,8 +427,9 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
     ``grasps`` feasible sphere grasps of one cell, each the median over ``rounds`` interleaved
     blocks (:func:`interleaved_ratio`); both bare, on arrays built once.
 
-    Cold: ``solve_prepared`` with reuse off (E's basis and every factorization made again, as for
-    a new grasp); also ``dual_active_set_grasp``, which allocates and returns its arrays. Warm: a
+    Cold: ``solve_prepared`` (through its compiled entry point, as the method class calls it) in a
+    workspace with reuse off (E's basis and every factorization made again, as for a new grasp);
+    also ``dual_active_set_grasp``, which allocates and returns its arrays. Warm: a
     trajectory back and forth between the wrench and 95% of it, each solve starting from the
     other's answer: the kernel from its active set (in the workspace the trajectory shares, which
     keeps that set's factorization), DAQP from its multipliers (``dual_start``); also the kernel
@@ -439,25 +440,22 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
     out: dict[str, Any] = {"cold": [], "allocating": [], "warm": [], "refactoring": [], "ours_s": [], "daqp_s": []}
     out.update(cold_call=[], cold_model=[], warm_call=[], warm_model=[])
     out["disagree"] = 0
-    cold_settings = kernels.prepared_settings(1e-9, 10_000, DEPENDENCE_TOLERANCE, reuse=False)
-    warm_settings = kernels.prepared_settings(1e-9, 10_000, DEPENDENCE_TOLERANCE, reuse=True)
-    solve = kernels.solve_prepared
+    solve = kernels.prepared_entry()
     for problem in feasible(random_grasps(3 * grasps, n, seed=7 * n + m), m)[:grasps]:
         f = build_formulation(problem, m)
         theirs, basis_fp = _daqp_call(f)
-        grasp, wrench, work, iwork = kernels.prepare_grasp(f)
-        forces, _, active = kernels.prepared_results(work, iwork)
+        grasp, wrench, cold_work, cold_iwork = kernels.prepare_grasp(f, 1e-9, 10_000, DEPENDENCE_TOLERANCE, reuse=False)
+        forces, _, _ = kernels.prepared_results(cold_work, cold_iwork)
 
-        def ours(g=grasp, b=wrench, wk=work, iw=iwork, call=solve, st=cold_settings) -> tuple:
-            return call(g, b, wk, iw, NO_ACTIVE_SET, st)
+        def ours(g=grasp, b=wrench, wk=cold_work, iw=cold_iwork, call=solve, cold=NO_ACTIVE_SET) -> int:
+            return call(g, b, wk, iw, cold)
 
         arrays = kernels.grasp_arrays(f)
 
         def allocating(a=arrays, call=kernels.dual_active_set_grasp) -> tuple:
             return call(*a[:5], NO_ACTIVE_SET, 1e-9, 10_000, DEPENDENCE_TOLERANCE, *a[5:])
 
-        result = ours()
-        out["disagree"] += not _agree(forces, result[2], theirs(), basis_fp)
+        out["disagree"] += not _agree(forces, ours(), theirs(), basis_fp)
         out["disagree"] += not _agree(allocating()[0], allocating()[4], theirs(), basis_fp)
         block = _block(median_time(theirs, 3))
         ratio, ours_s, daqp_s = interleaved_ratio(ours, theirs, rounds, block)
@@ -474,26 +472,28 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
         wrench_before = kernels.prepared_wrench(before)
         theirs_before, basis_fp_before = _daqp_call(before)
         lam_before, lam = (np.array(call()[3]["lam"], dtype=float) for call in (theirs_before, theirs))
+        _, _, work, iwork = kernels.prepare_grasp(f, 1e-9, 10_000, DEPENDENCE_TOLERANCE, reuse=True)
+        forces, _, active = kernels.prepared_results(work, iwork)
         sets = {}
         for side in ("before", "after", "before", "after"):  # settle both ends' active sets
             other = sets.get("after" if side == "before" else "before", NO_ACTIVE_SET)
-            k = solve(grasp, wrench_before if side == "before" else wrench, work, iwork, other, warm_settings)[0]
-            sets[side] = active[:k].copy()
+            solve(grasp, wrench_before if side == "before" else wrench, work, iwork, other)
+            sets[side] = active[: iwork[kernels.HEADER_K]].copy()
         k_before, k_after = sets["before"], sets["after"]
 
         def ours_steps(
             g=grasp, b0=wrench_before, b1=wrench, wk=work, iw=iwork, a0=k_before, a1=k_after, call=solve
         ) -> None:
-            call(g, b1, wk, iw, a0, warm_settings)  # to the wrench from 95% of it
-            call(g, b0, wk, iw, a1, warm_settings)  # and back
+            call(g, b1, wk, iw, a0)  # to the wrench from 95% of it
+            call(g, b0, wk, iw, a1)  # and back
 
         def theirs_steps(t0=theirs_before, t1=theirs, l0=lam_before, l1=lam) -> None:
             t1(l0)
             t0(l1)
 
-        code = solve(grasp, wrench, work, iwork, k_before, warm_settings)[2]
+        code = solve(grasp, wrench, work, iwork, k_before)
         out["disagree"] += not _agree(forces, code, theirs(lam_before), basis_fp)
-        code = solve(grasp, wrench_before, work, iwork, k_after, warm_settings)[2]
+        code = solve(grasp, wrench_before, work, iwork, k_after)
         out["disagree"] += not _agree(forces, code, theirs_before(lam), basis_fp_before)
         warm_call = interleaved_ratio(ours_steps, theirs_steps, rounds, max(1, block // 2))[0]
         model = _daqp_model(f)()
@@ -512,10 +512,10 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
         out["warm_model"].append(warm_model)
 
         def refactoring_steps(
-            g=grasp, b0=wrench_before, b1=wrench, wk=work, iw=iwork, a0=k_before, a1=k_after, call=solve
+            g=grasp, b0=wrench_before, b1=wrench, wk=cold_work, iw=cold_iwork, a0=k_before, a1=k_after, call=solve
         ) -> None:  # the same steps with nothing kept: the warm set factorized again, as DAQP does
-            call(g, b1, wk, iw, a0, cold_settings)
-            call(g, b0, wk, iw, a1, cold_settings)
+            call(g, b1, wk, iw, a0)
+            call(g, b0, wk, iw, a1)
 
         out["refactoring"].append(
             interleaved_ratio(refactoring_steps, theirs_steps, max(5, rounds // 3), max(1, block // 2))[0]
@@ -551,7 +551,7 @@ def target_kernel_vs_daqp(cells: list[tuple[int, int]], grasps: int, rounds: int
             worst <= goal and disagree == 0,
             "x",
             details
-            + "; both bare on arrays built once, the kernel (solve_prepared) in a reused workspace"
+            + "; both bare on arrays built once, the kernel (solve_prepared's entry point) in a reused workspace"
             + (" with nothing kept between solves" if mode == "cold" else ", kept along the trajectory")
             + "; DAQP's fastest call per grasp: daqp.solve with explicit lower bounds and senses or a set-up"
             " daqp.Model (a fresh one per cold solve), primal_tol 1e-9"

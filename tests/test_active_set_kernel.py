@@ -46,13 +46,19 @@ def every_path(kernels, formulation, warm=NO_ACTIVE_SET) -> dict[str, tuple[int,
         *arrays[:5], warm, ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE, *arrays[5:]
     )
     out["grasp"] = (code, its, forces, dual)
-    settings = kernels.prepared_settings(ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE)
+    solve = kernels.prepared_entry()
     for structured in (True, False):
-        grasp, wrench, work, iwork = kernels.prepare_grasp(formulation, structured)
-        _, its, code = kernels.solve_prepared(grasp, wrench, work, iwork, warm, settings)
+        grasp, wrench, work, iwork = prepare(kernels, formulation, structured)
+        code = solve(grasp, wrench, work, iwork, warm)
         forces, dual, _ = kernels.prepared_results(work, iwork)
-        out[f"prepared structured={structured}"] = (code, its, forces.copy(), dual.copy())
+        out[f"prepared structured={structured}"] = (code, iwork[kernels.HEADER_ITERATIONS], forces.copy(), dual.copy())
     return out
+
+
+def prepare(kernels, formulation, structured: bool, reuse: bool = True) -> tuple[np.ndarray, ...]:
+    return kernels.prepare_grasp(
+        formulation, ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE, reuse=reuse, structured=structured
+    )
 
 
 def sphere_cases() -> list[tuple[GraspProblem, int, str]]:
@@ -137,29 +143,28 @@ def test_prepared_workspace_along_a_trajectory(kernels) -> None:
     """One workspace for a whole trajectory: every warm step equals a cold solve in a fresh
     workspace, a repeated step takes no iteration, and the workspace moved to another grasp of
     the same size (kept factorization invalid) still gives that grasp's answer."""
-    settings = kernels.prepared_settings(ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE)
+    solve = kernels.solve_prepared  # through numba's dispatch here, the entry point in every_path
     problem = sphere_problem(3, 8)
     for structured in (True, False):
-        grasp, _, work, iwork = kernels.prepare_grasp(build_formulation(problem, 16), structured)
+        grasp, _, work, iwork = prepare(kernels, build_formulation(problem, 16), structured)
         forces, _, active = kernels.prepared_results(work, iwork)
         warm = NO_ACTIVE_SET
         rng = np.random.default_rng(5)
         for _ in range(6):
             problem = problem.with_wrench(problem.wrench + rng.normal(size=6) * 0.01)
             formulation = build_formulation(problem, 16)
-            k, _, code = kernels.solve_prepared(
-                grasp, kernels.prepared_wrench(formulation), work, iwork, warm, settings
-            )
+            code = solve(grasp, kernels.prepared_wrench(formulation), work, iwork, warm)
+            k = iwork[kernels.HEADER_K]
             fresh = every_path(kernels, formulation)[f"prepared structured={structured}"]
             assert code == fresh[0] == kernels.AS_OPTIMAL
             np.testing.assert_allclose(forces, fresh[2], rtol=0, atol=1e-9)
             warm = active[:k].copy()
-            again = kernels.solve_prepared(grasp, kernels.prepared_wrench(formulation), work, iwork, warm, settings)
-            assert again[1] == 0 and again[2] == kernels.AS_OPTIMAL
+            again = solve(grasp, kernels.prepared_wrench(formulation), work, iwork, warm)
+            assert iwork[kernels.HEADER_ITERATIONS] == 0 and again == kernels.AS_OPTIMAL
             np.testing.assert_allclose(forces, fresh[2], rtol=0, atol=1e-9)
         other = build_formulation(sphere_problem(4, 8), 16)
-        other_grasp, other_wrench, _, _ = kernels.prepare_grasp(other, structured)
-        _, _, code = kernels.solve_prepared(other_grasp, other_wrench, work, iwork, warm, settings)
+        other_grasp, other_wrench, _, _ = prepare(kernels, other, structured)
+        code = solve(other_grasp, other_wrench, work, iwork, warm)
         fresh = every_path(kernels, other)[f"prepared structured={structured}"]
         assert code == fresh[0]
         if code == kernels.AS_OPTIMAL:
