@@ -33,6 +33,12 @@ BLOWUP = 2
 RAY = 3  # a direction that may be a Farkas ray; the driver certifies it
 STALLED = 4  # no ascent direction left before the stopping rule held (rounding)
 
+# The prepared solve's call tree (solve_prepared, both cores and their helpers) allocates nothing,
+# so it is compiled without numba's reference counting (``_nrt=False``, numba's switch for its
+# runtime): every array view and every array passed to a helper otherwise costs an atomic
+# increment and decrement of its parent's count, which a perf profile measured at 35-45% of a
+# small grasp's solve (n = 3 m = 4: 1.9 us with the counts, 0.8 us without).
+
 # Dual active-set codes.
 AS_OPTIMAL = 0
 AS_CAPPED = 1
@@ -367,7 +373,7 @@ REORTHOGONALIZE = 0.5  # a second Gram-Schmidt pass when ||z||^2 < this * ||a||^
 ROUNDING_FLOOR = 1e-24  # ||z||^2 below this * ||a||^2 is the rounding of a's projection: z = 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _row_value(faces: np.ndarray, offset: np.ndarray, x: np.ndarray, i: int) -> float:
     """a_i.x + b_i."""
     m, s = faces.shape[1], faces.shape[2]
@@ -380,7 +386,7 @@ def _row_value(faces: np.ndarray, offset: np.ndarray, x: np.ndarray, i: int) -> 
     return value
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _row_values(faces: np.ndarray, offset: np.ndarray, x: np.ndarray, c: np.ndarray) -> int:
     """c = A x + b for every row; returns the index of the largest value (the first of ties)."""
     blocks, m, s = faces.shape
@@ -407,7 +413,7 @@ def _row_values(faces: np.ndarray, offset: np.ndarray, x: np.ndarray, c: np.ndar
     return worst
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _project(
     faces: np.ndarray, i: int, qt: np.ndarray, basis_rows: int, n_eq: int, v: np.ndarray, z: np.ndarray
 ) -> tuple[float, float]:
@@ -453,7 +459,7 @@ def _project(
     return z2, anorm2
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"}, _nrt=False)
 def _row_dot(qt: np.ndarray, row: int, z: np.ndarray) -> float:
     """qt[row].z, summed in whatever order vectorizes (a correction term: its rounding is below
     the pass it corrects)."""
@@ -463,7 +469,7 @@ def _row_dot(qt: np.ndarray, row: int, z: np.ndarray) -> float:
     return total
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _reorthogonalize(
     faces: np.ndarray, i: int, qt: np.ndarray, basis_rows: int, v: np.ndarray, z: np.ndarray, z2: float
 ) -> float:
@@ -490,7 +496,7 @@ def _reorthogonalize(
     return z2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _rotate_rows(qt: np.ndarray, first: int, cs: float, sn: float) -> None:
     """Rows ``first`` and ``first + 1`` of qt through the Givens rotation (cs, sn)."""
     for i in range(qt.shape[1]):
@@ -500,7 +506,7 @@ def _rotate_rows(qt: np.ndarray, first: int, cs: float, sn: float) -> None:
         qt[first + 1, i] = -sn * qa + cs * qb
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _append_active(qt: np.ndarray, t: np.ndarray, n_eq: int, k: int, v: np.ndarray, z: np.ndarray, z2: float) -> None:
     """Column k of N_A = Q_I^T T from _project's v and z: q_k = z / ||z||, T[:k, k] = v's active
     part, T[k, k] = ||z||."""
@@ -515,7 +521,7 @@ def _append_active(qt: np.ndarray, t: np.ndarray, n_eq: int, k: int, v: np.ndarr
         t[i, k] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _drop_active(
     qt: np.ndarray,
     t: np.ndarray,
@@ -554,7 +560,7 @@ def _drop_active(
     return k - 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _most_negative(u: np.ndarray, k: int) -> int:
     worst = 0
     for j in range(k):
@@ -563,7 +569,7 @@ def _most_negative(u: np.ndarray, k: int) -> int:
     return worst
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _exact_solution(
     qt: np.ndarray,
     t: np.ndarray,
@@ -615,7 +621,7 @@ def active_set_workspace(rows: int, size: int) -> tuple[np.ndarray, ...]:
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def equality_basis(g: np.ndarray, rank: int, qt: np.ndarray, work: np.ndarray) -> int:
     """An orthonormal basis of range(G^T) in qt's first rows: Gram-Schmidt over G's rows, the
     largest remaining row first (the setup's pivoting), ``rank`` of them (the setup's rank),
@@ -662,7 +668,7 @@ def equality_basis(g: np.ndarray, rank: int, qt: np.ndarray, work: np.ndarray) -
     return min(rank, count, size)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def active_set_core(
     faces: np.ndarray,
     offset: np.ndarray,
@@ -896,7 +902,7 @@ def _qr_delete(qt: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
             _rotate_rows(qt, c, cs, sn)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _constraint_values(rt: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarray) -> int:
     """c = R h + b from R^T (dim x rows); returns the index of the largest value. Column by column,
     so that the inner loop runs along R^T's rows: contiguous (SIMD) where R^T is C-ordered."""
@@ -916,7 +922,7 @@ def _constraint_values(rt: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarr
     return worst
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _scaled_worst(c: np.ndarray, scale: np.ndarray, tol: float) -> int:
     """The row whose value c_i > tol is largest relative to its normal's length (c_i * scale_i), or -1."""
     worst = -1
@@ -1147,7 +1153,7 @@ def givens_core(
 # at small k), which is most of an iteration's work while few faces are active.
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"}, _nrt=False)
 def _dense_dot(qt: np.ndarray, row: int, z: np.ndarray) -> float:
     """qt[row].z, summed in whatever order vectorizes."""
     total = 0.0
@@ -1156,7 +1162,7 @@ def _dense_dot(qt: np.ndarray, row: int, z: np.ndarray) -> float:
     return total
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _dense_project(rt: np.ndarray, p: int, qt: np.ndarray, k: int, v: np.ndarray, z: np.ndarray) -> tuple[float, float]:
     """z = a_p minus its components along qt's first k (orthonormal) rows, which go to v[:k], and
     a second pass where the first cancelled more than half of ||a_p||^2 (DGKS), so that z can
@@ -1190,7 +1196,7 @@ def _dense_project(rt: np.ndarray, p: int, qt: np.ndarray, k: int, v: np.ndarray
     return z2, a2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def dense_core(
     rt: np.ndarray,
     b: np.ndarray,
@@ -1428,7 +1434,7 @@ STATE_NONE, STATE_BASIS, STATE_FACTORED = 0, 1, 2
 WORK_SETTINGS = 2  # accuracy, dependence tolerance: the last entries of ``work``
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def prepared_layout(rows: int, dim: int, size: int, structured: bool) -> tuple[int, ...]:
     """Ends of the parts of ``work`` (qt, t, vectors, c, dual, forces, G copy, faces copy,
     settings) and the workspace width."""
@@ -1503,7 +1509,7 @@ def prepared_results(work: np.ndarray, iwork: np.ndarray) -> tuple[np.ndarray, n
 PREPARED_SIGNATURE = "int64(float64[::1], float64[::1], float64[::1], int64[::1], int64[::1])"
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwork: np.ndarray, warm: np.ndarray) -> int:
     """:func:`dual_active_set_grasp` in the arrays of :func:`prepare_grasp`, with its settings:
     the same codes, the results in ``work`` and ``iwork`` (:func:`prepared_results`; k and the
@@ -1529,7 +1535,8 @@ def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwor
     b, particular, w = wrench[:rows], wrench[rows : rows + size], wrench[rows + size : rows + size + 6]
     accuracy, dep_tol, max_iter = work[e_faces], work[e_faces + 1], iwork[HEADER_MAX_ITER]
 
-    same = iwork[HEADER_REUSE] != 0 and iwork[HEADER_STATE] != STATE_NONE
+    reuse = iwork[HEADER_REUSE] != 0
+    same = reuse and iwork[HEADER_STATE] != STATE_NONE
     if same:
         for i in range(e1):
             if g[i] != g_copy[i]:
@@ -1550,12 +1557,17 @@ def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwor
     n_eq = 0
     if structured:
         n_eq = iwork[HEADER_N_EQ] if same else equality_basis(g.reshape((6, size)), size - dim, qt, t)
-    if not same:
-        g_copy[:] = g
-        faces_copy[:] = faces
+    if reuse and not same:  # loops: numba's slice assignment costs ~100 ns more at these sizes
+        for i in range(e1):
+            g_copy[i] = g[i]
+        for i in range(3 * rows):
+            faces_copy[i] = faces[i]
         iwork[HEADER_N_EQ] = n_eq
-    iwork[HEADER_STATE] = STATE_BASIS  # the factorization changes from here on
-    tol = accuracy * max(1.0, np.sqrt(np.dot(w, w)))
+    iwork[HEADER_STATE] = STATE_BASIS if reuse else STATE_NONE  # the factorization changes from here on
+    w2 = 0.0
+    for e in range(w.shape[0]):  # a loop: np.dot is a BLAS call, ~100 ns at this size
+        w2 += w[e] * w[e]
+    tol = accuracy * max(1.0, math.sqrt(w2))
     if structured:
         k, iterations, code = active_set_core(
             faces.reshape((contacts, faces_per, 3)),
@@ -1592,21 +1604,22 @@ def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwor
             active,
             is_active,
         )
-    forces[:] = particular
+    for e in range(size):
+        forces[e] = particular[e]
     if code == AS_OPTIMAL:
         x = vectors[1]
         if structured:
             for e in range(size):
                 forces[e] += x[e]
         else:
-            n_basis = basis.reshape((size, dim))
-            for i in range(size):
+            for i in range(size):  # f = f_p + N h, N read flat (a reshape costs ~20 ns)
                 total = 0.0
                 for j in range(dim):
-                    total += n_basis[i, j] * x[j]
+                    total += basis[i * dim + j] * x[j]
                 forces[i] += total
-        iwork[HEADER_STATE] = STATE_FACTORED
-        iwork[HEADER_KEPT] = k
+        if reuse:  # nothing is kept otherwise
+            iwork[HEADER_STATE] = STATE_FACTORED
+            iwork[HEADER_KEPT] = k
     iwork[HEADER_K] = k
     iwork[HEADER_ITERATIONS] = iterations
     return code
