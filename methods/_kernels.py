@@ -33,7 +33,8 @@ BLOWUP = 2
 RAY = 3  # a direction that may be a Farkas ray; the driver certifies it
 STALLED = 4  # no ascent direction left before the stopping rule held (rounding)
 
-# The prepared solve's call tree (solve_prepared, both cores and their helpers) allocates nothing,
+# The prepared solve's call tree (solve_prepared, both cores and their helpers; givens_core's too,
+# for the batch) allocates nothing,
 # so it is compiled without numba's reference counting (``_nrt=False``, numba's switch for its
 # runtime): every array view and every array passed to a helper otherwise costs an atomic
 # increment and decrement of its parent's count, which a perf profile measured at 35-45% of a
@@ -831,7 +832,7 @@ def active_set_core(
 # constraint values run along a C-ordered R^T (SIMD).
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _times_qt(qt: np.ndarray, a: np.ndarray, v: np.ndarray) -> float:
     """v = Q^T a; returns ||a||^2."""
     dim = qt.shape[1]
@@ -846,7 +847,7 @@ def _times_qt(qt: np.ndarray, a: np.ndarray, v: np.ndarray) -> float:
     return anorm2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _qr_append(qt: np.ndarray, t: np.ndarray, k: int, v: np.ndarray, anorm2: float, dep_tol: float) -> bool:
     """Append column a to N = Q T (k columns so far), given v = Q^T a and ||a||^2; False,
     unchanged, if a is in range(N)."""
@@ -877,7 +878,7 @@ def _qr_add(qt: np.ndarray, t: np.ndarray, k: int, a: np.ndarray, v: np.ndarray,
     return _qr_append(qt, t, k, v, _times_qt(qt, a, v), dep_tol)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _qr_delete(qt: np.ndarray, t: np.ndarray, k: int, position: int) -> None:
     """Remove column ``position`` of N = Q T (k columns) and restore T's triangle."""
     dim = qt.shape[0]
@@ -982,7 +983,7 @@ def givens_workspace(rows: int, dim: int) -> tuple[np.ndarray, ...]:
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _givens_drop(
     q: np.ndarray, t: np.ndarray, k: int, position: int, active: np.ndarray, u: np.ndarray, is_active: np.ndarray
 ) -> int:
@@ -995,7 +996,7 @@ def _givens_drop(
     return k - 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def givens_core(
     rt: np.ndarray,
     b: np.ndarray,
