@@ -1348,7 +1348,12 @@ def uses_structure(rows: int, dim: int, size: int) -> bool:
     step, the rotations) and every constraint value (rows dim); on the faces, one or two passes
     over E's and the active rows ((6 + dim / 2) (size + 3) each) and 3 products a value. The
     threshold is where the two measured the same (n = 8 m = 4 and n = 7 m = 8: equal; R is
-    1.2x faster at n = 6 m = 16, the faces 2x faster at n = 12 m = 4)."""
+    1.2x faster at n = 6 m = 16, the faces 2x faster at n = 12 m = 4). The model and threshold
+    were measured with givens_core; a prepared solve on R runs :func:`dense_core`, cheaper per
+    iteration, and against it (interleaved, 3-5 sphere grasps, faces / R) the faces measure
+    1.4x at n = 8 m = 4, 1.2x at n = 6 m = 16 and n = 7 m = 8 (R chosen: right), 1.15x at
+    n = 8 m = 8 and 1.3x at n = 6 m = 32 (the faces chosen: R would be faster), 1.0x at
+    n = 10 m = 8 and n = 11, 12 m = 4, 0.87x at n = 8 m = 16, 0.75x at n = 16 m = 4."""
     if dim == 0:  # f = f_p or nothing: no R to work on (and nothing to gain from it)
         return True
     dense = 3 * dim * dim + rows * dim

@@ -2,10 +2,13 @@
 
 It solves min ||h||^2 s.t. R h + b <= 0 (the primal of the paper's dual QP max lam^T S lam + b^T lam,
 lam >= 0) by moving through dual feasible points: from the unconstrained minimum h = 0 (or a
-warm active set) the most violated face enters the active set; a step that would make an active
-multiplier negative drops that face instead. The active normals are kept as a QR factorization
-updated by Givens rotations (O(dim h ^ 2) per change), so a solve of n <= 5 contacts is a few
-microseconds of compiled code (``methods._kernels.dual_active_set``).
+warm active set) a violated face enters the active set; a step that would make an active
+multiplier negative drops that face instead. Only the range of the active normals is kept
+(orthonormal rows by Gram-Schmidt with a second pass where needed, a triangle T; a dropped face
+is Givens rotations on T), O(k dim h) per change, on R for small grasps (the face violated most
+relative to its normal's length enters: ``methods._kernels.dense_core``) and on the grasp's own
+faces above them (``active_set_core``), so a solve of n <= 5 contacts is one or two microseconds
+of compiled code (``methods._kernels.solve_prepared``).
 
 At the end h and the multipliers are recomputed from the final active set (the exact solution
 of a finite active set, to rounding) and the KKT conditions are checked: no face violated by more
