@@ -240,3 +240,25 @@ def test_faces_core_on_one_dense_block_is_the_reduced_problem(kernels) -> None:
     assert code == expected[4] == kernels.AS_OPTIMAL
     np.testing.assert_allclose(f_p + basis @ vectors[1, :dim], expected[0], rtol=0, atol=1e-9)
     assert sorted(active[:k]) == sorted(expected[2])
+
+
+def test_prepared_entry_point_and_settings(kernels) -> None:
+    """The entry point (no type dispatch) and the dispatcher give the same answer; a workspace
+    prepared with reuse off keeps nothing (its warm set is factorized again, and a repeated solve
+    takes the cold solve's iterations), and max_iter from the workspace caps the solve."""
+    formulation = build_formulation(sphere_problem(7, 5), 8)
+    entry = kernels.prepared_entry()
+    for structured in (True, False):
+        reused = prepare(kernels, formulation, structured)
+        cold = prepare(kernels, formulation, structured, reuse=False)
+        assert entry(*cold, NO_ACTIVE_SET) == kernels.solve_prepared(*reused, NO_ACTIVE_SET) == kernels.AS_OPTIMAL
+        np.testing.assert_allclose(kernels.prepared_results(*cold[2:])[0], kernels.prepared_results(*reused[2:])[0])
+        iterations = cold[3][kernels.HEADER_ITERATIONS]
+        assert iterations > 1
+        k = cold[3][kernels.HEADER_K]
+        warm = kernels.prepared_results(*cold[2:])[2][:k].copy()
+        assert entry(*cold, warm) == kernels.AS_OPTIMAL
+        assert cold[3][kernels.HEADER_STATE] == kernels.STATE_NONE
+        assert entry(*reused, warm) == kernels.AS_OPTIMAL and reused[3][kernels.HEADER_ITERATIONS] == 0
+        capped = kernels.prepare_grasp(formulation, ACCURACY, 1, DEPENDENCE_TOLERANCE, structured=structured)
+        assert entry(*capped, NO_ACTIVE_SET) == kernels.AS_CAPPED
