@@ -14,6 +14,7 @@ method's logic; the codes are listed per kernel).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -925,9 +926,10 @@ def _constraint_values(rt: np.ndarray, b: np.ndarray, h: np.ndarray, c: np.ndarr
 
 @njit(cache=True, nogil=True, _nrt=False)
 def _scaled_worst(c: np.ndarray, scale: np.ndarray, tol: float) -> int:
-    """The row whose value c_i > tol is largest relative to its normal's length (c_i * scale_i), or -1."""
+    """The row whose value c_i > tol is largest relative to its normal's length (c_i * scale_i), or -1
+    (none above tol); a zero row (scale 0) comes last but still comes (its face gives the certificate)."""
     worst = -1
-    best = 0.0
+    best = -1.0
     for i in range(c.shape[0]):
         if c[i] > tol:
             s = c[i] * scale[i]
@@ -1474,22 +1476,16 @@ def prepare_grasp(
     size = f_p.shape[0]
     if structured is None or dim == 0:  # R with no columns: the faces
         structured = bool(getattr(uses_structure, "py_func", uses_structure)(rows, dim, size))  # compiles nothing
-    lengths = np.sqrt(np.einsum("ij,ij->i", r, r))
-    inverse = np.divide(1.0, lengths, out=np.zeros(rows), where=lengths > 0.0)
+    squares = np.einsum("ij,ij->i", r, r)
+    inverse = np.zeros(rows)  # 0 for a zero row of R
+    np.divide(1.0, np.sqrt(squares), out=inverse, where=squares > 0.0)
     grasp = np.concatenate([g.ravel(), blocks.ravel(), r.T.ravel(), basis.ravel(), inverse])
     ends = prepared_layout(rows, dim, size, structured)
     iwork = np.zeros(PREPARED_HEADER + ends[-1] + rows, dtype=np.int64)
-    iwork[[HEADER_ROWS, HEADER_DIM, HEADER_SIZE, HEADER_CONTACTS, HEADER_FACES, HEADER_STRUCTURED]] = (
-        rows,
-        dim,
-        size,
-        blocks.shape[0],
-        blocks.shape[1],
-        int(structured),
-    )
+    header = (rows, dim, size, blocks.shape[0], blocks.shape[1], int(structured), 0, 0, 0, max_iter, int(reuse))
+    iwork[: len(header)] = header  # HEADER_ROWS .. HEADER_REUSE, in that order
     work = np.zeros(ends[-2])
     work[-WORK_SETTINGS:] = accuracy, dep_tol
-    iwork[HEADER_MAX_ITER], iwork[HEADER_REUSE] = max_iter, int(reuse)
     return grasp, prepared_wrench(formulation), work, iwork
 
 
@@ -1631,6 +1627,7 @@ def solve_prepared(grasp: np.ndarray, wrench: np.ndarray, work: np.ndarray, iwor
     return code
 
 
+@functools.cache
 def prepared_entry() -> Callable[..., int]:
     """:func:`solve_prepared`'s compiled entry point, called without numba's type dispatch (about
     130 ns less a call). It reads its arguments as the signature's types without checking them:

@@ -262,3 +262,13 @@ def test_prepared_entry_point_and_settings(kernels) -> None:
         assert entry(*reused, warm) == kernels.AS_OPTIMAL and reused[3][kernels.HEADER_ITERATIONS] == 0
         capped = kernels.prepare_grasp(formulation, ACCURACY, 1, DEPENDENCE_TOLERANCE, structured=structured)
         assert entry(*capped, NO_ACTIVE_SET) == kernels.AS_CAPPED
+
+
+def test_scaled_choice_keeps_zero_rows(kernels) -> None:
+    """The face that enters on R: the largest violation per unit normal; a zero row of R (scale 0)
+    is still chosen when it is the only violated one (its face then certifies infeasibility)."""
+    scale = np.array([0.0, 1.0, 0.25])
+    assert kernels._scaled_worst(np.array([0.5, 2.0, 4.0]), scale, 1e-9) == 1
+    assert kernels._scaled_worst(np.array([0.5, 2.0, 12.0]), scale, 1e-9) == 2
+    assert kernels._scaled_worst(np.array([0.5, -1.0, 0.0]), scale, 1e-9) == 0
+    assert kernels._scaled_worst(np.array([1e-10, -1.0, 0.0]), scale, 1e-9) == -1
