@@ -46,13 +46,19 @@ def every_path(kernels, formulation, warm=NO_ACTIVE_SET) -> dict[str, tuple[int,
         *arrays[:5], warm, ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE, *arrays[5:]
     )
     out["grasp"] = (code, its, forces, dual)
-    settings = kernels.prepared_settings(ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE)
+    solve = kernels.prepared_entry()
     for structured in (True, False):
-        grasp, wrench, work, iwork = kernels.prepare_grasp(formulation, structured)
-        _, its, code = kernels.solve_prepared(grasp, wrench, work, iwork, warm, settings)
+        grasp, wrench, work, iwork = prepare(kernels, formulation, structured)
+        code = solve(grasp, wrench, work, iwork, warm)
         forces, dual, _ = kernels.prepared_results(work, iwork)
-        out[f"prepared structured={structured}"] = (code, its, forces.copy(), dual.copy())
+        out[f"prepared structured={structured}"] = (code, iwork[kernels.HEADER_ITERATIONS], forces.copy(), dual.copy())
     return out
+
+
+def prepare(kernels, formulation, structured: bool, reuse: bool = True) -> tuple[np.ndarray, ...]:
+    return kernels.prepare_grasp(
+        formulation, ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE, reuse=reuse, structured=structured
+    )
 
 
 def sphere_cases() -> list[tuple[GraspProblem, int, str]]:
@@ -137,29 +143,28 @@ def test_prepared_workspace_along_a_trajectory(kernels) -> None:
     """One workspace for a whole trajectory: every warm step equals a cold solve in a fresh
     workspace, a repeated step takes no iteration, and the workspace moved to another grasp of
     the same size (kept factorization invalid) still gives that grasp's answer."""
-    settings = kernels.prepared_settings(ACCURACY, MAX_ITER, DEPENDENCE_TOLERANCE)
+    solve = kernels.solve_prepared  # through numba's dispatch here, the entry point in every_path
     problem = sphere_problem(3, 8)
     for structured in (True, False):
-        grasp, _, work, iwork = kernels.prepare_grasp(build_formulation(problem, 16), structured)
+        grasp, _, work, iwork = prepare(kernels, build_formulation(problem, 16), structured)
         forces, _, active = kernels.prepared_results(work, iwork)
         warm = NO_ACTIVE_SET
         rng = np.random.default_rng(5)
         for _ in range(6):
             problem = problem.with_wrench(problem.wrench + rng.normal(size=6) * 0.01)
             formulation = build_formulation(problem, 16)
-            k, _, code = kernels.solve_prepared(
-                grasp, kernels.prepared_wrench(formulation), work, iwork, warm, settings
-            )
+            code = solve(grasp, kernels.prepared_wrench(formulation), work, iwork, warm)
+            k = iwork[kernels.HEADER_K]
             fresh = every_path(kernels, formulation)[f"prepared structured={structured}"]
             assert code == fresh[0] == kernels.AS_OPTIMAL
             np.testing.assert_allclose(forces, fresh[2], rtol=0, atol=1e-9)
             warm = active[:k].copy()
-            again = kernels.solve_prepared(grasp, kernels.prepared_wrench(formulation), work, iwork, warm, settings)
-            assert again[1] == 0 and again[2] == kernels.AS_OPTIMAL
+            again = solve(grasp, kernels.prepared_wrench(formulation), work, iwork, warm)
+            assert iwork[kernels.HEADER_ITERATIONS] == 0 and again == kernels.AS_OPTIMAL
             np.testing.assert_allclose(forces, fresh[2], rtol=0, atol=1e-9)
         other = build_formulation(sphere_problem(4, 8), 16)
-        other_grasp, other_wrench, _, _ = kernels.prepare_grasp(other, structured)
-        _, _, code = kernels.solve_prepared(other_grasp, other_wrench, work, iwork, warm, settings)
+        other_grasp, other_wrench, _, _ = prepare(kernels, other, structured)
+        code = solve(other_grasp, other_wrench, work, iwork, warm)
         fresh = every_path(kernels, other)[f"prepared structured={structured}"]
         assert code == fresh[0]
         if code == kernels.AS_OPTIMAL:
@@ -235,3 +240,35 @@ def test_faces_core_on_one_dense_block_is_the_reduced_problem(kernels) -> None:
     assert code == expected[4] == kernels.AS_OPTIMAL
     np.testing.assert_allclose(f_p + basis @ vectors[1, :dim], expected[0], rtol=0, atol=1e-9)
     assert sorted(active[:k]) == sorted(expected[2])
+
+
+def test_prepared_entry_point_and_settings(kernels) -> None:
+    """The entry point (no type dispatch) and the dispatcher give the same answer; a workspace
+    prepared with reuse off keeps nothing (its warm set is factorized again, and a repeated solve
+    takes the cold solve's iterations), and max_iter from the workspace caps the solve."""
+    formulation = build_formulation(sphere_problem(7, 5), 8)
+    entry = kernels.prepared_entry()
+    for structured in (True, False):
+        reused = prepare(kernels, formulation, structured)
+        cold = prepare(kernels, formulation, structured, reuse=False)
+        assert entry(*cold, NO_ACTIVE_SET) == kernels.solve_prepared(*reused, NO_ACTIVE_SET) == kernels.AS_OPTIMAL
+        np.testing.assert_allclose(kernels.prepared_results(*cold[2:])[0], kernels.prepared_results(*reused[2:])[0])
+        iterations = cold[3][kernels.HEADER_ITERATIONS]
+        assert iterations > 1
+        k = cold[3][kernels.HEADER_K]
+        warm = kernels.prepared_results(*cold[2:])[2][:k].copy()
+        assert entry(*cold, warm) == kernels.AS_OPTIMAL
+        assert cold[3][kernels.HEADER_STATE] == kernels.STATE_NONE
+        assert entry(*reused, warm) == kernels.AS_OPTIMAL and reused[3][kernels.HEADER_ITERATIONS] == 0
+        capped = kernels.prepare_grasp(formulation, ACCURACY, 1, DEPENDENCE_TOLERANCE, structured=structured)
+        assert entry(*capped, NO_ACTIVE_SET) == kernels.AS_CAPPED
+
+
+def test_scaled_choice_keeps_zero_rows(kernels) -> None:
+    """The face that enters on R: the largest violation per unit normal; a zero row of R (scale 0)
+    is still chosen when it is the only violated one (its face then certifies infeasibility)."""
+    scale = np.array([0.0, 1.0, 0.25])
+    assert kernels._scaled_worst(np.array([0.5, 2.0, 4.0]), scale, 1e-9) == 1
+    assert kernels._scaled_worst(np.array([0.5, 2.0, 12.0]), scale, 1e-9) == 2
+    assert kernels._scaled_worst(np.array([0.5, -1.0, 0.0]), scale, 1e-9) == 0
+    assert kernels._scaled_worst(np.array([1e-10, -1.0, 0.0]), scale, 1e-9) == -1
