@@ -324,7 +324,7 @@ def _preflight(args: argparse.Namespace) -> None:
     """A new run's configuration, method selection and options, checked before anything is
     created on disk: bad input leaves no run folder behind."""
     config = _resolve_config(args, None)
-    load_plugins(config["plugins"])
+    load_plugins(config["plugins"], probe=True)
     methods, _ = select_methods(config["methods"])
     if not methods:
         raise ConfigError("no available method selected")
@@ -420,7 +420,7 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
         config["jobs"] = _checked_jobs(config["jobs"], args.dask, explicit=args.jobs is not None)
         if recorded is None:
             store.set_meta(store_mod.CONFIG_META, config)
-        load_plugins(config["plugins"])
+        load_plugins(config["plugins"], probe=True)
         methods, notes = select_methods(config["methods"])
         for note in notes:
             print(f"graspbench: note: {note}", file=sys.stderr)

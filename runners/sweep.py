@@ -16,6 +16,7 @@ import itertools
 import json
 import math
 import os
+import subprocess
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -249,11 +250,21 @@ def _float(text: str, flag: str) -> float:
 # --- plugins and methods ---------------------------------------------------------------------------
 
 
-def load_plugins(plugins: list[str]) -> None:
+# A plugin's import, tried first in a child process by the parent of a sweep, must end within this.
+PLUGIN_PROBE_TIMEOUT_S = 60.0
+_PROBE_MARK = "graspbench-plugin-probe-done"
+_probed: set[str] = set()
+
+
+def load_plugins(plugins: list[str], probe: bool = False) -> None:
     """Import each plugin (module name or .py path) and register its Method subclasses. Called in
-    the parent and in every worker, so both know the same methods."""
+    the parent and in every worker, so both know the same methods. With ``probe`` (the parent of a
+    sweep) each plugin is first imported in a child process: one whose import ends the process
+    (``os._exit``, a signal) or hangs is refused in one line instead of taking the command down."""
     register_null_method()
     for spec in plugins:
+        if probe:
+            _probe_plugin(spec)
         module = _import_plugin(spec)
         for value in vars(module).values():
             if (
@@ -270,6 +281,30 @@ def load_plugins(plugins: list[str]) -> None:
                     register(value)
                 elif existing is not value and existing.__qualname__ != value.__qualname__:
                     raise ConfigError(f"plugin {spec!r}: a method named {value.name!r} is already registered")
+
+
+def _probe_plugin(spec: str) -> None:
+    """Import ``spec`` in a child process (once per spec and process). An import that raises is
+    left to the parent's own import, which reports it; one that never comes back is refused here."""
+    if spec in _probed:
+        return
+    code = (
+        "import sys\n"
+        "from graspbench.runners.sweep import _import_plugin\n"
+        "try:\n    _import_plugin(sys.argv[1])\n"
+        "finally:\n    print(sys.argv[2], flush=True)\n"
+    )
+    command = [sys.executable, "-c", code, spec, _PROBE_MARK]
+    try:
+        child = subprocess.run(command, capture_output=True, text=True, timeout=PLUGIN_PROBE_TIMEOUT_S, check=False)
+    except subprocess.TimeoutExpired:
+        raise ConfigError(
+            f"plugin {spec!r} cannot be imported: its import did not finish within {PLUGIN_PROBE_TIMEOUT_S:g} s"
+        ) from None
+    if _PROBE_MARK not in child.stdout.splitlines():
+        status = child.returncode
+        raise ConfigError(f"plugin {spec!r} cannot be imported: its import ended the process (exit status {status})")
+    _probed.add(spec)
 
 
 def _import_plugin(spec: str) -> Any:

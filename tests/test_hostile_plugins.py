@@ -135,6 +135,32 @@ def test_a_plugin_that_exits_at_import_is_one_line(tmp_path: Path, capsys: pytes
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("body", "needle"),
+    [
+        ("import os\nos._exit(3)\n", "ended the process (exit status 3)"),
+        ("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n", "ended the process"),
+        ("import time\ntime.sleep(60)\n", "did not finish within 0.5 s"),
+    ],
+    ids=["os-exit", "killed", "hangs"],
+)
+def test_a_plugin_whose_import_ends_the_process_or_hangs_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, body: str, needle: str
+) -> None:
+    from graspbench.runners import sweep
+
+    monkeypatch.setattr(sweep, "PLUGIN_PROBE_TIMEOUT_S", 0.5)
+    plugin = tmp_path / "dies.py"
+    plugin.write_text(body)
+    config = tmp_path / "dies.toml"
+    config.write_text(f'plugins = ["{plugin}"]\nmethods = ["qp-clarabel"]\nfamilies = ["pinch"]\n')
+    out = tmp_path / "run"
+    assert main(["run", "--config", str(config), "--out", str(out), "--quiet"]) == 2  # this process lives on
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and "dies.py" in err
+    assert not out.exists()
+
+
 def test_a_method_name_with_control_characters_is_refused(tmp_path: Path, capsys) -> None:
     plugin = tmp_path / "badname.py"
     plugin.write_text(
