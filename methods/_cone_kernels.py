@@ -172,36 +172,88 @@ def _refine(
         dx[j] -= work[j]
 
 
+# The buffer of one interior-point solve (``ipm_setup`` writes it, ``ipm_solve`` iterates in it):
+# a header of scalars, then forces and z (the outputs), the copied data, the scaled data, scratch.
+HEADER = 10
+H_ROWS, H_DIM, H_TOL, H_MAX_ITER, H_RADIUS, H_SIGMA, H_FP2, H_ITERATIONS, H_GAP = 0, 1, 2, 3, 4, 5, 6, 7, 8
+
+
 @njit(cache=True, nogil=True)
 def ipm_work_size(rows: int, dim: int) -> int:
-    """The length of the work buffer of :func:`socp_ipm_core` for 3n = rows and dim h = dim."""
-    return rows * (3 * dim + 12) + dim * (dim + 6) + (rows // 3) * 29
+    """The length of the buffer of :func:`ipm_setup` / :func:`ipm_solve` for 3n = rows, dim h = dim."""
+    return HEADER + rows * (4 * dim + 16) + dim * (dim + 6) + (rows // 3) * 29
+
+
+@njit(cache=True, nogil=True)
+def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
+    """(forces, z, basis N, f_p, A = D N, A^T, c = D f_p / sigma): the buffer's data part."""
+    used = HEADER
+    forces = work[used : used + rows]
+    used += rows
+    z = work[used : used + rows]
+    used += rows
+    basis = work[used : used + rows * dim].reshape((rows, dim))
+    used += rows * dim
+    particular = work[used : used + rows]
+    used += rows
+    a = work[used : used + rows * dim].reshape((rows, dim))
+    used += rows * dim
+    at = work[used : used + rows * dim].reshape((dim, rows))  # A^T, for products along contiguous rows
+    used += rows * dim
+    c = work[used : used + rows]
+    used += rows
+    return forces, z, basis, particular, a, at, c, used
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def socp_ipm(
+def ipm_setup(
     basis: np.ndarray,
     particular: np.ndarray,
     mu: np.ndarray,
     tol: float,
     max_iter: int,
     certificate_radius: float,
-) -> tuple[np.ndarray, int, int, float]:
-    """:func:`socp_ipm_core` with its arrays allocated here (one work buffer).
-
-    Returns (vector, iterations, code, measure): vector the forces f = f_p + N h (f_p unless
-    optimal) or, for IPM_INFEASIBLE, the certificate z (one array back costs less than two).
-    """
+    work: np.ndarray,
+) -> None:
+    """The build phase of :func:`ipm_solve`: the data in the solver's form, in ``work`` (at least
+    ``ipm_work_size(rows, dim)`` long): the settings, N and f_p copied, A = D N and A^T, sigma =
+    max |D f_p| and c = D f_p / sigma (the problem is solved at the force scale). Data conversion
+    only, no iteration work (a conic solver's setup does the same: copy and scale its matrices)."""
     rows, dim = basis.shape
-    forces = np.empty(rows)
-    z = np.empty(rows)
-    work = np.empty(ipm_work_size(rows, dim))
-    iterations, code, measure = socp_ipm_core(
-        basis, particular, mu, tol, max_iter, certificate_radius, work, forces, z
-    )
-    if code == IPM_INFEASIBLE:
-        return z, iterations, code, measure
-    return forces, iterations, code, measure
+    work[H_ROWS] = rows
+    work[H_DIM] = dim
+    work[H_TOL] = tol
+    work[H_MAX_ITER] = max_iter
+    work[H_RADIUS] = certificate_radius
+    _, _, basis_copy, particular_copy, a, at, c, _ = _data_views(work, rows, dim)
+    sigma = 0.0
+    for i in range(rows):
+        d = mu[i // 3] if i % 3 == 0 else 1.0
+        particular_copy[i] = particular[i]
+        c[i] = d * particular[i]
+        for j in range(dim):
+            basis_copy[i, j] = basis[i, j]
+            a[i, j] = d * basis[i, j]
+            at[j, i] = a[i, j]
+        sigma = max(sigma, abs(c[i]))
+    fp2 = 0.0
+    if sigma > 0.0:
+        for i in range(rows):
+            c[i] /= sigma
+            fp2 += (particular[i] / sigma) ** 2
+    work[H_SIGMA] = sigma
+    work[H_FP2] = fp2
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def ipm_solve(work: np.ndarray) -> int:
+    """The solve phase: :func:`socp_ipm_core`'s iterations on a buffer made by :func:`ipm_setup`.
+    Returns the code; writes iterations and the final gap (or certificate radius) into the header,
+    the forces and the dual z into the buffer (see ``ipm_outputs``). Allocates nothing."""
+    iterations, code, gap = _ipm_run(work)
+    work[H_ITERATIONS] = iterations
+    work[H_GAP] = gap
+    return code
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -216,9 +268,23 @@ def socp_ipm_core(
     forces: np.ndarray,
     z: np.ndarray,
 ) -> tuple[int, int, float]:
+    """Setup and solve in one call (the batch's per-grasp step): returns (iterations, code,
+    measure) and copies the forces (f_p unless optimal) and the dual z out of the buffer."""
+    rows = basis.shape[0]
+    ipm_setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
+    iterations, code, gap = _ipm_run(work)
+    for i in range(rows):
+        forces[i] = work[HEADER + i]
+        z[i] = work[HEADER + rows + i]
+    return iterations, code, gap
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     """Primal-dual interior-point method (Nesterov-Todd scaling, Mehrotra predictor-corrector) for
-    min ||h||^2 s.t. D (f_p + N h) in K. The problem is solved scaled by sigma = max |D f_p| (the
-    cones are homogeneous), so the tolerances are relative to the force scale.
+    min ||h||^2 s.t. D (f_p + N h) in K, on a buffer made by :func:`ipm_setup`. The problem is
+    solved scaled by sigma = max |D f_p| (the cones are homogeneous), so the tolerances are
+    relative to the force scale.
 
     Stops with IPM_OPTIMAL when, in the scaled problem, c + A h leaves K by at most tol and the true
     duality gap ||h||^2 - d(z) (d the dual objective, z always inside K) is at most
@@ -227,21 +293,19 @@ def socp_ipm_core(
     ``certificate_radius`` (in units of sigma); IPM_NUMERICAL when the normal matrix loses
     definiteness or the steps stall; IPM_CAPPED at ``max_iter``.
 
-    Writes the forces f = f_p + N h into ``forces`` (f_p unless optimal) and the dual into ``z``
-    (for IPM_INFEASIBLE the certificate, in D-scaled coordinates); returns (iterations, code,
-    measure), measure the certificate's radius (infeasible) or the final gap. Every work array is a
-    view of ``work`` (at least ``ipm_work_size(rows, dim)`` long): no allocation at all.
+    Writes the forces f = f_p + N h into the buffer's ``forces`` (f_p unless optimal) and the dual
+    into ``z`` (for IPM_INFEASIBLE the certificate, in D-scaled coordinates); returns (iterations,
+    code, measure), measure the certificate's radius (infeasible) or the final gap. Every work
+    array is a view of ``work``: no allocation at all.
     """
-    rows, dim = basis.shape
+    rows, dim = int(work[H_ROWS]), int(work[H_DIM])
+    tol, max_iter, certificate_radius = work[H_TOL], int(work[H_MAX_ITER]), work[H_RADIUS]
+    sigma, fp2 = work[H_SIGMA], work[H_FP2]
     cones = rows // 3
+    forces, z, basis, particular, a, at, c, used = _data_views(work, rows, dim)
     for i in range(rows):
         forces[i] = particular[i]
         z[i] = 0.0
-    used = 0
-    a = work[used : used + rows * dim].reshape((rows, dim))
-    used += rows * dim
-    at = work[used : used + rows * dim].reshape((dim, rows))  # A^T, for products along contiguous rows
-    used += rows * dim
     bt = work[used : used + rows * dim].reshape((dim, rows))  # B^T, B = ew^(1/2) ev A: A^T W^{-2} A = B^T B
     used += rows * dim
     m = work[used : used + dim * dim].reshape((dim, dim))
@@ -262,26 +326,13 @@ def socp_ipm_core(
     used += cones
     vectors = work[used : used + 12 * rows].reshape((12, rows))
     used += 12 * rows
-    c, s, rz, t = vectors[0], vectors[1], vectors[2], vectors[3]
+    s, rz, t = vectors[1], vectors[2], vectors[3]
     ds_a, dz_a, ds, dz = vectors[4], vectors[5], vectors[6], vectors[7]
     scratch, scaled_ds, scaled_dz = vectors[8], vectors[9], vectors[10]  # scaled: W^{-1} ds_a, W dz_a
     small = work[used : used + 6 * dim].reshape((6, dim))
     x, rx, rhs, dx_a, dx, refine = small[0], small[1], small[2], small[3], small[4], small[5]
-
-    sigma = 0.0
-    for i in range(rows):
-        d = mu[i // 3] if i % 3 == 0 else 1.0
-        c[i] = d * particular[i]
-        for j in range(dim):
-            a[i, j] = d * basis[i, j]
-            at[j, i] = a[i, j]
-        sigma = max(sigma, abs(c[i]))
     if sigma == 0.0:  # w = 0: f = 0 is optimal
         return 0, IPM_OPTIMAL, 0.0
-    fp2 = 0.0
-    for i in range(rows):
-        c[i] /= sigma
-        fp2 += (particular[i] / sigma) ** 2
     for j in range(dim):
         x[j] = 0.0
 

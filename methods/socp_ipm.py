@@ -3,7 +3,7 @@
     min ||h||^2   s.t.   D (f_p + N h) in K,   D = diag(mu_i, 1, 1),  K = n copies of SOC(3)
 
 (f = f_p + N h balances the wrench by construction; mu_i fn_i >= ||ft_i|| is the true friction cone).
-The kernel (``methods._cone_kernels.socp_ipm``) is the textbook method for such small dense cone QPs:
+The kernel (``methods._cone_kernels.ipm_solve``) is the textbook method for such small dense cone QPs:
 Nesterov-Todd scaling per cone, Mehrotra's predictor-corrector, one dense Cholesky factorization of
 the normal matrix 2 I + A^T W^{-2} A (dim h square, dim h = 3n - rank G) per iteration, shared by
 both steps, with one step of iterative refinement; all work arrays are allocated once per solve.
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,25 +46,30 @@ CONVERGED = "converged: cone slack and duality gap (relative to the force scale)
 
 
 @functools.cache
-def ipm_kernel(backend: str) -> Callable[..., tuple]:
-    """The compiled kernel, or (numpy backend, or no numba) the same code interpreted."""
+def ipm_kernels(backend: str) -> tuple[Callable[..., None], Callable[[np.ndarray], int]]:
+    """(setup, solve): the compiled kernels, or (numpy backend, or no numba) the same code interpreted."""
     from . import _cone_kernels
 
-    kernel = _cone_kernels.socp_ipm
-    if resolve_backend(backend) == "numba" or not hasattr(kernel, "py_func"):
-        return kernel
-    return _cone_kernels.interpreted(kernel)
+    setup, solve = _cone_kernels.ipm_setup, _cone_kernels.ipm_solve
+    if resolve_backend(backend) == "numba" or not hasattr(solve, "py_func"):
+        return setup, solve
+    return _cone_kernels.interpreted(setup), _cone_kernels.interpreted(solve)
 
 
-def call_ipm(kernel: Callable[..., tuple], formulation: Formulation, tol: float, max_iter: int) -> tuple:
-    """The kernel on the formulation's own arrays (read-only C-contiguous, the types it was compiled
-    for in ``prepare``; compiling is then disabled); other array types go as canonical copies."""
+def ipm_buffer(setup: Callable[..., None], formulation: Formulation, tol: float, max_iter: int) -> np.ndarray:
+    """The build phase: a buffer with the formulation's data in the kernel's form (``ipm_setup``).
+    The formulation's own arrays go in as they are (read-only C-contiguous, the types compiled in
+    ``prepare``; compiling is then disabled); other array types as canonical copies."""
+    from ._cone_kernels import ipm_work_size
+
+    rows, dim = formulation.null_space.basis.shape
+    work = np.empty(ipm_work_size(rows, dim))
+    arrays = (formulation.null_space.basis, formulation.particular, formulation.mu)
     try:
-        return kernel(
-            formulation.null_space.basis, formulation.particular, formulation.mu, tol, max_iter, CERTIFICATE_RADIUS
-        )
+        setup(*arrays, tol, max_iter, CERTIFICATE_RADIUS, work)
     except TypeError:
-        return kernel(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS)
+        setup(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS, work)
+    return work
 
 
 def cone_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,19 +121,31 @@ def trivial_exact(formulation: Formulation, tol: float) -> MethodResult:
 
 
 def prepare_ipm(backend: str) -> None:
-    """Compile (or load from numba's cache) the kernel for a built formulation's arrays and for
+    """Compile (or load from numba's cache) the kernels for a built formulation's arrays and for
     canonical copies, then forbid compiling: no timed solve ever compiles."""
     from graspbench.problems import build_formulation
     from graspbench.problems.paper import paper_example
 
-    kernel = ipm_kernel(backend)
+    setup, solve = ipm_kernels(backend)
     built = build_formulation(paper_example(1), 4)
-    call_ipm(kernel, built, 1e-9, 5)
-    kernel(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS)
-    writable = [np.array(a) for a in cone_arrays(built)]
-    kernel(*writable, 1e-9, 5, CERTIFICATE_RADIUS)
-    if hasattr(kernel, "disable_compile"):
-        kernel.disable_compile()
+    solve(ipm_buffer(setup, built, 1e-9, 5))
+    work = np.empty_like(ipm_buffer(setup, built, 1e-9, 5))
+    setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, work)
+    setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, work)
+    for kernel in (setup, solve):
+        if hasattr(kernel, "disable_compile"):
+            kernel.disable_compile()
+
+
+@dataclass(eq=False, slots=True)
+class BuiltIpm:
+    """A problem made ready for the kernel (``ipm_setup``'s buffer), so that the solve phase is one
+    call of ``ipm_solve`` on it; the buffer also receives the outputs (read by ``to_result``)."""
+
+    formulation: Formulation
+    work: np.ndarray
+    solve: Callable[[np.ndarray], int]
+    max_iter: int
 
 
 class SocpIpm(Method):
@@ -146,7 +164,7 @@ class SocpIpm(Method):
     def prepare(self, options: Mapping[str, Any]) -> None:
         prepare_ipm(options["backend"])
 
-    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+    def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         early = unbalanceable(formulation)
         if early is not None:
             return early
@@ -154,11 +172,23 @@ class SocpIpm(Method):
         if formulation.null_dim == 0:
             return trivial_exact(formulation, tol)
         max_iter = int(options["max_iter"])
-        vector, iterations, code, measure = call_ipm(ipm_kernel(options["backend"]), formulation, tol, max_iter)
-        if code == IPM_OPTIMAL:
-            return MethodResult(Status.OPTIMAL, vector, iterations, CONVERGED, None, {"gap": measure})
-        if code == IPM_INFEASIBLE:
-            radius = certificate_radius(formulation, vector)
+        setup, solve = ipm_kernels(options["backend"])
+        return BuiltIpm(formulation, ipm_buffer(setup, formulation, tol, max_iter), solve, max_iter)
+
+    def solve_built(self, built: BuiltIpm, options: Mapping[str, Any], warm_start: Any = None) -> int:
+        return built.solve(built.work)
+
+    def to_result(self, built: BuiltIpm, raw: int, options: Mapping[str, Any]) -> MethodResult:
+        from ._cone_kernels import H_GAP, H_ITERATIONS, HEADER
+
+        work, formulation = built.work, built.formulation
+        rows = formulation.null_space.basis.shape[0]
+        iterations = int(work[H_ITERATIONS])
+        if raw == IPM_OPTIMAL:
+            forces = work[HEADER : HEADER + rows].copy()  # the buffer is reused by the next solve
+            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, {"gap": float(work[H_GAP])})
+        if raw == IPM_INFEASIBLE:
+            radius = certificate_radius(formulation, work[HEADER + rows : HEADER + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):
                 return MethodResult.failure(
                     Status.INFEASIBLE,
@@ -170,8 +200,8 @@ class SocpIpm(Method):
                 f"a dual ray that did not survive the exact check (radius {radius:.3g})",
                 iterations,
             )
-        if code == IPM_CAPPED:
-            return MethodResult.failure(Status.ITERATION_LIMIT, f"stopped at max_iter={max_iter}", iterations)
+        if raw == IPM_CAPPED:
+            return MethodResult.failure(Status.ITERATION_LIMIT, f"stopped at max_iter={built.max_iter}", iterations)
         return MethodResult.failure(
             Status.NUMERICAL_ERROR, "the interior-point steps stalled before the stopping test held", iterations
         )
