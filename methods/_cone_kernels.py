@@ -73,36 +73,37 @@ def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def _cholesky(m: np.ndarray, dim: int) -> bool:
-    """In-place lower Cholesky factor of the symmetric positive definite m (lower triangle read)."""
+    """In-place lower Cholesky factor L of the symmetric positive definite m (lower triangle read),
+    with 1 / L_jj on the diagonal: the factorization and the solves multiply, never divide."""
     for j in range(dim):
         s = m[j, j]
         for k in range(j):
             s -= m[j, k] * m[j, k]
         if not s > 0.0:
             return False
-        s = math.sqrt(s)
-        m[j, j] = s
+        inv = 1.0 / math.sqrt(s)
+        m[j, j] = inv
         for i in range(j + 1, dim):
             t = m[i, j]
             for k in range(j):
                 t -= m[i, k] * m[j, k]
-            m[i, j] = t / s
+            m[i, j] = t * inv
     return True
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
-    """x <- (L L^T)^{-1} x, L = low's lower triangle."""
+    """x <- (L L^T)^{-1} x, L = low's strict lower triangle and 1 / diag (see :func:`_cholesky`)."""
     for i in range(dim):
         t = x[i]
         for k in range(i):
             t -= low[i, k] * x[k]
-        x[i] = t / low[i, i]
+        x[i] = t * low[i, i]
     for i in range(dim - 1, -1, -1):
         t = x[i]
         for k in range(i + 1, dim):
             t -= low[k, i] * x[k]
-        x[i] = t / low[i, i]
+        x[i] = t * low[i, i]
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -186,27 +187,44 @@ def ipm_work_size(rows: int, dim: int) -> int:
 
 @njit(cache=True, nogil=True)
 def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
-    """(forces, z, basis N, f_p, A = D N, A^T, c = D f_p / sigma): the buffer's data part."""
+    """(forces, z, basis N, f_p, A = D N, A^T, c = D f_p / sigma, a dim x rows scratch matrix, the
+    offset after them): the buffer's data part."""
     used = HEADER
     forces = work[used : used + rows]
     used += rows
     z = work[used : used + rows]
     used += rows
-    basis = work[used : used + rows * dim].reshape((rows, dim))
-    used += rows * dim
     particular = work[used : used + rows]
     used += rows
-    a = work[used : used + rows * dim].reshape((rows, dim))
-    used += rows * dim
-    at = work[used : used + rows * dim].reshape((dim, rows))  # A^T, for products along contiguous rows
-    used += rows * dim
     c = work[used : used + rows]
     used += rows
-    return forces, z, basis, particular, a, at, c, used
+    # one reshape per shape (each costs tens of ns in numba; a plane of a C-contiguous stack is free)
+    tall = work[used : used + 2 * rows * dim].reshape((2, rows, dim))
+    used += 2 * rows * dim
+    wide = work[used : used + 2 * rows * dim].reshape((2, dim, rows))
+    used += 2 * rows * dim
+    basis, a = tall[0], tall[1]
+    at = wide[0]  # A^T, for products along contiguous rows
+    return forces, z, basis, particular, a, at, c, wide[1], used
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def ipm_setup(
+    basis: np.ndarray,
+    particular: np.ndarray,
+    mu: np.ndarray,
+    tol: float,
+    max_iter: int,
+    certificate_radius: float,
+    work: np.ndarray,
+) -> None:
+    """The build phase of :func:`ipm_solve` (see :func:`_setup`). ``socp-ipm`` disables compiling of
+    this entry point after its ``prepare``; compiled callers (the batch) call ``_setup``."""
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _setup(
     basis: np.ndarray,
     particular: np.ndarray,
     mu: np.ndarray,
@@ -225,7 +243,7 @@ def ipm_setup(
     work[H_TOL] = tol
     work[H_MAX_ITER] = max_iter
     work[H_RADIUS] = certificate_radius
-    _, _, basis_copy, particular_copy, a, at, c, _ = _data_views(work, rows, dim)
+    _, _, basis_copy, particular_copy, a, at, c, _, _ = _data_views(work, rows, dim)
     sigma = 0.0
     for i in range(rows):
         d = mu[i // 3] if i % 3 == 0 else 1.0
@@ -271,7 +289,7 @@ def socp_ipm_core(
     """Setup and solve in one call (the batch's per-grasp step): returns (iterations, code,
     measure) and copies the forces (f_p unless optimal) and the dual z out of the buffer."""
     rows = basis.shape[0]
-    ipm_setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
     iterations, code, gap = _ipm_run(work)
     for i in range(rows):
         forces[i] = work[HEADER + i]
@@ -302,24 +320,19 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     tol, max_iter, certificate_radius = work[H_TOL], int(work[H_MAX_ITER]), work[H_RADIUS]
     sigma, fp2 = work[H_SIGMA], work[H_FP2]
     cones = rows // 3
-    forces, z, basis, particular, a, at, c, used = _data_views(work, rows, dim)
+    forces, z, basis, particular, a, at, c, bt, used = _data_views(work, rows, dim)  # bt: B^T, see below
     for i in range(rows):
         forces[i] = particular[i]
         z[i] = 0.0
-    bt = work[used : used + rows * dim].reshape((dim, rows))  # B^T, B = ew^(1/2) ev A: A^T W^{-2} A = B^T B
-    used += rows * dim
     m = work[used : used + dim * dim].reshape((dim, dim))
     used += dim * dim
-    ev = work[used : used + 9 * cones].reshape((cones, 3, 3))  # eigenvectors of W^{-2} per cone (rows)
+    per_cone = work[used : used + 18 * cones].reshape((2, cones, 3, 3))
+    used += 18 * cones
+    ev = per_cone[0]  # eigenvectors of W^{-2} per cone (rows)
+    sev = per_cone[1]  # the eigenvectors times ew^(1/2)
+    triples = work[used : used + 9 * cones].reshape((3, cones, 3))
     used += 9 * cones
-    ew = work[used : used + 3 * cones].reshape((cones, 3))  # and its eigenvalues
-    used += 3 * cones
-    sev = work[used : used + 9 * cones].reshape((cones, 3, 3))  # the eigenvectors times ew^(1/2)
-    used += 9 * cones
-    wbar = work[used : used + 3 * cones].reshape((cones, 3))
-    used += 3 * cones
-    lam = work[used : used + 3 * cones].reshape((cones, 3))
-    used += 3 * cones
+    ew, wbar, lam = triples[0], triples[1], triples[2]  # ew: the eigenvalues of W^{-2}
     eta = work[used : used + cones]
     used += cones
     det_lam = work[used : used + cones]
@@ -341,11 +354,11 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
         for q in range(p + 1):
             acc = 0.0
             for i in range(rows):
-                acc += a[i, p] * a[i, q]
+                acc += at[p, i] * at[q, i]
             m[p, q] = acc + (2.0 if p == q else 0.0)
         acc = 0.0
         for i in range(rows):
-            acc -= a[i, p] * c[i]
+            acc -= at[p, i] * c[i]
         x[p] = acc
     if dim > 0:
         if not _cholesky(m, dim):
@@ -431,42 +444,48 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
             if not (sn > 0.0 and zn > 0.0 and s0 > 0.0 and z0 > 0.0):
                 return iterations, IPM_NUMERICAL, gap
             sq_s, sq_z = math.sqrt(sn), math.sqrt(zn)
-            det_lam[k] = sq_s * sq_z  # lam0^2 - ||lam1||^2, exactly (W preserves the J-norm up to eta)
-            s0, s1, s2 = s0 / sq_s, s1 / sq_s, s2 / sq_s
-            z0, z1, z2 = z0 / sq_z, z1 / sq_z, z2 / sq_z
+            det_lam[k] = 1.0 / (sq_s * sq_z)  # 1 / (lam0^2 - ||lam1||^2), exactly (W keeps the J-norm up to eta)
+            inv_s, inv_z = 1.0 / sq_s, 1.0 / sq_z
+            s0, s1, s2 = s0 * inv_s, s1 * inv_s, s2 * inv_s
+            z0, z1, z2 = z0 * inv_z, z1 * inv_z, z2 * inv_z
             gamma = math.sqrt(max(0.5 * (1.0 + s0 * z0 + s1 * z1 + s2 * z2), 0.0))
-            w0, w1, w2 = (s0 + z0) / (2.0 * gamma), (s1 - z1) / (2.0 * gamma), (s2 - z2) / (2.0 * gamma)
+            half = 0.5 / gamma
+            w0, w1, w2 = (s0 + z0) * half, (s1 - z1) * half, (s2 - z2) * half
             wbar[k, 0], wbar[k, 1], wbar[k, 2] = w0, w1, w2
-            e = math.sqrt(sq_s / sq_z)
+            e = math.sqrt(sq_s * inv_z)
             eta[k] = e
             # lam = W z = eta sqrt(zJz) Wbar zbar = sqrt(sJs zJz)^(1/2) [gamma; ...] (CVXOPT's closed form)
             scale_l = math.sqrt(sq_s * sq_z)
-            den = s0 + z0 + 2.0 * gamma
+            scale_d = scale_l / (s0 + z0 + 2.0 * gamma)
             l0 = scale_l * gamma
-            l1 = scale_l * ((gamma + z0) * s1 + (gamma + s0) * z1) / den
-            l2 = scale_l * ((gamma + z0) * s2 + (gamma + s0) * z2) / den
+            l1 = scale_d * ((gamma + z0) * s1 + (gamma + s0) * z1)
+            l2 = scale_d * ((gamma + z0) * s2 + (gamma + s0) * z2)
             lam[k, 0], lam[k, 1], lam[k, 2] = l0, l1, l2
             # W^{-2} = eta^{-2} J Wbar^2 J: eigenvalues (w0 + r)^2, 1, (w0 - r)^2 = 1 / (w0 + r)^2 (w0^2 - r^2 = 1)
             # over eta^2, on (1, -w1/r) / sqrt 2, (0, w1-perp / r), (1, w1/r) / sqrt 2.
             r = math.sqrt(w1 * w1 + w2 * w2)
             if r > 0.0:
-                h1, h2 = w1 / r, w2 / r
+                inv_r = 1.0 / r
+                h1, h2 = w1 * inv_r, w2 * inv_r
             else:
                 h1, h2 = 1.0, 0.0
-            big = (w0 + r) * (w0 + r)
-            inv = 1.0 / (e * e)
-            ew[k, 0] = inv * big
+            root_big = w0 + r
+            inv_e = 1.0 / e
+            root_small = 1.0 / root_big
+            inv = inv_e * inv_e
+            ew[k, 0] = inv * root_big * root_big
             ew[k, 1] = inv
-            ew[k, 2] = inv / big
+            ew[k, 2] = inv * root_small * root_small
             ev[k, 0, 0], ev[k, 0, 1], ev[k, 0, 2] = ROOT_HALF, -ROOT_HALF * h1, -ROOT_HALF * h2
             ev[k, 1, 0], ev[k, 1, 1], ev[k, 1, 2] = 0.0, -h2, h1
             ev[k, 2, 0], ev[k, 2, 1], ev[k, 2, 2] = ROOT_HALF, ROOT_HALF * h1, ROOT_HALF * h2
+            # the eigenvectors times the square roots of the eigenvalues: B = ew^(1/2) ev A
+            r0, r1, r2 = inv_e * root_big, inv_e, inv_e * root_small
+            sev[k, 0, 0], sev[k, 0, 1], sev[k, 0, 2] = r0 * ROOT_HALF, -r0 * ROOT_HALF * h1, -r0 * ROOT_HALF * h2
+            sev[k, 1, 0], sev[k, 1, 1], sev[k, 1, 2] = 0.0, -r1 * h2, r1 * h1
+            sev[k, 2, 0], sev[k, 2, 1], sev[k, 2, 2] = r2 * ROOT_HALF, r2 * ROOT_HALF * h1, r2 * ROOT_HALF * h2
 
         # Normal matrix 2 I + A^T W^{-2} A = 2 I + B^T B (lower triangle), factored once for both steps.
-        for k in range(cones):
-            for j in range(3):
-                root = math.sqrt(ew[k, j])
-                sev[k, j, 0], sev[k, j, 1], sev[k, j, 2] = root * ev[k, j, 0], root * ev[k, j, 1], root * ev[k, j, 2]
         for p in range(dim):
             for k in range(cones):
                 a0, a1, a2 = at[p, 3 * k], at[p, 3 * k + 1], at[p, 3 * k + 2]
@@ -500,9 +519,10 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
                 r0 = sigma_c * mu_gap - (p0 * q0 + p1 * q1 + p2 * q2)
                 r1 = -(p0 * q1 + q0 * p1)
                 r2 = -(p0 * q2 + q0 * p2)
-                u0 = (l0 * r0 - l1 * r1 - l2 * r2) / det_lam[k]
-                u1 = (r1 - u0 * l1) / l0
-                u2 = (r2 - u0 * l2) / l0
+                u0 = (l0 * r0 - l1 * r1 - l2 * r2) * det_lam[k]
+                inv_l0 = 1.0 / l0
+                u1 = (r1 - u0 * l1) * inv_l0
+                u2 = (r2 - u0 * l2) * inv_l0
                 v0, v1, v2 = _scale_apply(wbar, eta[k], k, u0, u1, u2, True)
                 t[3 * k] += v0
                 t[3 * k + 1] += v1
