@@ -10,6 +10,13 @@ both steps, with one step of iterative refinement; all work arrays are allocated
 Near the end W^{-2} has eigenvalues from 1e-10 to 1e10: it is kept as its eigen-decomposition
 (the normal matrix is then a Gram matrix, no cancellation), and W^{-1} lam = z is used exactly.
 
+Three phases (``methods.base``), so that the runner and the bench time the solver's own call as
+they do Clarabel's ``solve()`` on a solver object set up beforehand: ``build`` is data conversion
+only (``ipm_setup``: one buffer with the settings, N and f_p copied, A = D N, A^T, sigma and
+c = D f_p / sigma); ``solve_built`` is one call of ``ipm_solve`` on it (the starting point, every
+iteration, the forces; an int code back, everything else written into the buffer); ``to_result``
+reads the buffer (and re-checks a certificate). A built problem can be solved any number of times.
+
 Statuses:
 - ``optimal``: the primal point leaves the cones by at most tol (relative to the force scale) and
   its objective is within tol * max(1, ||f||^2) (same scale) of a dual lower bound d(z), z in K:

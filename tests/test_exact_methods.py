@@ -115,6 +115,30 @@ def test_left_handed_frames_change_nothing():
     np.testing.assert_allclose(b.forces.reshape(-1, 3) * [1, 1, -1], a.forces.reshape(-1, 3), atol=1e-7)
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_socp_ipm_phases_solve_a_build_again_and_again(backend):
+    """build once, solve_built twice: the same answer, the first result not overwritten by the
+    second solve (the buffer is reused), and the whole call gives the same."""
+    cls = get_method("socp-ipm")
+    options = cls.resolve_options({"backend": backend})
+    method = cls()
+    method.prepare(options)
+    f = build_formulation(sphere_problem(2, 5), 4)
+    built = method.build(f, options)
+    first = method.to_result(built, method.solve_built(built, options), options)
+    kept = first.forces.copy()
+    second = method.to_result(built, method.solve_built(built, options), options)
+    assert first.status is second.status is Status.OPTIMAL
+    assert first.iterations == second.iterations
+    np.testing.assert_array_equal(first.forces, kept)
+    np.testing.assert_array_equal(second.forces, kept)
+    np.testing.assert_array_equal(method.solve(f, options).forces, kept)
+    infeasible = method.build(build_formulation(cannot_hold_problem(), 4), options)
+    for _ in range(2):
+        result = method.to_result(infeasible, method.solve_built(infeasible, options), options)
+        assert result.status is Status.INFEASIBLE and "certificate" in result.message
+
+
 def test_the_numpy_fallback_runs_the_same_method():
     f = build_formulation(paper_example(1), 4)
     compiled, interpreted = solve("socp-ipm", f), solve("socp-ipm", f, backend="numpy")
