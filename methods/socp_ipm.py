@@ -52,30 +52,40 @@ TRIVIAL_SLACK = 1.0
 CONVERGED = "converged: cone slack and duality gap (relative to the force scale) within tol"
 
 
+@dataclass(frozen=True, slots=True)
+class IpmKernels:
+    """The kernels of one backend and the buffer's layout (``methods._cone_kernels``), looked up once."""
+
+    setup: Callable[..., None]
+    solve: Callable[[np.ndarray], int]
+    work_size: Callable[[int, int], int]  # plain Python (a compiled call costs more than the arithmetic)
+    header: int  # forces at [header, header + rows), the dual z after them
+    iterations_at: int
+    gap_at: int
+
+
 @functools.cache
-def ipm_kernels(backend: str) -> tuple[Callable[..., None], Callable[[np.ndarray], int]]:
-    """(setup, solve): the compiled kernels, or (numpy backend, or no numba) the same code interpreted."""
-    from . import _cone_kernels
+def ipm_kernels(backend: str) -> IpmKernels:
+    """The compiled kernels, or (numpy backend, or no numba) the same code interpreted."""
+    from . import _cone_kernels as ck
 
-    setup, solve = _cone_kernels.ipm_setup, _cone_kernels.ipm_solve
-    if resolve_backend(backend) == "numba" or not hasattr(solve, "py_func"):
-        return setup, solve
-    return _cone_kernels.interpreted(setup), _cone_kernels.interpreted(solve)
+    setup, solve = ck.ipm_setup, ck.ipm_solve
+    if resolve_backend(backend) != "numba" and hasattr(solve, "py_func"):
+        setup, solve = ck.interpreted(setup), ck.interpreted(solve)
+    size = getattr(ck.ipm_work_size, "py_func", ck.ipm_work_size)
+    return IpmKernels(setup, solve, size, ck.HEADER, ck.H_ITERATIONS, ck.H_GAP)
 
 
-def ipm_buffer(setup: Callable[..., None], formulation: Formulation, tol: float, max_iter: int) -> np.ndarray:
+def ipm_buffer(kernels: IpmKernels, formulation: Formulation, tol: float, max_iter: int) -> np.ndarray:
     """The build phase: a buffer with the formulation's data in the kernel's form (``ipm_setup``).
     The formulation's own arrays go in as they are (read-only C-contiguous, the types compiled in
     ``prepare``; compiling is then disabled); other array types as canonical copies."""
-    from ._cone_kernels import ipm_work_size
-
-    rows, dim = formulation.null_space.basis.shape
-    work = np.empty(ipm_work_size(rows, dim))
-    arrays = (formulation.null_space.basis, formulation.particular, formulation.mu)
+    basis = formulation.null_space.basis
+    work = np.empty(kernels.work_size(*basis.shape))
     try:
-        setup(*arrays, tol, max_iter, CERTIFICATE_RADIUS, work)
+        kernels.setup(basis, formulation.particular, formulation.mu, tol, max_iter, CERTIFICATE_RADIUS, work)
     except TypeError:
-        setup(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS, work)
+        kernels.setup(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS, work)
     return work
 
 
@@ -133,13 +143,13 @@ def prepare_ipm(backend: str) -> None:
     from graspbench.problems import build_formulation
     from graspbench.problems.paper import paper_example
 
-    setup, solve = ipm_kernels(backend)
+    kernels = ipm_kernels(backend)
     built = build_formulation(paper_example(1), 4)
-    solve(ipm_buffer(setup, built, 1e-9, 5))
-    work = np.empty_like(ipm_buffer(setup, built, 1e-9, 5))
-    setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, work)
-    setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, work)
-    for kernel in (setup, solve):
+    kernels.solve(ipm_buffer(kernels, built, 1e-9, 5))
+    work = np.empty_like(ipm_buffer(kernels, built, 1e-9, 5))
+    kernels.setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, work)
+    kernels.setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, work)
+    for kernel in (kernels.setup, kernels.solve):
         if hasattr(kernel, "disable_compile"):
             kernel.disable_compile()
 
@@ -152,6 +162,7 @@ class BuiltIpm:
     formulation: Formulation
     work: np.ndarray
     solve: Callable[[np.ndarray], int]
+    kernels: IpmKernels
     max_iter: int
 
 
@@ -179,23 +190,22 @@ class SocpIpm(Method):
         if formulation.null_dim == 0:
             return trivial_exact(formulation, tol)
         max_iter = int(options["max_iter"])
-        setup, solve = ipm_kernels(options["backend"])
-        return BuiltIpm(formulation, ipm_buffer(setup, formulation, tol, max_iter), solve, max_iter)
+        kernels = ipm_kernels(options["backend"])
+        return BuiltIpm(formulation, ipm_buffer(kernels, formulation, tol, max_iter), kernels.solve, kernels, max_iter)
 
     def solve_built(self, built: BuiltIpm, options: Mapping[str, Any], warm_start: Any = None) -> int:
         return built.solve(built.work)
 
     def to_result(self, built: BuiltIpm, raw: int, options: Mapping[str, Any]) -> MethodResult:
-        from ._cone_kernels import H_GAP, H_ITERATIONS, HEADER
-
-        work, formulation = built.work, built.formulation
-        rows = formulation.null_space.basis.shape[0]
-        iterations = int(work[H_ITERATIONS])
+        work, formulation, layout = built.work, built.formulation, built.kernels
+        start, rows = layout.header, formulation.null_space.basis.shape[0]
+        iterations = int(work[layout.iterations_at])
         if raw == IPM_OPTIMAL:
-            forces = work[HEADER : HEADER + rows].copy()  # the buffer is reused by the next solve
-            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, {"gap": float(work[H_GAP])})
+            forces = work[start : start + rows].copy()  # the buffer is reused by the next solve
+            gap = float(work[layout.gap_at])
+            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, {"gap": gap})
         if raw == IPM_INFEASIBLE:
-            radius = certificate_radius(formulation, work[HEADER + rows : HEADER + 2 * rows])
+            radius = certificate_radius(formulation, work[start + rows : start + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):
                 return MethodResult.failure(
                     Status.INFEASIBLE,
