@@ -42,7 +42,7 @@ ROOT_HALF = math.sqrt(0.5)
 REFINE_BELOW = 1e-8
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) -> float:
     """The largest a with x + a d in SOC(3), for x in its interior (inf when d never leaves it).
 
@@ -71,7 +71,7 @@ def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) 
     return qc / (root - qb)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _cholesky(m: np.ndarray, dim: int) -> bool:
     """In-place lower Cholesky factor L of the symmetric positive definite m (lower triangle read),
     with 1 / L_jj on the diagonal: the factorization and the solves multiply, never divide."""
@@ -91,7 +91,7 @@ def _cholesky(m: np.ndarray, dim: int) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
     """x <- (L L^T)^{-1} x, L = low's strict lower triangle and 1 / diag (see :func:`_cholesky`)."""
     for i in range(dim):
@@ -106,7 +106,7 @@ def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
         x[i] = t * low[i, i]
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: float, inverse: bool) -> tuple:
     """W v (or W^{-1} v) for cone i: W = eta Wbar, Wbar = [w0 w1^T; w1 I + w1 w1^T / (1 + w0)],
     Wbar^{-1} = J Wbar J (J = diag(1, -1, -1))."""
@@ -119,7 +119,7 @@ def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: fl
     return f * o0, f * (v1 + k * w1), f * (v2 + k * w2)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v2: float) -> tuple:
     """W^{-2} v for cone k from its eigen-decomposition (weights ew[k], unit vectors ev[k] as rows):
     a sum of nonnegative terms, so the tiny eigenvalues survive (the matrix entries would cancel)."""
@@ -135,7 +135,7 @@ def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v
     return o0, o1, o2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _refine(
     a: np.ndarray,
     at: np.ndarray,
@@ -208,7 +208,7 @@ def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
     return forces, z, basis, particular, a, at, c, wide[1], used
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def ipm_setup(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -223,7 +223,7 @@ def ipm_setup(
     _setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _setup(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -263,7 +263,7 @@ def _setup(
     work[H_FP2] = fp2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def ipm_solve(work: np.ndarray) -> int:
     """The solve phase: :func:`socp_ipm_core`'s iterations on a buffer made by :func:`ipm_setup`.
     Returns the code; writes iterations and the final gap (or certificate radius) into the header,
@@ -274,7 +274,7 @@ def ipm_solve(work: np.ndarray) -> int:
     return code
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def socp_ipm_core(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -297,7 +297,7 @@ def socp_ipm_core(
     return iterations, code, gap
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     """Primal-dual interior-point method (Nesterov-Todd scaling, Mehrotra predictor-corrector) for
     min ||h||^2 s.t. D (f_p + N h) in K, on a buffer made by :func:`ipm_setup`. The problem is
