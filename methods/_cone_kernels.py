@@ -175,14 +175,27 @@ def _refine(
 
 # The buffer of one interior-point solve (``ipm_setup`` writes it, ``ipm_solve`` iterates in it):
 # a header of scalars, then forces and z (the outputs), the copied data, the scaled data, scratch.
-HEADER = 10
+HEADER = 12
 H_ROWS, H_DIM, H_TOL, H_MAX_ITER, H_RADIUS, H_SIGMA, H_FP2, H_ITERATIONS, H_GAP = 0, 1, 2, 3, 4, 5, 6, 7, 8
+H_NEWTON, H_NEWTON_ITERATIONS = 9, 10  # in: run the Newton stage first (1) or not (0); out: its steps
+# The semismooth Newton stage (see ``_newton``) is tried first from this many contacts on (measured:
+# from n = 4 it is faster than the interior point on the sweeps' grasps, at n = 3 slower), and gives up
+# for the interior point after this many steps (or a singular Jacobian).
+NEWTON_FROM_CONTACTS = 4
+NEWTON_MAX_STEPS = 25
+NEWTON_MIN_STEP = 0.5**30
+
+
+@njit(cache=True, nogil=True)
+def _ipm_size(rows: int, dim: int) -> int:
+    return HEADER + rows * (4 * dim + 16) + dim * (dim + 6) + (rows // 3) * 29
 
 
 @njit(cache=True, nogil=True)
 def ipm_work_size(rows: int, dim: int) -> int:
-    """The length of the buffer of :func:`ipm_setup` / :func:`ipm_solve` for 3n = rows, dim h = dim."""
-    return HEADER + rows * (4 * dim + 16) + dim * (dim + 6) + (rows // 3) * 29
+    """The length of the buffer of :func:`ipm_setup` / :func:`ipm_solve` for 3n = rows, dim h = dim
+    (the interior point's part, then the Newton stage's)."""
+    return _ipm_size(rows, dim) + 2 * rows * rows + 7 * rows + 18 * (rows // 3)
 
 
 @njit(cache=True, nogil=True)
@@ -216,11 +229,12 @@ def ipm_setup(
     tol: float,
     max_iter: int,
     certificate_radius: float,
+    newton: int,
     work: np.ndarray,
 ) -> None:
     """The build phase of :func:`ipm_solve` (see :func:`_setup`). ``socp-ipm`` disables compiling of
     this entry point after its ``prepare``; compiled callers (the batch) call ``_setup``."""
-    _setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
@@ -231,6 +245,7 @@ def _setup(
     tol: float,
     max_iter: int,
     certificate_radius: float,
+    newton: int,
     work: np.ndarray,
 ) -> None:
     """The build phase of :func:`ipm_solve`: the data in the solver's form, in ``work`` (at least
@@ -243,6 +258,7 @@ def _setup(
     work[H_TOL] = tol
     work[H_MAX_ITER] = max_iter
     work[H_RADIUS] = certificate_radius
+    work[H_NEWTON] = newton
     _, _, basis_copy, particular_copy, a, at, c, _, _ = _data_views(work, rows, dim)
     sigma = 0.0
     for i in range(rows):
@@ -286,10 +302,12 @@ def socp_ipm_core(
     forces: np.ndarray,
     z: np.ndarray,
 ) -> tuple[int, int, float]:
-    """Setup and solve in one call (the batch's per-grasp step): returns (iterations, code,
-    measure) and copies the forces (f_p unless optimal) and the dual z out of the buffer."""
+    """Setup and solve in one call (the batch's per-grasp step, with ``socp-ipm``'s default choice
+    of the Newton stage): returns (iterations, code, measure) and copies the forces (f_p unless
+    optimal) and the dual z out of the buffer."""
     rows = basis.shape[0]
-    _setup(basis, particular, mu, tol, max_iter, certificate_radius, work)
+    newton = 1 if rows >= 3 * NEWTON_FROM_CONTACTS else 0
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
     iterations, code, gap = _ipm_run(work)
     for i in range(rows):
         forces[i] = work[HEADER + i]
@@ -344,8 +362,21 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     scratch, scaled_ds, scaled_dz = vectors[8], vectors[9], vectors[10]  # scaled: W^{-1} ds_a, W dz_a
     small = work[used : used + 6 * dim].reshape((6, dim))
     x, rx, rhs, dx_a, dx, refine = small[0], small[1], small[2], small[3], small[4], small[5]
+    work[H_NEWTON_ITERATIONS] = 0.0
     if sigma == 0.0:  # w = 0: f = 0 is optimal
         return 0, IPM_OPTIMAL, 0.0
+    if work[H_NEWTON] > 0.0:
+        steps, gap = _newton(work, a, at, c, z, x, tol, fp2, _ipm_size(rows, dim))
+        work[H_NEWTON_ITERATIONS] = steps
+        if gap >= 0.0:
+            for i in range(rows):
+                acc = 0.0
+                for j in range(dim):
+                    acc += basis[i, j] * x[j]
+                forces[i] += sigma * acc
+            return steps, IPM_OPTIMAL, gap
+        for i in range(rows):
+            z[i] = 0.0
     for j in range(dim):
         x[j] = 0.0
 
@@ -594,7 +625,193 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
             for j in range(dim):
                 acc += basis[i, j] * x[j]
             forces[i] += sigma * acc
-    return iterations, code, gap
+    return iterations + int(work[H_NEWTON_ITERATIONS]), code, gap
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _project_cone(y0: float, y1: float, y2: float, v: np.ndarray) -> tuple:
+    """The projection of y onto SOC(3), and its (Clarke) Jacobian written into the 3 x 3 ``v``:
+    I inside, 0 in the polar cone, else 1/2 [1 w^T; w (1 + q) I - q w w^T], w = y1 / |y1|, q = y0 / |y1|."""
+    r = math.sqrt(y1 * y1 + y2 * y2)
+    if r <= y0:
+        for i in range(3):
+            for j in range(3):
+                v[i, j] = 1.0 if i == j else 0.0
+        return y0, y1, y2
+    if r <= -y0:
+        for i in range(3):
+            for j in range(3):
+                v[i, j] = 0.0
+        return 0.0, 0.0, 0.0
+    inv_r = 1.0 / r
+    w1, w2 = y1 * inv_r, y2 * inv_r
+    q = y0 * inv_r
+    v[0, 0] = 0.5
+    v[0, 1] = v[1, 0] = 0.5 * w1
+    v[0, 2] = v[2, 0] = 0.5 * w2
+    v[1, 1] = 0.5 * (1.0 + q) - 0.5 * q * w1 * w1
+    v[2, 2] = 0.5 * (1.0 + q) - 0.5 * q * w2 * w2
+    v[1, 2] = v[2, 1] = -0.5 * q * w1 * w2
+    half = 0.5 * (y0 + r)
+    return half, half * w1, half * w2
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _natural_residual(
+    c: np.ndarray, q: np.ndarray, z: np.ndarray, s: np.ndarray, p: np.ndarray, v: np.ndarray
+) -> float:
+    """s = c + Q z, p = P_K(z - s) (its Jacobians into v); returns ||z - p||^2."""
+    rows = z.shape[0]
+    for i in range(rows):
+        acc = c[i]
+        for j in range(rows):
+            acc += q[i, j] * z[j]
+        s[i] = acc
+    total = 0.0
+    for k in range(rows // 3):
+        i = 3 * k
+        p0, p1, p2 = _project_cone(z[i] - s[i], z[i + 1] - s[i + 1], z[i + 2] - s[i + 2], v[k])
+        p[i], p[i + 1], p[i + 2] = p0, p1, p2
+        d0, d1, d2 = z[i] - p0, z[i + 1] - p1, z[i + 2] - p2
+        total += d0 * d0 + d1 * d1 + d2 * d2
+    return total
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _lu_solve(m: np.ndarray, b: np.ndarray) -> bool:
+    """b <- m^{-1} b by Gaussian elimination with partial pivoting (m overwritten); False if singular."""
+    n = b.shape[0]
+    for k in range(n):
+        best = k
+        size = abs(m[k, k])
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > size:
+                best = i
+                size = abs(m[i, k])
+        if not size > 0.0:
+            return False
+        if best != k:
+            for j in range(k, n):
+                m[k, j], m[best, j] = m[best, j], m[k, j]
+            b[k], b[best] = b[best], b[k]
+        inv = 1.0 / m[k, k]
+        for i in range(k + 1, n):
+            factor = m[i, k] * inv
+            if factor != 0.0:
+                for j in range(k + 1, n):
+                    m[i, j] -= factor * m[k, j]
+                b[i] -= factor * b[k]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for j in range(i + 1, n):
+            t -= m[i, j] * b[j]
+        b[i] = t / m[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _newton(
+    work: np.ndarray,
+    a: np.ndarray,
+    at: np.ndarray,
+    c: np.ndarray,
+    z_out: np.ndarray,
+    x: np.ndarray,
+    tol: float,
+    fp2: float,
+    offset: int,
+) -> tuple[int, float]:
+    """A semismooth Newton method on the dual's optimality conditions, tried before the interior
+    point. With Q = A A^T / 2 and s(z) = c + Q z (the slack of h = A^T z / 2), z is optimal iff
+    z = P_K(z - s(z)) (z in K, s in K, z.s = 0; K is self-dual). Newton steps on F(z) = z - P_K(z - s(z))
+    with the Jacobian I - V (I - Q), V the projections' Jacobians, and a backtracking line search on
+    ||F||^2, from z = 0.
+
+    The answer is accepted only by the interior point's own stopping test, applied to p = P_K(z - s)
+    (in K by construction) and h = A^T p / 2: the slack c + A h = s(p) leaves K by at most tol and
+    the true duality gap p.s(p) is at most tol * max(1, ||f||^2). Then h goes into ``x``, p into
+    ``z_out``, and the gap is returned with the steps taken; a negative gap means it gave up (after
+    ``NEWTON_MAX_STEPS`` steps or at a singular Jacobian) and
+    the interior point runs (infeasible grasps always end there, with its certificate)."""
+    rows, dim = a.shape
+    cones = rows // 3
+    used = offset
+    squares = work[used : used + 2 * rows * rows].reshape((2, rows, rows))
+    used += 2 * rows * rows
+    q, jac = squares[0], squares[1]
+    vectors = work[used : used + 7 * rows].reshape((7, rows))
+    used += 7 * rows
+    z, s, p, sp, trial, dz, p_trial = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
+    jacobians = work[used : used + 18 * cones].reshape((2, cones, 3, 3))
+    v, v_trial = jacobians[0], jacobians[1]
+    for i in range(rows):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(dim):
+                acc += a[i, k] * a[j, k]
+            q[i, j] = 0.5 * acc
+            q[j, i] = 0.5 * acc
+        z[i] = 0.0
+    merit = _natural_residual(c, q, z, s, p, v)
+    for steps in range(NEWTON_MAX_STEPS + 1):
+        # The stopping test at p: sp = s(p), ||h||^2 = p.Q p / 2.
+        gap = 0.0
+        pqp = 0.0
+        for i in range(rows):
+            acc = c[i]
+            for j in range(rows):
+                acc += q[i, j] * p[j]
+            sp[i] = acc
+            gap += p[i] * acc
+            pqp += p[i] * (acc - c[i])
+        violation = 0.0
+        for k in range(cones):
+            i = 3 * k
+            violation = max(violation, math.sqrt(sp[i + 1] * sp[i + 1] + sp[i + 2] * sp[i + 2]) - sp[i])
+        if violation <= tol and gap <= tol * max(1.0, fp2 + 0.5 * pqp):
+            for i in range(rows):
+                z_out[i] = p[i]
+            for j in range(dim):
+                acc = 0.0
+                for i in range(rows):
+                    acc += at[j, i] * p[i]
+                x[j] = 0.5 * acc
+            return steps, max(gap, 0.0)
+        if steps == NEWTON_MAX_STEPS:
+            break
+        # J dz = -F, J = I - V + V Q (row block k: V_k times Q's rows of cone k)
+        for k in range(cones):
+            for r in range(3):
+                i = 3 * k + r
+                v0, v1, v2 = v[k, r, 0], v[k, r, 1], v[k, r, 2]
+                for j in range(rows):
+                    jac[i, j] = v0 * q[3 * k, j] + v1 * q[3 * k + 1, j] + v2 * q[3 * k + 2, j]
+                jac[i, 3 * k] -= v0
+                jac[i, 3 * k + 1] -= v1
+                jac[i, 3 * k + 2] -= v2
+                jac[i, i] += 1.0
+                dz[i] = p[i] - z[i]
+        if not _lu_solve(jac, dz):
+            break
+        # Backtracking on ||F||^2; where it finds no decrease the shortest step is taken anyway:
+        # at a kink of P_K it moves the iterate onto another piece, whose Jacobian then leads on.
+        step = 1.0
+        while True:
+            for i in range(rows):
+                trial[i] = z[i] + step * dz[i]
+            trial_merit = _natural_residual(c, q, trial, s, p_trial, v_trial)
+            if trial_merit <= (1.0 - 1e-4 * step) * merit or step <= NEWTON_MIN_STEP:
+                break
+            step *= 0.5
+        for i in range(rows):
+            z[i] = trial[i]
+            p[i] = p_trial[i]
+        for k in range(cones):
+            for r in range(3):
+                for t in range(3):
+                    v[k, r, t] = v_trial[k, r, t]
+        merit = trial_merit
+    return NEWTON_MAX_STEPS, -1.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,16 @@ both steps, with one step of iterative refinement; all work arrays are allocated
 Near the end W^{-2} has eigenvalues from 1e-10 to 1e10: it is kept as its eigen-decomposition
 (the normal matrix is then a Gram matrix, no cancellation), and W^{-1} lam = z is used exactly.
 
+Before the interior point, from n = 4 contacts on (option ``newton``: auto; on, off), a semismooth
+Newton stage on the dual's optimality conditions z = P_K(z - s(z)) (``_cone_kernels._newton``:
+projections onto the cones in closed form, a dense LU of the 3n x 3n generalized Jacobian, a
+backtracking line search, from z = 0) answers most grasps in 4-12 steps. Its answer is accepted
+only by the interior point's own stopping test (below), applied to a z in K by construction; after
+25 steps (or a singular Jacobian) the interior point runs from its own start, so infeasible grasps
+always end with the interior point's certificate. Measured (solve phase, 25 sphere grasps per n,
+medians of per-grasp ratios): the Newton stage first is 1.36x faster at n = 4, 1.5x at n = 5 and 8,
+but 0.7x at n = 3 (many n = 3 grasps need 10-25 steps or fall back), hence auto from n = 4.
+
 Three phases (``methods.base``), so that the runner and the bench time the solver's own call as
 they do Clarabel's ``solve()`` on a solver object set up beforehand: ``build`` is data conversion
 only (``ipm_setup``: one buffer with the settings, N and f_p copied, A = D N, A^T, sigma and
@@ -24,7 +34,9 @@ Statuses:
 - ``infeasible``: the dual iterate is a Farkas certificate, z in K with ||A^T z|| tiny against
   -c.z (every balancing force of the cones would need ||h|| above 1e6 times the force scale),
   re-checked here in numpy before it is reported. Not an iteration cap.
-- ``iteration_limit`` at ``max_iter`` (never reached on the suite's grasps: 7-20 iterations, up to 32 at n = 15),
+- ``iteration_limit`` at ``max_iter`` of the interior point (its count of iterations adds the
+  Newton stage's steps; ``info["newton_steps"]`` has those alone; the cap was never reached on the
+  suite's grasps: 7-20 interior-point iterations, up to 32 at n = 15),
   ``numerical_error`` if the normal matrix loses definiteness or the steps stall.
 
 tol = ``ACCURACY[accuracy]`` (default high, 1e-9). No warm start: an interior-point method gains
@@ -49,6 +61,7 @@ from .paper_dual import CERTIFICATE_RADIUS, check_backend, readonly
 IPM_OPTIMAL, IPM_CAPPED, IPM_INFEASIBLE, IPM_NUMERICAL = 0, 1, 2, 3
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
 TRIVIAL_SLACK = 1.0
+NEWTON_CHOICES = ("auto", "on", "off")
 CONVERGED = "converged: cone slack and duality gap (relative to the force scale) within tol"
 
 
@@ -62,6 +75,8 @@ class IpmKernels:
     header: int  # forces at [header, header + rows), the dual z after them
     iterations_at: int
     gap_at: int
+    newton_at: int  # the Newton stage's steps
+    newton_from: int  # contacts from which newton=auto tries the Newton stage first
 
 
 @functools.cache
@@ -73,19 +88,24 @@ def ipm_kernels(backend: str) -> IpmKernels:
     if resolve_backend(backend) != "numba" and hasattr(solve, "py_func"):
         setup, solve = ck.interpreted(setup), ck.interpreted(solve)
     size = getattr(ck.ipm_work_size, "py_func", ck.ipm_work_size)
-    return IpmKernels(setup, solve, size, ck.HEADER, ck.H_ITERATIONS, ck.H_GAP)
+    return IpmKernels(
+        setup, solve, size, ck.HEADER, ck.H_ITERATIONS, ck.H_GAP, ck.H_NEWTON_ITERATIONS, ck.NEWTON_FROM_CONTACTS
+    )
 
 
-def ipm_buffer(kernels: IpmKernels, formulation: Formulation, tol: float, max_iter: int) -> np.ndarray:
+def ipm_buffer(
+    kernels: IpmKernels, formulation: Formulation, tol: float, max_iter: int, newton: str = "auto"
+) -> np.ndarray:
     """The build phase: a buffer with the formulation's data in the kernel's form (``ipm_setup``).
     The formulation's own arrays go in as they are (read-only C-contiguous, the types compiled in
     ``prepare``; compiling is then disabled); other array types as canonical copies."""
     basis = formulation.null_space.basis
     work = np.empty(kernels.work_size(*basis.shape))
+    first = int(newton == "on" or (newton == "auto" and formulation.n_contacts >= kernels.newton_from))
     try:
-        kernels.setup(basis, formulation.particular, formulation.mu, tol, max_iter, CERTIFICATE_RADIUS, work)
+        kernels.setup(basis, formulation.particular, formulation.mu, tol, max_iter, CERTIFICATE_RADIUS, first, work)
     except TypeError:
-        kernels.setup(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS, work)
+        kernels.setup(*cone_arrays(formulation), tol, max_iter, CERTIFICATE_RADIUS, first, work)
     return work
 
 
@@ -145,10 +165,10 @@ def prepare_ipm(backend: str) -> None:
 
     kernels = ipm_kernels(backend)
     built = build_formulation(paper_example(1), 4)
-    kernels.solve(ipm_buffer(kernels, built, 1e-9, 5))
+    kernels.solve(ipm_buffer(kernels, built, 1e-9, 5, "on"))
     work = np.empty_like(ipm_buffer(kernels, built, 1e-9, 5))
-    kernels.setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, work)
-    kernels.setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, work)
+    kernels.setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, 0, work)
+    kernels.setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, 0, work)
     for kernel in (kernels.setup, kernels.solve):
         if hasattr(kernel, "disable_compile"):
             kernel.disable_compile()
@@ -168,14 +188,20 @@ class BuiltIpm:
 
 class SocpIpm(Method):
     name = "socp-ipm"
-    description = "Primal-dual interior point on the exact cones (NT scaling, Mehrotra), compiled, dense Cholesky"
+    description = (
+        "Primal-dual interior point on the exact cones (NT scaling, Mehrotra), compiled, dense Cholesky; "
+        "a semismooth Newton stage first from n = 4"
+    )
     family = "interior-point"
     cone = Cone.EXACT
-    options = {"accuracy": "high", "max_iter": 100, "backend": "auto"}
+    # newton: the semismooth Newton stage before the interior point: auto (from NEWTON_FROM_CONTACTS
+    # contacts on, where it measured faster), on, off.
+    options = {"accuracy": "high", "max_iter": 100, "backend": "auto", "newton": "auto"}
 
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
         check_choice(options, "accuracy", tuple(ACCURACY))
+        check_choice(options, "newton", NEWTON_CHOICES)
         check_positive(options, "max_iter")
         check_backend(options, BACKENDS)
 
@@ -191,7 +217,8 @@ class SocpIpm(Method):
             return trivial_exact(formulation, tol)
         max_iter = int(options["max_iter"])
         kernels = ipm_kernels(options["backend"])
-        return BuiltIpm(formulation, ipm_buffer(kernels, formulation, tol, max_iter), kernels.solve, kernels, max_iter)
+        work = ipm_buffer(kernels, formulation, tol, max_iter, options["newton"])
+        return BuiltIpm(formulation, work, kernels.solve, kernels, max_iter)
 
     def solve_built(self, built: BuiltIpm, options: Mapping[str, Any], warm_start: Any = None) -> int:
         return built.solve(built.work)
@@ -202,8 +229,8 @@ class SocpIpm(Method):
         iterations = int(work[layout.iterations_at])
         if raw == IPM_OPTIMAL:
             forces = work[start : start + rows].copy()  # the buffer is reused by the next solve
-            gap = float(work[layout.gap_at])
-            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, {"gap": gap})
+            info = {"gap": float(work[layout.gap_at]), "newton_steps": int(work[layout.newton_at])}
+            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, info)
         if raw == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, work[start + rows : start + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):

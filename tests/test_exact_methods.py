@@ -139,12 +139,38 @@ def test_socp_ipm_phases_solve_a_build_again_and_again(backend):
         assert result.status is Status.INFEASIBLE and "certificate" in result.message
 
 
+def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
+    """The semismooth Newton stage (default from n = 4) answers only through the interior point's
+    stopping test: on and off agree with the reference; an infeasible grasp falls back to the
+    interior point and its certificate."""
+    used = 0
+    for problem in sample_problems():
+        f = build_formulation(problem, 4)
+        expected = reference(f)
+        for newton in ("on", "off", "auto"):
+            result = solve("socp-ipm", f, newton=newton)
+            assert result.status is expected.status, (problem.name, newton)
+            if expected.status is Status.OPTIMAL:
+                assert relative_gap(result, expected) <= 1e-8, (problem.name, newton)
+                assert score(f, result.forces).cone_violation <= 1e-9
+                steps = result.info["newton_steps"]
+                if newton == "off" or (newton == "auto" and f.n_contacts < 4):
+                    assert steps == 0
+                elif steps == result.iterations:  # answered by the Newton stage alone
+                    used += 1
+    assert used >= 8
+    result = solve("socp-ipm", build_formulation(cannot_hold_problem(), 4), newton="on")
+    assert result.status is Status.INFEASIBLE and "certificate" in result.message
+
+
 def test_the_numpy_fallback_runs_the_same_method():
-    f = build_formulation(paper_example(1), 4)
-    compiled, interpreted = solve("socp-ipm", f), solve("socp-ipm", f, backend="numpy")
-    assert compiled.status is interpreted.status is Status.OPTIMAL
-    assert abs(compiled.iterations - interpreted.iterations) <= 1
-    np.testing.assert_allclose(compiled.forces, interpreted.forces, atol=1e-7)
+    for problem, newton in ((paper_example(1), "auto"), (sphere_problem(1, 5), "on")):
+        f = build_formulation(problem, 4)
+        compiled = solve("socp-ipm", f, newton=newton)
+        interpreted = solve("socp-ipm", f, backend="numpy", newton=newton)
+        assert compiled.status is interpreted.status is Status.OPTIMAL
+        assert abs(compiled.iterations - interpreted.iterations) <= 1
+        np.testing.assert_allclose(compiled.forces, interpreted.forces, atol=1e-7)
 
 
 def test_fista_meets_its_stopping_rule_against_the_reference():
