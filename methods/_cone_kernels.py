@@ -178,12 +178,19 @@ def _refine(
 HEADER = 12
 H_ROWS, H_DIM, H_TOL, H_MAX_ITER, H_RADIUS, H_SIGMA, H_FP2, H_ITERATIONS, H_GAP = 0, 1, 2, 3, 4, 5, 6, 7, 8
 H_NEWTON, H_NEWTON_ITERATIONS = 9, 10  # in: run the Newton stage first (1) or not (0); out: its steps
-# The semismooth Newton stage (see ``_newton``) is tried first from this many contacts on (measured:
-# from n = 4 it is faster than the interior point on the sweeps' grasps, at n = 3 slower), and gives up
-# for the interior point after this many steps (or a singular Jacobian).
-NEWTON_FROM_CONTACTS = 4
-NEWTON_MAX_STEPS = 25
-NEWTON_MIN_STEP = 0.5**30
+# The semismooth Newton stage (see ``_newton``) is tried first from this many contacts on; it gives up
+# for the interior point after NEWTON_MAX_STEPS steps, at a singular Jacobian, or once |z| passes
+# NEWTON_DIVERGED (the scaled problem's multipliers are O(1): a z that large runs along a Farkas ray,
+# which the interior point then certifies). Its line search halves the step down to NEWTON_MIN_STEP.
+# Chosen by measurement (solve phase; 120 random sphere grasps per n and the bench's grasps): with
+# these caps, Newton first against the interior point alone is 1.4x (n = 4), 1.7x (n = 5) and 1.5x
+# (n = 8) faster in median, 1.1-1.2x at n = 3 (where 11 of 25 grasps fall back; mean even), and
+# 1.4x slower on infeasible grasps (the wasted steps before the certificate). Caps of 25 steps or
+# 30 halvings only added to the slow tail; 8 steps lost more than they saved.
+NEWTON_FROM_CONTACTS = 3
+NEWTON_MAX_STEPS = 12
+NEWTON_MIN_STEP = 0.5**3
+NEWTON_DIVERGED = 1e3
 
 
 @njit(cache=True, nogil=True)
@@ -803,9 +810,13 @@ def _newton(
             if trial_merit <= (1.0 - 1e-4 * step) * merit or step <= NEWTON_MIN_STEP:
                 break
             step *= 0.5
+        largest = 0.0
         for i in range(rows):
             z[i] = trial[i]
             p[i] = p_trial[i]
+            largest = max(largest, abs(z[i]))
+        if largest > NEWTON_DIVERGED:  # z runs off along a ray: most likely no optimum (the IPM certifies)
+            break
         for k in range(cones):
             for r in range(3):
                 for t in range(3):

@@ -10,15 +10,16 @@ both steps, with one step of iterative refinement; all work arrays are allocated
 Near the end W^{-2} has eigenvalues from 1e-10 to 1e10: it is kept as its eigen-decomposition
 (the normal matrix is then a Gram matrix, no cancellation), and W^{-1} lam = z is used exactly.
 
-Before the interior point, from n = 4 contacts on (option ``newton``: auto; on, off), a semismooth
+Before the interior point, from n = 3 contacts on (option ``newton``: auto; on, off), a semismooth
 Newton stage on the dual's optimality conditions z = P_K(z - s(z)) (``_cone_kernels._newton``:
 projections onto the cones in closed form, a dense LU of the 3n x 3n generalized Jacobian, a
 backtracking line search, from z = 0) answers most grasps in 4-12 steps. Its answer is accepted
 only by the interior point's own stopping test (below), applied to a z in K by construction; after
-25 steps (or a singular Jacobian) the interior point runs from its own start, so infeasible grasps
-always end with the interior point's certificate. Measured (solve phase, 25 sphere grasps per n,
-medians of per-grasp ratios): the Newton stage first is 1.36x faster at n = 4, 1.5x at n = 5 and 8,
-but 0.7x at n = 3 (many n = 3 grasps need 10-25 steps or fall back), hence auto from n = 4.
+12 steps, a singular Jacobian or a diverging z the interior point runs from its own start, so
+infeasible grasps always end with the interior point's certificate. Measured (solve phase, medians
+of per-grasp ratios on 25 sphere grasps per n): Newton first is 1.2x faster than the interior point
+alone at n = 3, 1.4x at n = 4, 1.7x at n = 5, 1.5x at n = 8; 1.4x slower on infeasible grasps
+(see ``_cone_kernels.NEWTON_FROM_CONTACTS``).
 
 Three phases (``methods.base``), so that the runner and the bench time the solver's own call as
 they do Clarabel's ``solve()`` on a solver object set up beforehand: ``build`` is data conversion
@@ -190,7 +191,7 @@ class SocpIpm(Method):
     name = "socp-ipm"
     description = (
         "Primal-dual interior point on the exact cones (NT scaling, Mehrotra), compiled, dense Cholesky; "
-        "a semismooth Newton stage first from n = 4"
+        "a semismooth Newton stage first"
     )
     family = "interior-point"
     cone = Cone.EXACT

@@ -140,7 +140,7 @@ def test_socp_ipm_phases_solve_a_build_again_and_again(backend):
 
 
 def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
-    """The semismooth Newton stage (default from n = 4) answers only through the interior point's
+    """The semismooth Newton stage (default from n = 3) answers only through the interior point's
     stopping test: on and off agree with the reference; an infeasible grasp falls back to the
     interior point and its certificate."""
     used = 0
@@ -154,7 +154,7 @@ def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
                 assert relative_gap(result, expected) <= 1e-8, (problem.name, newton)
                 assert score(f, result.forces).cone_violation <= 1e-9
                 steps = result.info["newton_steps"]
-                if newton == "off" or (newton == "auto" and f.n_contacts < 4):
+                if newton == "off" or (newton == "auto" and f.n_contacts < 3):
                     assert steps == 0
                 elif steps == result.iterations:  # answered by the Newton stage alone
                     used += 1
