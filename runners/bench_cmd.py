@@ -676,8 +676,8 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
     alternating blocks on the same grasp; medians over the grasps per n.
 
     Against the bare solve, each side is timed at its solve phase (the fair-timing issue's "its best
-    call"): Clarabel's ``solver.solve()`` with its constructor done untimed (its copy, equilibration
-    and symbolic factorization of the KKT matrix, and our ``cone_data`` conversion for it), against
+    call"): Clarabel's ``solver.solve()`` with its constructor done untimed (its copy, equilibration,
+    KKT assembly and its symbolic factorization, and our ``cone_data`` conversion for it), against
     socp-ipm's ``solve_built`` with its ``build`` done untimed (the buffer, N and f_p copied, A = D N,
     A^T and c = D f_p scaled: data conversion only). Both solve phases do all the iterative work
     (the starting point, every factorization and step); the whole-call ratio (socp-ipm's build,
@@ -738,8 +738,8 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
         worst_bare >= 10.0 and unverified == 0,
         "x",
         "the stricter baseline of the fair-timing issue: Clarabel's own solve() with its setup (constructor: "
-        "copy, equilibration, symbolic KKT factorization) done untimed, against socp-ipm's solve_built with "
-        "its build (data conversion: A = D N, A^T, scaled c, the buffer) done untimed; both do every "
+        "copy, equilibration, KKT assembly and symbolic factorization) done untimed, against socp-ipm's "
+        "solve_built with its build (data conversion: A = D N, A^T, scaled c, the buffer) done untimed; both do every "
         "iteration and the starting point in the timed call; "
         + ", ".join(f"n={n}: {b:.1f}x (whole call {w:.1f}x)" for n, b, w in zip(sizes, bare, bare_whole, strict=True)),
     )
