@@ -178,6 +178,7 @@ def _refine(
 HEADER = 12
 H_ROWS, H_DIM, H_TOL, H_MAX_ITER, H_RADIUS, H_SIGMA, H_FP2, H_ITERATIONS, H_GAP = 0, 1, 2, 3, 4, 5, 6, 7, 8
 H_NEWTON, H_NEWTON_ITERATIONS = 9, 10  # in: run the Newton stage first (1) or not (0); out: its steps
+H_WARM = 11  # set by ipm_solve_warm for one solve: the Newton stage starts from the buffer's z
 # The semismooth Newton stage (see ``_newton``) is tried first from this many contacts on; it gives up
 # for the interior point after NEWTON_MAX_STEPS steps, at a singular Jacobian, or once |z| passes
 # NEWTON_DIVERGED (the scaled problem's multipliers are O(1): a z that large runs along a Farkas ray,
@@ -266,6 +267,7 @@ def _setup(
     work[H_MAX_ITER] = max_iter
     work[H_RADIUS] = certificate_radius
     work[H_NEWTON] = newton
+    work[H_WARM] = 0.0
     _, _, basis_copy, particular_copy, a, at, c, _, _ = _data_views(work, rows, dim)
     sigma = 0.0
     for i in range(rows):
@@ -292,6 +294,24 @@ def ipm_solve(work: np.ndarray) -> int:
     Returns the code; writes iterations and the final gap (or certificate radius) into the header,
     the forces and the dual z into the buffer (see ``ipm_outputs``). Allocates nothing."""
     iterations, code, gap = _ipm_run(work)
+    work[H_ITERATIONS] = iterations
+    work[H_GAP] = gap
+    return code
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def ipm_solve_warm(work: np.ndarray, dual: np.ndarray) -> int:
+    """:func:`ipm_solve` warm-started: the Newton stage (whatever the buffer's choice) starts from
+    ``dual``, a previous answer's z in force units (D-scaled, as ``ipm_solve`` leaves it), instead of
+    0; the interior point, if it runs, starts from its own point as always."""
+    rows = int(work[H_ROWS])
+    sigma = work[H_SIGMA]
+    inv = 1.0 / sigma if sigma > 0.0 else 0.0
+    for i in range(rows):
+        work[HEADER + rows + i] = dual[i] * inv
+    work[H_WARM] = 1.0
+    iterations, code, gap = _ipm_run(work)
+    work[H_WARM] = 0.0
     work[H_ITERATIONS] = iterations
     work[H_GAP] = gap
     return code
@@ -346,9 +366,11 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     sigma, fp2 = work[H_SIGMA], work[H_FP2]
     cones = rows // 3
     forces, z, basis, particular, a, at, c, bt, used = _data_views(work, rows, dim)  # bt: B^T, see below
+    warm = work[H_WARM] > 0.0
     for i in range(rows):
         forces[i] = particular[i]
-        z[i] = 0.0
+        if not warm:
+            z[i] = 0.0
     m = work[used : used + dim * dim].reshape((dim, dim))
     used += dim * dim
     per_cone = work[used : used + 18 * cones].reshape((2, cones, 3, 3))
@@ -372,8 +394,8 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     work[H_NEWTON_ITERATIONS] = 0.0
     if sigma == 0.0:  # w = 0: f = 0 is optimal
         return 0, IPM_OPTIMAL, 0.0
-    if work[H_NEWTON] > 0.0:
-        steps, gap = _newton(work, a, at, c, z, x, tol, fp2, _ipm_size(rows, dim))
+    if work[H_NEWTON] > 0.0 or warm:
+        steps, gap = _newton(work, a, at, c, z, x, tol, fp2, _ipm_size(rows, dim), warm)
         work[H_NEWTON_ITERATIONS] = steps
         if gap >= 0.0:
             for i in range(rows):
@@ -727,12 +749,13 @@ def _newton(
     tol: float,
     fp2: float,
     offset: int,
+    from_z: bool,
 ) -> tuple[int, float]:
     """A semismooth Newton method on the dual's optimality conditions, tried before the interior
     point. With Q = A A^T / 2 and s(z) = c + Q z (the slack of h = A^T z / 2), z is optimal iff
     z = P_K(z - s(z)) (z in K, s in K, z.s = 0; K is self-dual). Newton steps on F(z) = z - P_K(z - s(z))
     with the Jacobian I - V (I - Q), V the projections' Jacobians, and a backtracking line search on
-    ||F||^2, from z = 0.
+    ||F||^2, from z = 0 (or, ``from_z``, from ``z_out``: a warm start).
 
     The answer is accepted only by the interior point's own stopping test, applied to p = P_K(z - s)
     (in K by construction) and h = A^T p / 2: the slack c + A h = s(p) leaves K by at most tol and
@@ -758,7 +781,7 @@ def _newton(
                 acc += a[i, k] * a[j, k]
             q[i, j] = 0.5 * acc
             q[j, i] = 0.5 * acc
-        z[i] = 0.0
+        z[i] = z_out[i] if from_z else 0.0
     merit = _natural_residual(c, q, z, s, p, v)
     for steps in range(NEWTON_MAX_STEPS + 1):
         # The stopping test at p: sp = s(p), ||h||^2 = p.Q p / 2.

@@ -40,8 +40,12 @@ Statuses:
   suite's grasps: 7-20 interior-point iterations, up to 32 at n = 15),
   ``numerical_error`` if the normal matrix loses definiteness or the steps stall.
 
-tol = ``ACCURACY[accuracy]`` (default high, 1e-9). No warm start: an interior-point method gains
-little from a previous optimum, which lies on the cones' boundary.
+tol = ``ACCURACY[accuracy]`` (default high, 1e-9). Warm start: an optimal answer's ``warm_state`` is
+its dual z (D-scaled, in force units); given as ``warm_start`` (``ipm_solve_warm``), the Newton stage
+starts from it instead of 0 (whatever the ``newton`` option), so along a trajectory a solve is a
+step or two; the interior point itself starts cold (it gains little from a point on the cones'
+boundary) and only runs if the Newton stage gives up. Anything but a float vector of length 3n is
+ignored (a cold solve).
 """
 
 from __future__ import annotations
@@ -72,11 +76,13 @@ class IpmKernels:
 
     setup: Callable[..., None]
     solve: Callable[[np.ndarray], int]
+    solve_warm: Callable[[np.ndarray, np.ndarray], int]
     work_size: Callable[[int, int], int]  # plain Python (a compiled call costs more than the arithmetic)
     header: int  # forces at [header, header + rows), the dual z after them
     iterations_at: int
     gap_at: int
     newton_at: int  # the Newton stage's steps
+    sigma_at: int
     newton_from: int  # contacts from which newton=auto tries the Newton stage first
 
 
@@ -85,12 +91,21 @@ def ipm_kernels(backend: str) -> IpmKernels:
     """The compiled kernels, or (numpy backend, or no numba) the same code interpreted."""
     from . import _cone_kernels as ck
 
-    setup, solve = ck.ipm_setup, ck.ipm_solve
+    setup, solve, warm = ck.ipm_setup, ck.ipm_solve, ck.ipm_solve_warm
     if resolve_backend(backend) != "numba" and hasattr(solve, "py_func"):
-        setup, solve = ck.interpreted(setup), ck.interpreted(solve)
+        setup, solve, warm = ck.interpreted(setup), ck.interpreted(solve), ck.interpreted(warm)
     size = getattr(ck.ipm_work_size, "py_func", ck.ipm_work_size)
     return IpmKernels(
-        setup, solve, size, ck.HEADER, ck.H_ITERATIONS, ck.H_GAP, ck.H_NEWTON_ITERATIONS, ck.NEWTON_FROM_CONTACTS
+        setup,
+        solve,
+        warm,
+        size,
+        ck.HEADER,
+        ck.H_ITERATIONS,
+        ck.H_GAP,
+        ck.H_NEWTON_ITERATIONS,
+        ck.H_SIGMA,
+        ck.NEWTON_FROM_CONTACTS,
     )
 
 
@@ -167,10 +182,12 @@ def prepare_ipm(backend: str) -> None:
     kernels = ipm_kernels(backend)
     built = build_formulation(paper_example(1), 4)
     kernels.solve(ipm_buffer(kernels, built, 1e-9, 5, "on"))
+    dual = np.zeros(3 * built.n_contacts)
+    kernels.solve_warm(ipm_buffer(kernels, built, 1e-9, 5), dual)
     work = np.empty_like(ipm_buffer(kernels, built, 1e-9, 5))
     kernels.setup(*cone_arrays(built), 1e-9, 5, CERTIFICATE_RADIUS, 0, work)
     kernels.setup(*[np.array(a) for a in cone_arrays(built)], 1e-9, 5, CERTIFICATE_RADIUS, 0, work)
-    for kernel in (kernels.setup, kernels.solve):
+    for kernel in (kernels.setup, kernels.solve, kernels.solve_warm):
         if hasattr(kernel, "disable_compile"):
             kernel.disable_compile()
 
@@ -195,6 +212,7 @@ class SocpIpm(Method):
     )
     family = "interior-point"
     cone = Cone.EXACT
+    supports_warm_start = True
     # newton: the semismooth Newton stage before the interior point: auto (from NEWTON_FROM_CONTACTS
     # contacts on, where it measured faster), on, off.
     options = {"accuracy": "high", "max_iter": 100, "backend": "auto", "newton": "auto"}
@@ -222,7 +240,14 @@ class SocpIpm(Method):
         return BuiltIpm(formulation, work, kernels.solve, kernels, max_iter)
 
     def solve_built(self, built: BuiltIpm, options: Mapping[str, Any], warm_start: Any = None) -> int:
-        return built.solve(built.work)
+        if warm_start is None:
+            return built.solve(built.work)
+        rows = built.formulation.null_space.basis.shape[0]
+        if type(warm_start) is not np.ndarray or warm_start.shape != (rows,) or warm_start.dtype != np.float64:
+            warm_start = np.asarray(warm_start, dtype=np.float64) if np.ndim(warm_start) == 1 else None
+            if warm_start is None or warm_start.shape != (rows,) or not np.all(np.isfinite(warm_start)):
+                return built.solve(built.work)  # not a dual of this grasp: a cold solve
+        return built.kernels.solve_warm(built.work, warm_start)
 
     def to_result(self, built: BuiltIpm, raw: int, options: Mapping[str, Any]) -> MethodResult:
         work, formulation, layout = built.work, built.formulation, built.kernels
@@ -231,7 +256,9 @@ class SocpIpm(Method):
         if raw == IPM_OPTIMAL:
             forces = work[start : start + rows].copy()  # the buffer is reused by the next solve
             info = {"gap": float(work[layout.gap_at]), "newton_steps": int(work[layout.newton_at])}
-            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, None, info)
+            # the warm state: the dual z in force units (the buffer's is at the force scale sigma)
+            dual = work[start + rows : start + 2 * rows] * work[layout.sigma_at]
+            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, dual, info)
         if raw == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, work[start + rows : start + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):

@@ -163,6 +163,24 @@ def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
     assert result.status is Status.INFEASIBLE and "certificate" in result.message
 
 
+@pytest.mark.parametrize("n", [3, 5])
+def test_socp_ipm_warm_start_is_the_newton_stage_from_the_previous_dual(n):
+    """The warm state is the dual in force units: the same problem again needs a step at most, a nearby
+    one a few, with the cold answer's objective; a warm start of the wrong shape is a cold solve."""
+    problem = sphere_problem(2, n)
+    first = build_formulation(problem, 4)
+    previous = solve("socp-ipm", first, newton="off")  # an interior-point answer's dual works too
+    assert previous.warm_state.shape == (3 * n,)
+    assert solve("socp-ipm", first, previous.warm_state).iterations <= 1  # the IPM stops near, not at, the optimum
+    nearby = first.with_wrench(problem.with_wrench(problem.wrench * 1.1))
+    cold, warm = solve("socp-ipm", nearby), solve("socp-ipm", nearby, previous.warm_state)
+    assert warm.status is Status.OPTIMAL and 0 < warm.iterations <= 4
+    assert relative_gap(warm, cold) <= 1e-8 and score(nearby, warm.forces).cone_violation <= 1e-9
+    ignored = solve("socp-ipm", nearby, np.zeros(5))
+    assert ignored.iterations == cold.iterations
+    np.testing.assert_array_equal(ignored.forces, cold.forces)
+
+
 def test_the_numpy_fallback_runs_the_same_method():
     for problem, newton in ((paper_example(1), "auto"), (sphere_problem(1, 5), "on")):
         f = build_formulation(problem, 4)
@@ -214,7 +232,7 @@ def test_the_dual_cone_projection_is_the_moreau_projection():
     np.testing.assert_allclose(project_dual_cone(p, mu), p, atol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista"])
+@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista", "socp-ipm"])
 def test_warm_start_along_a_trajectory_saves_iterations(name):
     problem = sphere_problem(2, 4)
     first = build_formulation(problem, 4)
@@ -242,5 +260,4 @@ def test_list_methods_states_warm_start(capsys):
 
     assert main(["list", "methods"]) == 0
     lines = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[1:]}
-    assert lines["socp-ipm"][5] == "no"
-    assert lines["paper-dual-exact"][5] == lines["dual-exact-fista"][5] == "yes"
+    assert lines["socp-ipm"][5] == lines["paper-dual-exact"][5] == lines["dual-exact-fista"][5] == "yes"
