@@ -357,7 +357,8 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     definiteness or the steps stall; IPM_CAPPED at ``max_iter``.
 
     Writes the forces f = f_p + N h into the buffer's ``forces`` (f_p unless optimal) and the dual
-    into ``z`` (for IPM_INFEASIBLE the certificate, in D-scaled coordinates); returns (iterations,
+    into ``z`` (D-scaled; optimal: in force units, else at the force scale; for IPM_INFEASIBLE the
+    certificate, whose radius does not depend on the scale); returns (iterations,
     code, measure), measure the certificate's radius (infeasible) or the final gap. Every work
     array is a view of ``work``: no allocation at all.
     """
@@ -403,6 +404,7 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
                 for j in range(dim):
                     acc += basis[i, j] * x[j]
                 forces[i] += sigma * acc
+                z[i] *= sigma  # an optimal answer's dual in force units (the warm state)
             return steps, IPM_OPTIMAL, gap
         for i in range(rows):
             z[i] = 0.0
@@ -654,6 +656,7 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
             for j in range(dim):
                 acc += basis[i, j] * x[j]
             forces[i] += sigma * acc
+            z[i] *= sigma  # an optimal answer's dual in force units (the warm state)
     return iterations + int(work[H_NEWTON_ITERATIONS]), code, gap
 
 

@@ -77,12 +77,11 @@ class IpmKernels:
     setup: Callable[..., None]
     solve: Callable[[np.ndarray], int]
     solve_warm: Callable[[np.ndarray, np.ndarray], int]
-    work_size: Callable[[int, int], int]  # plain Python (a compiled call costs more than the arithmetic)
+    work_size: Callable[[int, int], int]  # plain Python, cached (a compiled call costs more than the arithmetic)
     header: int  # forces at [header, header + rows), the dual z after them
     iterations_at: int
     gap_at: int
     newton_at: int  # the Newton stage's steps
-    sigma_at: int
     newton_from: int  # contacts from which newton=auto tries the Newton stage first
 
 
@@ -94,7 +93,7 @@ def ipm_kernels(backend: str) -> IpmKernels:
     setup, solve, warm = ck.ipm_setup, ck.ipm_solve, ck.ipm_solve_warm
     if resolve_backend(backend) != "numba" and hasattr(solve, "py_func"):
         setup, solve, warm = ck.interpreted(setup), ck.interpreted(solve), ck.interpreted(warm)
-    size = getattr(ck.ipm_work_size, "py_func", ck.ipm_work_size)
+    size = functools.cache(getattr(ck.ipm_work_size, "py_func", ck.ipm_work_size))
     return IpmKernels(
         setup,
         solve,
@@ -104,7 +103,6 @@ def ipm_kernels(backend: str) -> IpmKernels:
         ck.H_ITERATIONS,
         ck.H_GAP,
         ck.H_NEWTON_ITERATIONS,
-        ck.H_SIGMA,
         ck.NEWTON_FROM_CONTACTS,
     )
 
@@ -254,11 +252,10 @@ class SocpIpm(Method):
         start, rows = layout.header, formulation.null_space.basis.shape[0]
         iterations = int(work[layout.iterations_at])
         if raw == IPM_OPTIMAL:
-            forces = work[start : start + rows].copy()  # the buffer is reused by the next solve
+            # the forces and (the warm state) the dual in force units, in one copy: the buffer is reused
+            answer = work[start : start + 2 * rows].copy()
             info = {"gap": float(work[layout.gap_at]), "newton_steps": int(work[layout.newton_at])}
-            # the warm state: the dual z in force units (the buffer's is at the force scale sigma)
-            dual = work[start + rows : start + 2 * rows] * work[layout.sigma_at]
-            return MethodResult(Status.OPTIMAL, forces, iterations, CONVERGED, dual, info)
+            return MethodResult(Status.OPTIMAL, answer[:rows], iterations, CONVERGED, answer[rows:], info)
         if raw == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, work[start + rows : start + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):
