@@ -3,8 +3,9 @@ imports numba at import time). numba's cache does not see edits to the kernels i
 (``problems._setup_kernel``, ``methods._cone_kernels``): clear ``__pycache__`` after changing them.
 
 Per grasp: the compiled null-space setup of one grasp (a pivoted Householder QR of G^T: rank, f_p and
-N), the range check, then the interior-point core of ``socp-ipm`` in a work buffer allocated once per
-share of the grasps (again only when a grasp's null-space dimension differs from the last one's).
+N), the range check, then the core of ``socp-ipm`` (its Newton stage, then the interior point where that
+gives up) in a work buffer allocated once per share of the grasps (again only when a grasp's
+null-space dimension differs from the last one's).
 """
 
 from __future__ import annotations

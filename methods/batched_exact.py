@@ -1,12 +1,13 @@
 """Batched exact-cone solving: K grasps of the same n, setup and ``socp-ipm`` in one compiled loop.
 
 For each grasp the loop runs the compiled null-space setup of one grasp (``problems._setup_kernel``)
-and the interior-point core of ``socp-ipm`` (``methods._cone_kernels.socp_ipm_core``) in a work
-buffer allocated once per share of the grasps, with no Python between grasps. Statuses as
-``socp-ipm``: ``optimal`` only when its stopping test held (cone slack and true duality gap within
-tol), ``infeasible`` with a Farkas certificate (or a wrench outside range(G)), ``iteration_limit``
-and ``numerical_error`` otherwise. ``graspbench solve --batch --cone exact`` and ``graspbench
-bench`` use it; the pyramid's batch is ``methods.batched``.
+and the core of ``socp-ipm`` (``methods._cone_kernels.socp_ipm_core``: its Newton stage with its
+default rule, then the interior point where that gives up) in a work buffer allocated once per
+share of the grasps, with no Python between grasps. Statuses as ``socp-ipm``: ``optimal`` only when
+its stopping test held (cone slack and true duality gap within tol), ``infeasible`` with a Farkas
+certificate (or a wrench outside range(G)), ``iteration_limit`` and ``numerical_error`` otherwise.
+``graspbench solve --batch --cone exact`` and ``graspbench bench`` use it; the pyramid's batch is
+``methods.batched``.
 """
 
 from __future__ import annotations
