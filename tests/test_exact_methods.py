@@ -115,12 +115,80 @@ def test_left_handed_frames_change_nothing():
     np.testing.assert_allclose(b.forces.reshape(-1, 3) * [1, 1, -1], a.forces.reshape(-1, 3), atol=1e-7)
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_socp_ipm_phases_solve_a_build_again_and_again(backend):
+    """build once, solve_built twice: the same answer, the first result not overwritten by the
+    second solve (the buffer is reused), and the whole call gives the same."""
+    cls = get_method("socp-ipm")
+    options = cls.resolve_options({"backend": backend})
+    method = cls()
+    method.prepare(options)
+    f = build_formulation(sphere_problem(2, 5), 4)
+    built = method.build(f, options)
+    first = method.to_result(built, method.solve_built(built, options), options)
+    kept = first.forces.copy()
+    second = method.to_result(built, method.solve_built(built, options), options)
+    assert first.status is second.status is Status.OPTIMAL
+    assert first.iterations == second.iterations
+    np.testing.assert_array_equal(first.forces, kept)
+    np.testing.assert_array_equal(second.forces, kept)
+    np.testing.assert_array_equal(method.solve(f, options).forces, kept)
+    infeasible = method.build(build_formulation(cannot_hold_problem(), 4), options)
+    for _ in range(2):
+        result = method.to_result(infeasible, method.solve_built(infeasible, options), options)
+        assert result.status is Status.INFEASIBLE and "certificate" in result.message
+
+
+def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
+    """The semismooth Newton stage (default from n = 3) answers only through the interior point's
+    stopping test: on and off agree with the reference; an infeasible grasp falls back to the
+    interior point and its certificate."""
+    used = 0
+    for problem in sample_problems():
+        f = build_formulation(problem, 4)
+        expected = reference(f)
+        for newton in ("on", "off", "auto"):
+            result = solve("socp-ipm", f, newton=newton)
+            assert result.status is expected.status, (problem.name, newton)
+            if expected.status is Status.OPTIMAL:
+                assert relative_gap(result, expected) <= 1e-8, (problem.name, newton)
+                assert score(f, result.forces).cone_violation <= 1e-9
+                steps = result.info["newton_steps"]
+                if newton == "off" or (newton == "auto" and f.n_contacts < 3):
+                    assert steps == 0
+                elif steps == result.iterations:  # answered by the Newton stage alone
+                    used += 1
+    assert used >= 8
+    result = solve("socp-ipm", build_formulation(cannot_hold_problem(), 4), newton="on")
+    assert result.status is Status.INFEASIBLE and "certificate" in result.message
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_socp_ipm_warm_start_is_the_newton_stage_from_the_previous_dual(n):
+    """The warm state is the dual in force units: the same problem again needs a step at most, a nearby
+    one a few, with the cold answer's objective; a warm start of the wrong shape is a cold solve."""
+    problem = sphere_problem(2, n)
+    first = build_formulation(problem, 4)
+    previous = solve("socp-ipm", first, newton="off")  # an interior-point answer's dual works too
+    assert previous.warm_state.shape == (3 * n,)
+    assert solve("socp-ipm", first, previous.warm_state).iterations <= 1  # the IPM stops near, not at, the optimum
+    nearby = first.with_wrench(problem.with_wrench(problem.wrench * 1.1))
+    cold, warm = solve("socp-ipm", nearby), solve("socp-ipm", nearby, previous.warm_state)
+    assert warm.status is Status.OPTIMAL and 0 < warm.iterations <= 4
+    assert relative_gap(warm, cold) <= 1e-8 and score(nearby, warm.forces).cone_violation <= 1e-9
+    ignored = solve("socp-ipm", nearby, np.zeros(5))
+    assert ignored.iterations == cold.iterations
+    np.testing.assert_array_equal(ignored.forces, cold.forces)
+
+
 def test_the_numpy_fallback_runs_the_same_method():
-    f = build_formulation(paper_example(1), 4)
-    compiled, interpreted = solve("socp-ipm", f), solve("socp-ipm", f, backend="numpy")
-    assert compiled.status is interpreted.status is Status.OPTIMAL
-    assert abs(compiled.iterations - interpreted.iterations) <= 1
-    np.testing.assert_allclose(compiled.forces, interpreted.forces, atol=1e-7)
+    for problem, newton in ((paper_example(1), "auto"), (sphere_problem(1, 5), "on")):
+        f = build_formulation(problem, 4)
+        compiled = solve("socp-ipm", f, newton=newton)
+        interpreted = solve("socp-ipm", f, backend="numpy", newton=newton)
+        assert compiled.status is interpreted.status is Status.OPTIMAL
+        assert abs(compiled.iterations - interpreted.iterations) <= 1
+        np.testing.assert_allclose(compiled.forces, interpreted.forces, atol=1e-7)
 
 
 def test_fista_meets_its_stopping_rule_against_the_reference():
@@ -164,7 +232,7 @@ def test_the_dual_cone_projection_is_the_moreau_projection():
     np.testing.assert_allclose(project_dual_cone(p, mu), p, atol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista"])
+@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista", "socp-ipm"])
 def test_warm_start_along_a_trajectory_saves_iterations(name):
     problem = sphere_problem(2, 4)
     first = build_formulation(problem, 4)
@@ -192,5 +260,4 @@ def test_list_methods_states_warm_start(capsys):
 
     assert main(["list", "methods"]) == 0
     lines = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[1:]}
-    assert lines["socp-ipm"][5] == "no"
-    assert lines["paper-dual-exact"][5] == lines["dual-exact-fista"][5] == "yes"
+    assert lines["socp-ipm"][5] == lines["paper-dual-exact"][5] == lines["dual-exact-fista"][5] == "yes"

@@ -46,7 +46,7 @@ ROOT_HALF = math.sqrt(0.5)
 REFINE_BELOW = 1e-8
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) -> float:
     """The largest a with x + a d in SOC(3), for x in its interior (inf when d never leaves it).
 
@@ -75,41 +75,42 @@ def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) 
     return qc / (root - qb)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _cholesky(m: np.ndarray, dim: int) -> bool:
-    """In-place lower Cholesky factor of the symmetric positive definite m (lower triangle read)."""
+    """In-place lower Cholesky factor L of the symmetric positive definite m (lower triangle read),
+    with 1 / L_jj on the diagonal: the factorization and the solves multiply, never divide."""
     for j in range(dim):
         s = m[j, j]
         for k in range(j):
             s -= m[j, k] * m[j, k]
         if not s > 0.0:
             return False
-        s = math.sqrt(s)
-        m[j, j] = s
+        inv = 1.0 / math.sqrt(s)
+        m[j, j] = inv
         for i in range(j + 1, dim):
             t = m[i, j]
             for k in range(j):
                 t -= m[i, k] * m[j, k]
-            m[i, j] = t / s
+            m[i, j] = t * inv
     return True
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
-    """x <- (L L^T)^{-1} x, L = low's lower triangle."""
+    """x <- (L L^T)^{-1} x, L = low's strict lower triangle and 1 / diag (see :func:`_cholesky`)."""
     for i in range(dim):
         t = x[i]
         for k in range(i):
             t -= low[i, k] * x[k]
-        x[i] = t / low[i, i]
+        x[i] = t * low[i, i]
     for i in range(dim - 1, -1, -1):
         t = x[i]
         for k in range(i + 1, dim):
             t -= low[k, i] * x[k]
-        x[i] = t / low[i, i]
+        x[i] = t * low[i, i]
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: float, inverse: bool) -> tuple:
     """W v (or W^{-1} v) for cone i: W = eta Wbar, Wbar = [w0 w1^T; w1 I + w1 w1^T / (1 + w0)],
     Wbar^{-1} = J Wbar J (J = diag(1, -1, -1))."""
@@ -122,7 +123,7 @@ def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: fl
     return f * o0, f * (v1 + k * w1), f * (v2 + k * w2)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v2: float) -> tuple:
     """W^{-2} v for cone k from its eigen-decomposition (weights ew[k], unit vectors ev[k] as rows):
     a sum of nonnegative terms, so the tiny eigenvalues survive (the matrix entries would cancel)."""
@@ -138,7 +139,7 @@ def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v
     return o0, o1, o2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def _refine(
     a: np.ndarray,
     at: np.ndarray,
@@ -176,39 +177,151 @@ def _refine(
         dx[j] -= work[j]
 
 
+# The buffer of one interior-point solve (``ipm_setup`` writes it, ``ipm_solve`` iterates in it):
+# a header of scalars, then forces and z (the outputs), the copied data, the scaled data, scratch.
+HEADER = 12
+H_ROWS, H_DIM, H_TOL, H_MAX_ITER, H_RADIUS, H_SIGMA, H_FP2, H_ITERATIONS, H_GAP = 0, 1, 2, 3, 4, 5, 6, 7, 8
+H_NEWTON, H_NEWTON_ITERATIONS = 9, 10  # in: run the Newton stage first (1) or not (0); out: its steps
+H_WARM = 11  # set by ipm_solve_warm for one solve: the Newton stage starts from the buffer's z
+# The semismooth Newton stage (see ``_newton``) is tried first from this many contacts on; it gives up
+# for the interior point after NEWTON_MAX_STEPS steps, at a singular Jacobian, or once |z| passes
+# NEWTON_DIVERGED (the scaled problem's multipliers are O(1): a z that large runs along a Farkas ray,
+# which the interior point then certifies). Its line search halves the step down to NEWTON_MIN_STEP.
+# Chosen by measurement (solve phase; 120 random sphere grasps per n and the bench's grasps): with
+# these caps, Newton first against the interior point alone is 1.4x (n = 4), 1.7x (n = 5) and 1.5x
+# (n = 8) faster in median, 1.1-1.2x at n = 3 (where 11 of 25 grasps fall back; mean even), and
+# 1.4x slower on infeasible grasps (the wasted steps before the certificate). Caps of 25 steps or
+# 30 halvings only added to the slow tail; 8 steps lost more than they saved.
+NEWTON_FROM_CONTACTS = 3
+NEWTON_MAX_STEPS = 12
+NEWTON_MIN_STEP = 0.5**3
+NEWTON_DIVERGED = 1e3
+
+
+@njit(cache=True, nogil=True)
+def _ipm_size(rows: int, dim: int) -> int:
+    return HEADER + rows * (4 * dim + 16) + dim * (dim + 6) + (rows // 3) * 29
+
+
 @njit(cache=True, nogil=True)
 def ipm_work_size(rows: int, dim: int) -> int:
-    """The length of the work buffer of :func:`socp_ipm_core` for 3n = rows and dim h = dim."""
-    return rows * (3 * dim + 12) + dim * (dim + 6) + (rows // 3) * 29
+    """The length of the buffer of :func:`ipm_setup` / :func:`ipm_solve` for 3n = rows, dim h = dim
+    (the interior point's part, then the Newton stage's)."""
+    return _ipm_size(rows, dim) + 2 * rows * rows + 7 * rows + 18 * (rows // 3)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
-def socp_ipm(
+@njit(cache=True, nogil=True)
+def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
+    """(forces, z, basis N, f_p, A = D N, A^T, c = D f_p / sigma, a dim x rows scratch matrix, the
+    offset after them): the buffer's data part."""
+    used = HEADER
+    forces = work[used : used + rows]
+    used += rows
+    z = work[used : used + rows]
+    used += rows
+    particular = work[used : used + rows]
+    used += rows
+    c = work[used : used + rows]
+    used += rows
+    # one reshape per shape (each costs tens of ns in numba; a plane of a C-contiguous stack is free)
+    tall = work[used : used + 2 * rows * dim].reshape((2, rows, dim))
+    used += 2 * rows * dim
+    wide = work[used : used + 2 * rows * dim].reshape((2, dim, rows))
+    used += 2 * rows * dim
+    basis, a = tall[0], tall[1]
+    at = wide[0]  # A^T, for products along contiguous rows
+    return forces, z, basis, particular, a, at, c, wide[1], used
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def ipm_setup(
     basis: np.ndarray,
     particular: np.ndarray,
     mu: np.ndarray,
     tol: float,
     max_iter: int,
     certificate_radius: float,
-) -> tuple[np.ndarray, int, int, float]:
-    """:func:`socp_ipm_core` with its arrays allocated here (one work buffer).
+    newton: int,
+    work: np.ndarray,
+) -> None:
+    """The build phase of :func:`ipm_solve` (see :func:`_setup`). ``socp-ipm`` disables compiling of
+    this entry point after its ``prepare``; compiled callers (the batch) call ``_setup``."""
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
 
-    Returns (vector, iterations, code, measure): vector the forces f = f_p + N h (f_p unless
-    optimal) or, for IPM_INFEASIBLE, the certificate z (one array back costs less than two).
-    """
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _setup(
+    basis: np.ndarray,
+    particular: np.ndarray,
+    mu: np.ndarray,
+    tol: float,
+    max_iter: int,
+    certificate_radius: float,
+    newton: int,
+    work: np.ndarray,
+) -> None:
+    """The build phase of :func:`ipm_solve`: the data in the solver's form, in ``work`` (at least
+    ``ipm_work_size(rows, dim)`` long): the settings, N and f_p copied, A = D N and A^T, sigma =
+    max |D f_p| and c = D f_p / sigma (the problem is solved at the force scale). Data conversion
+    only, no iteration work (a conic solver's setup does the same: copy and scale its matrices)."""
     rows, dim = basis.shape
-    forces = np.empty(rows)
-    z = np.empty(rows)
-    work = np.empty(ipm_work_size(rows, dim))
-    iterations, code, measure = socp_ipm_core(
-        basis, particular, mu, tol, max_iter, certificate_radius, work, forces, z
-    )
-    if code == IPM_INFEASIBLE:
-        return z, iterations, code, measure
-    return forces, iterations, code, measure
+    work[H_ROWS] = rows
+    work[H_DIM] = dim
+    work[H_TOL] = tol
+    work[H_MAX_ITER] = max_iter
+    work[H_RADIUS] = certificate_radius
+    work[H_NEWTON] = newton
+    work[H_WARM] = 0.0
+    _, _, basis_copy, particular_copy, a, at, c, _, _ = _data_views(work, rows, dim)
+    sigma = 0.0
+    for i in range(rows):
+        d = mu[i // 3] if i % 3 == 0 else 1.0
+        particular_copy[i] = particular[i]
+        c[i] = d * particular[i]
+        for j in range(dim):
+            basis_copy[i, j] = basis[i, j]
+            a[i, j] = d * basis[i, j]
+            at[j, i] = a[i, j]
+        sigma = max(sigma, abs(c[i]))
+    fp2 = 0.0
+    if sigma > 0.0:
+        for i in range(rows):
+            c[i] /= sigma
+            fp2 += (particular[i] / sigma) ** 2
+    work[H_SIGMA] = sigma
+    work[H_FP2] = fp2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def ipm_solve(work: np.ndarray) -> int:
+    """The solve phase: :func:`socp_ipm_core`'s iterations on a buffer made by :func:`ipm_setup`.
+    Returns the code; writes iterations and the final gap (or certificate radius) into the header,
+    the forces and the dual z into the buffer (see ``ipm_outputs``). Allocates nothing."""
+    iterations, code, gap = _ipm_run(work)
+    work[H_ITERATIONS] = iterations
+    work[H_GAP] = gap
+    return code
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def ipm_solve_warm(work: np.ndarray, dual: np.ndarray) -> int:
+    """:func:`ipm_solve` warm-started: the Newton stage (whatever the buffer's choice) starts from
+    ``dual``, a previous answer's z in force units (D-scaled, as ``ipm_solve`` leaves it), instead of
+    0; the interior point, if it runs, starts from its own point as always."""
+    rows = int(work[H_ROWS])
+    sigma = work[H_SIGMA]
+    inv = 1.0 / sigma if sigma > 0.0 else 0.0
+    for i in range(rows):
+        work[HEADER + rows + i] = dual[i] * inv
+    work[H_WARM] = 1.0
+    iterations, code, gap = _ipm_run(work)
+    work[H_WARM] = 0.0
+    work[H_ITERATIONS] = iterations
+    work[H_GAP] = gap
+    return code
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
 def socp_ipm_core(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -220,9 +333,25 @@ def socp_ipm_core(
     forces: np.ndarray,
     z: np.ndarray,
 ) -> tuple[int, int, float]:
+    """Setup and solve in one call (the batch's per-grasp step, with ``socp-ipm``'s default choice
+    of the Newton stage): returns (iterations, code, measure) and copies the forces (f_p unless
+    optimal) and the dual z out of the buffer."""
+    rows = basis.shape[0]
+    newton = 1 if rows >= 3 * NEWTON_FROM_CONTACTS else 0
+    _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
+    iterations, code, gap = _ipm_run(work)
+    for i in range(rows):
+        forces[i] = work[HEADER + i]
+        z[i] = work[HEADER + rows + i]
+    return iterations, code, gap
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     """Primal-dual interior-point method (Nesterov-Todd scaling, Mehrotra predictor-corrector) for
-    min ||h||^2 s.t. D (f_p + N h) in K. The problem is solved scaled by sigma = max |D f_p| (the
-    cones are homogeneous), so the tolerances are relative to the force scale.
+    min ||h||^2 s.t. D (f_p + N h) in K, on a buffer made by :func:`ipm_setup`. The problem is
+    solved scaled by sigma = max |D f_p| (the cones are homogeneous), so the tolerances are
+    relative to the force scale.
 
     Stops with IPM_OPTIMAL when, in the scaled problem, c + A h leaves K by at most tol and the true
     duality gap ||h||^2 - d(z) (d the dual objective, z always inside K) is at most
@@ -231,61 +360,58 @@ def socp_ipm_core(
     ``certificate_radius`` (in units of sigma); IPM_NUMERICAL when the normal matrix loses
     definiteness or the steps stall; IPM_CAPPED at ``max_iter``.
 
-    Writes the forces f = f_p + N h into ``forces`` (f_p unless optimal) and the dual into ``z``
-    (for IPM_INFEASIBLE the certificate, in D-scaled coordinates); returns (iterations, code,
-    measure), measure the certificate's radius (infeasible) or the final gap. Every work array is a
-    view of ``work`` (at least ``ipm_work_size(rows, dim)`` long): no allocation at all.
+    Writes the forces f = f_p + N h into the buffer's ``forces`` (f_p unless optimal) and the dual
+    into ``z`` (D-scaled; optimal: in force units, else at the force scale; for IPM_INFEASIBLE the
+    certificate, whose radius does not depend on the scale); returns (iterations,
+    code, measure), measure the certificate's radius (infeasible) or the final gap. Every work
+    array is a view of ``work``: no allocation at all.
     """
-    rows, dim = basis.shape
+    rows, dim = int(work[H_ROWS]), int(work[H_DIM])
+    tol, max_iter, certificate_radius = work[H_TOL], int(work[H_MAX_ITER]), work[H_RADIUS]
+    sigma, fp2 = work[H_SIGMA], work[H_FP2]
     cones = rows // 3
+    forces, z, basis, particular, a, at, c, bt, used = _data_views(work, rows, dim)  # bt: B^T, see below
+    warm = work[H_WARM] > 0.0
     for i in range(rows):
         forces[i] = particular[i]
-        z[i] = 0.0
-    used = 0
-    a = work[used : used + rows * dim].reshape((rows, dim))
-    used += rows * dim
-    at = work[used : used + rows * dim].reshape((dim, rows))  # A^T, for products along contiguous rows
-    used += rows * dim
-    bt = work[used : used + rows * dim].reshape((dim, rows))  # B^T, B = ew^(1/2) ev A: A^T W^{-2} A = B^T B
-    used += rows * dim
+        if not warm:
+            z[i] = 0.0
     m = work[used : used + dim * dim].reshape((dim, dim))
     used += dim * dim
-    ev = work[used : used + 9 * cones].reshape((cones, 3, 3))  # eigenvectors of W^{-2} per cone (rows)
+    per_cone = work[used : used + 18 * cones].reshape((2, cones, 3, 3))
+    used += 18 * cones
+    ev = per_cone[0]  # eigenvectors of W^{-2} per cone (rows)
+    sev = per_cone[1]  # the eigenvectors times ew^(1/2)
+    triples = work[used : used + 9 * cones].reshape((3, cones, 3))
     used += 9 * cones
-    ew = work[used : used + 3 * cones].reshape((cones, 3))  # and its eigenvalues
-    used += 3 * cones
-    sev = work[used : used + 9 * cones].reshape((cones, 3, 3))  # the eigenvectors times ew^(1/2)
-    used += 9 * cones
-    wbar = work[used : used + 3 * cones].reshape((cones, 3))
-    used += 3 * cones
-    lam = work[used : used + 3 * cones].reshape((cones, 3))
-    used += 3 * cones
+    ew, wbar, lam = triples[0], triples[1], triples[2]  # ew: the eigenvalues of W^{-2}
     eta = work[used : used + cones]
     used += cones
     det_lam = work[used : used + cones]
     used += cones
     vectors = work[used : used + 12 * rows].reshape((12, rows))
     used += 12 * rows
-    c, s, rz, t = vectors[0], vectors[1], vectors[2], vectors[3]
+    s, rz, t = vectors[1], vectors[2], vectors[3]
     ds_a, dz_a, ds, dz = vectors[4], vectors[5], vectors[6], vectors[7]
     scratch, scaled_ds, scaled_dz = vectors[8], vectors[9], vectors[10]  # scaled: W^{-1} ds_a, W dz_a
     small = work[used : used + 6 * dim].reshape((6, dim))
     x, rx, rhs, dx_a, dx, refine = small[0], small[1], small[2], small[3], small[4], small[5]
-
-    sigma = 0.0
-    for i in range(rows):
-        d = mu[i // 3] if i % 3 == 0 else 1.0
-        c[i] = d * particular[i]
-        for j in range(dim):
-            a[i, j] = d * basis[i, j]
-            at[j, i] = a[i, j]
-        sigma = max(sigma, abs(c[i]))
+    work[H_NEWTON_ITERATIONS] = 0.0
     if sigma == 0.0:  # w = 0: f = 0 is optimal
         return 0, IPM_OPTIMAL, 0.0
-    fp2 = 0.0
-    for i in range(rows):
-        c[i] /= sigma
-        fp2 += (particular[i] / sigma) ** 2
+    if work[H_NEWTON] > 0.0 or warm:
+        steps, gap = _newton(work, a, at, c, z, x, tol, fp2, _ipm_size(rows, dim), warm)
+        work[H_NEWTON_ITERATIONS] = steps
+        if gap >= 0.0:
+            for i in range(rows):
+                acc = 0.0
+                for j in range(dim):
+                    acc += basis[i, j] * x[j]
+                forces[i] += sigma * acc
+                z[i] *= sigma  # an optimal answer's dual in force units (the warm state)
+            return steps, IPM_OPTIMAL, gap
+        for i in range(rows):
+            z[i] = 0.0
     for j in range(dim):
         x[j] = 0.0
 
@@ -294,11 +420,11 @@ def socp_ipm_core(
         for q in range(p + 1):
             acc = 0.0
             for i in range(rows):
-                acc += a[i, p] * a[i, q]
+                acc += at[p, i] * at[q, i]
             m[p, q] = acc + (2.0 if p == q else 0.0)
         acc = 0.0
         for i in range(rows):
-            acc -= a[i, p] * c[i]
+            acc -= at[p, i] * c[i]
         x[p] = acc
     if dim > 0:
         if not _cholesky(m, dim):
@@ -384,42 +510,48 @@ def socp_ipm_core(
             if not (sn > 0.0 and zn > 0.0 and s0 > 0.0 and z0 > 0.0):
                 return iterations, IPM_NUMERICAL, gap
             sq_s, sq_z = math.sqrt(sn), math.sqrt(zn)
-            det_lam[k] = sq_s * sq_z  # lam0^2 - ||lam1||^2, exactly (W preserves the J-norm up to eta)
-            s0, s1, s2 = s0 / sq_s, s1 / sq_s, s2 / sq_s
-            z0, z1, z2 = z0 / sq_z, z1 / sq_z, z2 / sq_z
+            det_lam[k] = 1.0 / (sq_s * sq_z)  # 1 / (lam0^2 - ||lam1||^2), exactly (W keeps the J-norm up to eta)
+            inv_s, inv_z = 1.0 / sq_s, 1.0 / sq_z
+            s0, s1, s2 = s0 * inv_s, s1 * inv_s, s2 * inv_s
+            z0, z1, z2 = z0 * inv_z, z1 * inv_z, z2 * inv_z
             gamma = math.sqrt(max(0.5 * (1.0 + s0 * z0 + s1 * z1 + s2 * z2), 0.0))
-            w0, w1, w2 = (s0 + z0) / (2.0 * gamma), (s1 - z1) / (2.0 * gamma), (s2 - z2) / (2.0 * gamma)
+            half = 0.5 / gamma
+            w0, w1, w2 = (s0 + z0) * half, (s1 - z1) * half, (s2 - z2) * half
             wbar[k, 0], wbar[k, 1], wbar[k, 2] = w0, w1, w2
-            e = math.sqrt(sq_s / sq_z)
+            e = math.sqrt(sq_s * inv_z)
             eta[k] = e
             # lam = W z = eta sqrt(zJz) Wbar zbar = sqrt(sJs zJz)^(1/2) [gamma; ...] (CVXOPT's closed form)
             scale_l = math.sqrt(sq_s * sq_z)
-            den = s0 + z0 + 2.0 * gamma
+            scale_d = scale_l / (s0 + z0 + 2.0 * gamma)
             l0 = scale_l * gamma
-            l1 = scale_l * ((gamma + z0) * s1 + (gamma + s0) * z1) / den
-            l2 = scale_l * ((gamma + z0) * s2 + (gamma + s0) * z2) / den
+            l1 = scale_d * ((gamma + z0) * s1 + (gamma + s0) * z1)
+            l2 = scale_d * ((gamma + z0) * s2 + (gamma + s0) * z2)
             lam[k, 0], lam[k, 1], lam[k, 2] = l0, l1, l2
             # W^{-2} = eta^{-2} J Wbar^2 J: eigenvalues (w0 + r)^2, 1, (w0 - r)^2 = 1 / (w0 + r)^2 (w0^2 - r^2 = 1)
             # over eta^2, on (1, -w1/r) / sqrt 2, (0, w1-perp / r), (1, w1/r) / sqrt 2.
             r = math.sqrt(w1 * w1 + w2 * w2)
             if r > 0.0:
-                h1, h2 = w1 / r, w2 / r
+                inv_r = 1.0 / r
+                h1, h2 = w1 * inv_r, w2 * inv_r
             else:
                 h1, h2 = 1.0, 0.0
-            big = (w0 + r) * (w0 + r)
-            inv = 1.0 / (e * e)
-            ew[k, 0] = inv * big
+            root_big = w0 + r
+            inv_e = 1.0 / e
+            root_small = 1.0 / root_big
+            inv = inv_e * inv_e
+            ew[k, 0] = inv * root_big * root_big
             ew[k, 1] = inv
-            ew[k, 2] = inv / big
+            ew[k, 2] = inv * root_small * root_small
             ev[k, 0, 0], ev[k, 0, 1], ev[k, 0, 2] = ROOT_HALF, -ROOT_HALF * h1, -ROOT_HALF * h2
             ev[k, 1, 0], ev[k, 1, 1], ev[k, 1, 2] = 0.0, -h2, h1
             ev[k, 2, 0], ev[k, 2, 1], ev[k, 2, 2] = ROOT_HALF, ROOT_HALF * h1, ROOT_HALF * h2
+            # the eigenvectors times the square roots of the eigenvalues: B = ew^(1/2) ev A
+            r0, r1, r2 = inv_e * root_big, inv_e, inv_e * root_small
+            sev[k, 0, 0], sev[k, 0, 1], sev[k, 0, 2] = r0 * ROOT_HALF, -r0 * ROOT_HALF * h1, -r0 * ROOT_HALF * h2
+            sev[k, 1, 0], sev[k, 1, 1], sev[k, 1, 2] = 0.0, -r1 * h2, r1 * h1
+            sev[k, 2, 0], sev[k, 2, 1], sev[k, 2, 2] = r2 * ROOT_HALF, r2 * ROOT_HALF * h1, r2 * ROOT_HALF * h2
 
         # Normal matrix 2 I + A^T W^{-2} A = 2 I + B^T B (lower triangle), factored once for both steps.
-        for k in range(cones):
-            for j in range(3):
-                root = math.sqrt(ew[k, j])
-                sev[k, j, 0], sev[k, j, 1], sev[k, j, 2] = root * ev[k, j, 0], root * ev[k, j, 1], root * ev[k, j, 2]
         for p in range(dim):
             for k in range(cones):
                 a0, a1, a2 = at[p, 3 * k], at[p, 3 * k + 1], at[p, 3 * k + 2]
@@ -453,9 +585,10 @@ def socp_ipm_core(
                 r0 = sigma_c * mu_gap - (p0 * q0 + p1 * q1 + p2 * q2)
                 r1 = -(p0 * q1 + q0 * p1)
                 r2 = -(p0 * q2 + q0 * p2)
-                u0 = (l0 * r0 - l1 * r1 - l2 * r2) / det_lam[k]
-                u1 = (r1 - u0 * l1) / l0
-                u2 = (r2 - u0 * l2) / l0
+                u0 = (l0 * r0 - l1 * r1 - l2 * r2) * det_lam[k]
+                inv_l0 = 1.0 / l0
+                u1 = (r1 - u0 * l1) * inv_l0
+                u2 = (r2 - u0 * l2) * inv_l0
                 v0, v1, v2 = _scale_apply(wbar, eta[k], k, u0, u1, u2, True)
                 t[3 * k] += v0
                 t[3 * k + 1] += v1
@@ -527,7 +660,199 @@ def socp_ipm_core(
             for j in range(dim):
                 acc += basis[i, j] * x[j]
             forces[i] += sigma * acc
-    return iterations, code, gap
+            z[i] *= sigma  # an optimal answer's dual in force units (the warm state)
+    return iterations + int(work[H_NEWTON_ITERATIONS]), code, gap
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _project_cone(y0: float, y1: float, y2: float, v: np.ndarray) -> tuple:
+    """The projection of y onto SOC(3), and its (Clarke) Jacobian written into the 3 x 3 ``v``:
+    I inside, 0 in the polar cone, else 1/2 [1 w^T; w (1 + q) I - q w w^T], w = y1 / |y1|, q = y0 / |y1|."""
+    r = math.sqrt(y1 * y1 + y2 * y2)
+    if r <= y0:
+        for i in range(3):
+            for j in range(3):
+                v[i, j] = 1.0 if i == j else 0.0
+        return y0, y1, y2
+    if r <= -y0:
+        for i in range(3):
+            for j in range(3):
+                v[i, j] = 0.0
+        return 0.0, 0.0, 0.0
+    inv_r = 1.0 / r
+    w1, w2 = y1 * inv_r, y2 * inv_r
+    q = y0 * inv_r
+    v[0, 0] = 0.5
+    v[0, 1] = v[1, 0] = 0.5 * w1
+    v[0, 2] = v[2, 0] = 0.5 * w2
+    v[1, 1] = 0.5 * (1.0 + q) - 0.5 * q * w1 * w1
+    v[2, 2] = 0.5 * (1.0 + q) - 0.5 * q * w2 * w2
+    v[1, 2] = v[2, 1] = -0.5 * q * w1 * w2
+    half = 0.5 * (y0 + r)
+    return half, half * w1, half * w2
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _natural_residual(
+    c: np.ndarray, q: np.ndarray, z: np.ndarray, s: np.ndarray, p: np.ndarray, v: np.ndarray
+) -> float:
+    """s = c + Q z, p = P_K(z - s) (its Jacobians into v); returns ||z - p||^2."""
+    rows = z.shape[0]
+    for i in range(rows):
+        acc = c[i]
+        for j in range(rows):
+            acc += q[i, j] * z[j]
+        s[i] = acc
+    total = 0.0
+    for k in range(rows // 3):
+        i = 3 * k
+        p0, p1, p2 = _project_cone(z[i] - s[i], z[i + 1] - s[i + 1], z[i + 2] - s[i + 2], v[k])
+        p[i], p[i + 1], p[i + 2] = p0, p1, p2
+        d0, d1, d2 = z[i] - p0, z[i + 1] - p1, z[i + 2] - p2
+        total += d0 * d0 + d1 * d1 + d2 * d2
+    return total
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _lu_solve(m: np.ndarray, b: np.ndarray) -> bool:
+    """b <- m^{-1} b by Gaussian elimination with partial pivoting (m overwritten); False if singular."""
+    n = b.shape[0]
+    for k in range(n):
+        best = k
+        size = abs(m[k, k])
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > size:
+                best = i
+                size = abs(m[i, k])
+        if not size > 0.0:
+            return False
+        if best != k:
+            for j in range(k, n):
+                m[k, j], m[best, j] = m[best, j], m[k, j]
+            b[k], b[best] = b[best], b[k]
+        inv = 1.0 / m[k, k]
+        for i in range(k + 1, n):
+            factor = m[i, k] * inv
+            if factor != 0.0:
+                for j in range(k + 1, n):
+                    m[i, j] -= factor * m[k, j]
+                b[i] -= factor * b[k]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for j in range(i + 1, n):
+            t -= m[i, j] * b[j]
+        b[i] = t / m[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def _newton(
+    work: np.ndarray,
+    a: np.ndarray,
+    at: np.ndarray,
+    c: np.ndarray,
+    z_out: np.ndarray,
+    x: np.ndarray,
+    tol: float,
+    fp2: float,
+    offset: int,
+    from_z: bool,
+) -> tuple[int, float]:
+    """A semismooth Newton method on the dual's optimality conditions, tried before the interior
+    point. With Q = A A^T / 2 and s(z) = c + Q z (the slack of h = A^T z / 2), z is optimal iff
+    z = P_K(z - s(z)) (z in K, s in K, z.s = 0; K is self-dual). Newton steps on F(z) = z - P_K(z - s(z))
+    with the Jacobian I - V (I - Q), V the projections' Jacobians, and a backtracking line search on
+    ||F||^2, from z = 0 (or, ``from_z``, from ``z_out``: a warm start).
+
+    The answer is accepted only by the interior point's own stopping test, applied to p = P_K(z - s)
+    (in K by construction) and h = A^T p / 2: the slack c + A h = s(p) leaves K by at most tol and
+    the true duality gap p.s(p) is at most tol * max(1, ||f||^2). Then h goes into ``x``, p into
+    ``z_out``, and the gap is returned with the steps taken; a negative gap means it gave up (after
+    ``NEWTON_MAX_STEPS`` steps or at a singular Jacobian) and
+    the interior point runs (infeasible grasps always end there, with its certificate)."""
+    rows, dim = a.shape
+    cones = rows // 3
+    used = offset
+    squares = work[used : used + 2 * rows * rows].reshape((2, rows, rows))
+    used += 2 * rows * rows
+    q, jac = squares[0], squares[1]
+    vectors = work[used : used + 7 * rows].reshape((7, rows))
+    used += 7 * rows
+    z, s, p, sp, trial, dz, p_trial = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
+    jacobians = work[used : used + 18 * cones].reshape((2, cones, 3, 3))
+    v, v_trial = jacobians[0], jacobians[1]
+    for i in range(rows):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(dim):
+                acc += a[i, k] * a[j, k]
+            q[i, j] = 0.5 * acc
+            q[j, i] = 0.5 * acc
+        z[i] = z_out[i] if from_z else 0.0
+    merit = _natural_residual(c, q, z, s, p, v)
+    for steps in range(NEWTON_MAX_STEPS + 1):
+        # The stopping test at p: sp = s(p), ||h||^2 = p.Q p / 2.
+        gap = 0.0
+        pqp = 0.0
+        for i in range(rows):
+            acc = c[i]
+            for j in range(rows):
+                acc += q[i, j] * p[j]
+            sp[i] = acc
+            gap += p[i] * acc
+            pqp += p[i] * (acc - c[i])
+        violation = 0.0
+        for k in range(cones):
+            i = 3 * k
+            violation = max(violation, math.sqrt(sp[i + 1] * sp[i + 1] + sp[i + 2] * sp[i + 2]) - sp[i])
+        if violation <= tol and gap <= tol * max(1.0, fp2 + 0.5 * pqp):
+            for i in range(rows):
+                z_out[i] = p[i]
+            for j in range(dim):
+                acc = 0.0
+                for i in range(rows):
+                    acc += at[j, i] * p[i]
+                x[j] = 0.5 * acc
+            return steps, max(gap, 0.0)
+        if steps == NEWTON_MAX_STEPS:
+            break
+        # J dz = -F, J = I - V + V Q (row block k: V_k times Q's rows of cone k)
+        for k in range(cones):
+            for r in range(3):
+                i = 3 * k + r
+                v0, v1, v2 = v[k, r, 0], v[k, r, 1], v[k, r, 2]
+                for j in range(rows):
+                    jac[i, j] = v0 * q[3 * k, j] + v1 * q[3 * k + 1, j] + v2 * q[3 * k + 2, j]
+                jac[i, 3 * k] -= v0
+                jac[i, 3 * k + 1] -= v1
+                jac[i, 3 * k + 2] -= v2
+                jac[i, i] += 1.0
+                dz[i] = p[i] - z[i]
+        if not _lu_solve(jac, dz):
+            break
+        # Backtracking on ||F||^2; where it finds no decrease the shortest step is taken anyway:
+        # at a kink of P_K it moves the iterate onto another piece, whose Jacobian then leads on.
+        step = 1.0
+        while True:
+            for i in range(rows):
+                trial[i] = z[i] + step * dz[i]
+            trial_merit = _natural_residual(c, q, trial, s, p_trial, v_trial)
+            if trial_merit <= (1.0 - 1e-4 * step) * merit or step <= NEWTON_MIN_STEP:
+                break
+            step *= 0.5
+        largest = 0.0
+        for i in range(rows):
+            z[i] = trial[i]
+            p[i] = p_trial[i]
+            largest = max(largest, abs(z[i]))
+        if largest > NEWTON_DIVERGED:  # z runs off along a ray: most likely no optimum (the IPM certifies)
+            break
+        for k in range(cones):
+            for r in range(3):
+                for t in range(3):
+                    v[k, r, t] = v_trial[k, r, t]
+        merit = trial_merit
+    return NEWTON_MAX_STEPS, -1.0
 
 
 # ---------------------------------------------------------------------------------------------
