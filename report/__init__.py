@@ -4,7 +4,7 @@
 ``report.html`` (one self-contained file, figures embedded), ``report.md`` with ``figures/*.png`` and
 the tables as ``tables/*.csv``. ``results`` is the runner's tidy table (one row per solve),
 ``manifest`` the run's manifest dict (its optional ``paper`` entry is
-``runners.reproduce.reproduce()``'s dict), ``refs`` the store's references (for the bracket; optional)
+``runners.commands.reproduce.reproduce()``'s dict), ``refs`` the store's references (for the bracket; optional)
 and ``command`` the command line the footer prints (optional).
 """
 

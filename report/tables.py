@@ -639,7 +639,7 @@ def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def paper_table(paper: Mapping[str, Any] | None) -> pd.DataFrame:
-    """Section 7: the paper's Examples 1-3 against ours, from ``runners.reproduce.reproduce()``."""
+    """Section 7: the paper's Examples 1-3 against ours, from ``runners.commands.reproduce.reproduce()``."""
     if not paper:
         return pd.DataFrame()
     rows = []

@@ -79,7 +79,7 @@ def solve(
     references (``qp-clarabel``, ``socp-clarabel``) are solved too, so an ``||f||`` method's optimum is
     checked against them and the gaps are filled in; without it such an answer is ``unverified``."""
     from . import checking
-    from .solve_cmd import result_record, run_method
+    from .commands.solve import result_record, run_method
 
     grasp = _as_problem(problem)
     cls = get_method(method)
@@ -113,7 +113,7 @@ def solve(
 
 def list_methods() -> list[dict[str, Any]]:
     """Every registered method: name, cone, objective, family, availability, options, description."""
-    from .listing import method_rows
+    from .commands.listing import method_rows
 
     return method_rows()
 

@@ -13,20 +13,20 @@ from graspbench.methods import OptionError, UnknownMethodError
 from graspbench.problems import ProblemError
 from graspbench.problems.model import one_line
 
-from . import (
-    bench_cmd,
+from .commands import (
+    bench,
     check_method,
-    export_problems_cmd,
+    export_problems,
     listing,
-    report_cmd,
+    report,
     reproduce,
-    run_cmd,
-    sets_cmd,
-    solve_cmd,
+    run,
+    sets,
+    solve,
 )
 from .errors import UsageError
 
-COMMANDS = (solve_cmd, listing, reproduce, check_method, report_cmd, run_cmd, bench_cmd, sets_cmd, export_problems_cmd)
+COMMANDS = (solve, listing, reproduce, check_method, report, run, bench, sets, export_problems)
 EXIT_BAD_INPUT = 2
 
 

@@ -23,7 +23,7 @@ def test_bench_json_lists_every_target(capsys):
 
 
 def test_bench_table_replaces_only_the_generated_part_of_the_readme(tmp_path):
-    from graspbench.runners.bench_cmd import README_BEGIN, README_END
+    from graspbench.runners.commands.bench import README_BEGIN, README_END
 
     rows = [
         {"target": "harness overhead", "measured": 0.1, "goal": 1.0, "met": True, "unit": "us", "detail": "null"},

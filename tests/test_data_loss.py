@@ -16,7 +16,7 @@ import pytest
 from graspbench.methods.registry import reload_plugins
 from graspbench.runners import worker
 from graspbench.runners.cli import main
-from graspbench.runners.run_cmd import _resolve_config
+from graspbench.runners.commands.run import _resolve_config
 from graspbench.runners.store import DB_NAME, MANIFEST_NAME, Store, load_results
 from graspbench.runners.sweep import ConfigError, row_keys, validate_config
 from hypothesis import HealthCheck, given, settings

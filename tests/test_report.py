@@ -183,7 +183,8 @@ def _regressed(results: pd.DataFrame) -> pd.DataFrame:
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory, results) -> tuple[Path, str]:
     """``graspbench report NEW --out DIR --compare OLD``, NEW a regressed copy of OLD: (DIR, stdout)."""
-    from graspbench.runners import cli, report_cmd
+    from graspbench.runners import cli
+    from graspbench.runners.commands import report as report_cmd
 
     base = tmp_path_factory.mktemp("compare")
     new = synthetic.save_run(base / "new", _regressed(results), synthetic.make_manifest())
@@ -228,7 +229,8 @@ def test_footer_command_runs_as_printed(compared):
 
 def test_a_kept_run_is_compared_with(tmp_path, results, capsys):
     """``report --keep-run`` keeps the run in OUT/run/ (small), and ``report X --compare OUT`` reads it."""
-    from graspbench.runners import cli, report_cmd
+    from graspbench.runners import cli
+    from graspbench.runners.commands import report as report_cmd
 
     refs = synthetic.make_refs(results)
     reference = tmp_path / "reference"

@@ -208,7 +208,7 @@ def test_committed_set_files_are_what_the_loader_reads(tmp_path: Path) -> None:
 
 def test_set_and_families_flags_select_what_runs() -> None:
     from graspbench.runners.cli import build_parser
-    from graspbench.runners.run_cmd import _resolve_config
+    from graspbench.runners.commands.run import _resolve_config
 
     def resolved(*flags: str) -> dict:
         return _resolve_config(build_parser().parse_args(["run", *flags]), {})

@@ -25,8 +25,8 @@ from graspbench.problems import Formulation, GraspProblem, build_formulation, wa
 from graspbench.problems.families import generate_cases
 from graspbench.problems.paper import paper_example
 
-from .errors import UsageError
-from .timing import harness_overhead, timed_solves
+from ..errors import UsageError
+from ..timing import harness_overhead, timed_solves
 
 
 @dataclass(frozen=True)
@@ -663,7 +663,7 @@ def clarabel_bare_solve(f: Formulation) -> Callable[[], Any]:
 def exact_verified(result: Any, expected: Any, f: Formulation) -> bool:
     """The bench's accuracy bar: relative objective gap <= 1e-8 to socp-clarabel at high accuracy
     and cone violation <= 1e-9 (relative to max(1, ||w||), as the runner scores it)."""
-    from .scoring import score
+    from ..scoring import score
 
     if result.status is not Status.OPTIMAL or expected.status is not Status.OPTIMAL:
         return False
@@ -829,7 +829,7 @@ def target_exact_crossover(
     on the exact cones (median over the grasps of their interleaved time ratio), and the pyramid's
     error there: its optimum's relative gap to the exact one (a relaxation, so below it) and its
     forces' cone violation (reported, no goal)."""
-    from .scoring import score
+    from ..scoring import score
 
     ipm, ipm_options = solver("socp-ipm")
     das, das_options = solver("dual-active-set")
@@ -962,7 +962,7 @@ def machine_line() -> str:
     import os
     import platform
 
-    from .run_cmd import cpu_model, git_commit
+    from .run import cpu_model, git_commit
 
     git = git_commit()
     commit = (git.get("commit") or "unknown")[:10] + (" (dirty)" if git.get("dirty") else "")

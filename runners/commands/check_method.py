@@ -21,11 +21,11 @@ from graspbench.problems import Contact, Formulation, Grasp, GraspProblem, build
 from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.paper import paper_example
 
-from . import checking
-from .errors import UsageError
-from .options import parse_key_values
-from .solve_cmd import KILL_GRACE_S, add_time_limit, check_time_limit, run_method
-from .tasks import CheckTask
+from .. import checking
+from ..errors import UsageError
+from ..options import parse_key_values
+from ..tasks import CheckTask
+from .solve import KILL_GRACE_S, add_time_limit, check_time_limit, run_method
 
 HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
 FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
@@ -276,8 +276,8 @@ def run_battery_isolated(
 ) -> list[CheckResult]:
     """The battery with each check in a worker process (the sweep's machinery): a method that
     dies or hangs fails that check, with the reason, and the others still run."""
-    from .sweep import options_json
-    from .worker import LocalPool, isolated_worker_config
+    from ..sweep import options_json
+    from ..worker import LocalPool, isolated_worker_config
 
     rtol = default_rtol(options) if rtol is None else rtol
     names = [name for name, _ in _checks(method_cls, options, rtol)]

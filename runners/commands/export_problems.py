@@ -21,8 +21,8 @@ from typing import Any
 from graspbench.problems.exchange import exact_socp_cbf, pyramid_qp, write_qp_parquet
 from graspbench.problems.sets import SetError
 
-from .errors import UsageError
-from .sweep import ConfigError, apply_overrides, expand_cases, load_config
+from ..errors import UsageError
+from ..sweep import ConfigError, apply_overrides, expand_cases, load_config
 
 OVERRIDES = ("families", "sets", "set_cases", "n", "mu", "problems_per_cell", "seed", "faces", "pyramids")
 SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")

@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import UsageError
+from ..errors import UsageError
 
 if TYPE_CHECKING:  # pandas and matplotlib load only when the command runs, not with every CLI call
     import pandas as pd
@@ -68,7 +68,7 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
 
     import pandas as pd
 
-    from .store import DB_NAME, StoreError, load_results
+    from ..store import DB_NAME, StoreError, load_results
 
     kept = _kept(Path(run_dir))
     if not (Path(run_dir) / DB_NAME).is_file() and kept is not None:
@@ -89,7 +89,7 @@ def load_refs(run_dir: Path) -> pd.DataFrame | None:
 
     import pandas as pd
 
-    from .store import DB_NAME
+    from ..store import DB_NAME
 
     db_path = Path(run_dir) / DB_NAME
     kept = _kept(Path(run_dir))
@@ -108,7 +108,7 @@ def load_refs(run_dir: Path) -> pd.DataFrame | None:
 
 
 def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
-    from .store import StoreError
+    from ..store import StoreError
 
     run_dir = Path(path)
     if not run_dir.is_dir():

@@ -35,11 +35,11 @@ from graspbench.problems.contract import Status
 from graspbench.problems.families import FamilyError
 from graspbench.problems.paper import paper_example
 
-from . import store as store_mod
-from .checking import storable_rows
-from .errors import UsageError
-from .store import RunLock, Store, StoreError, read_manifest, write_manifest
-from .sweep import (
+from .. import store as store_mod
+from ..checking import storable_rows
+from ..errors import UsageError
+from ..store import RunLock, Store, StoreError, read_manifest, write_manifest
+from ..sweep import (
     DEFAULT_CONFIG,
     ConfigError,
     apply_overrides,
@@ -53,9 +53,9 @@ from .sweep import (
     select_methods,
     validate_config,
 )
-from .tasks import CellTask, RefsTask
-from .timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhead
-from .worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
+from ..tasks import CellTask, RefsTask
+from ..timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhead
+from ..worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
 FAILURE_STATUSES = (Status.ERROR, Status.CRASHED, Status.TIME_LIMIT, Status.INACCURATE)
@@ -184,7 +184,7 @@ def calibration_summary(calibrations: Mapping[str, Mapping[str, Any]]) -> dict[s
 
 
 def git_commit() -> dict[str, Any]:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
         dirty = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True, timeout=5)

@@ -17,8 +17,8 @@ from typing import Any
 from graspbench.problems.paper import PAPER_FACES, PAPER_RESULTS, paper_example
 from graspbench.problems.sets import SETS_DIR, find_set
 
-from .errors import UsageError
-from .set_refs import computed_reference, solve_reference, verify_set, write_set
+from ..errors import UsageError
+from ..set_refs import computed_reference, solve_reference, verify_set, write_set
 
 PAPER_CITATION = "Cornella, Suarez, Carloni and Melchiorri (2006), 'Grasping force optimization using dual methods'"
 
@@ -129,7 +129,7 @@ def run_make(args: argparse.Namespace) -> int:
         import mujoco  # noqa: F401
     except ImportError as err:
         raise _usage(f"make-set physics needs mujoco (pip install 'graspbench[physics]'): {err}") from None
-    from .physics_sets import make_physics_sets
+    from ..physics_sets import make_physics_sets
 
     try:
         folders = make_physics_sets(Path(args.assets), out, args.episodes, args.seed)

@@ -22,11 +22,11 @@ from graspbench.problems import (
     problem_to_dict,
 )
 
-from . import checking
-from .errors import UsageError
-from .options import parse_key_values
-from .scoring import relative_gap, score
-from .tasks import SolveTask
+from .. import checking
+from ..errors import UsageError
+from ..options import parse_key_values
+from ..scoring import relative_gap, score
+from ..tasks import SolveTask
 
 DEFAULT_TIME_LIMIT_S = 60.0
 TIMED_AGAIN_BELOW_S = 0.5  # a solve faster than this is run twice and the second call's time printed
@@ -88,7 +88,7 @@ def run_method(
 ) -> tuple[MethodResult, float]:
     """One solve, timed; a method that raises is reported as status ``error``, not a traceback.
     With ``time_limit``, an alarm stops a solve past it where Python can be stopped (in a main thread)."""
-    from .timing import SolveTimeout, _Alarm
+    from ..timing import SolveTimeout, _Alarm
 
     start = time.perf_counter_ns()
     try:
@@ -234,7 +234,7 @@ def solve_record(
 
 def solve_task(task: SolveTask, beat: Any = None) -> dict[str, Any]:
     """What a worker process runs for ``graspbench solve``: one file's record."""
-    from .worker import _prepared
+    from ..worker import _prepared
 
     method_cls = get_method(task.method)
     options = method_cls.resolve_options(json.loads(task.options))
@@ -279,8 +279,8 @@ def isolated_records(
 ) -> Any:
     """Each file solved in a worker process (the sweep's machinery, ``runners.worker``): a method
     that crashes, hangs or writes to standard output costs its record, never the command."""
-    from .sweep import options_json
-    from .worker import LocalPool, isolated_worker_config
+    from ..sweep import options_json
+    from ..worker import LocalPool, isolated_worker_config
 
     pool = LocalPool(1, isolated_worker_config(), start_method="fork")
     try:
