@@ -37,6 +37,12 @@ interpreted = interpreter(globals())
 
 # Reassociation (vectorized reductions) and fused multiply-adds, but IEEE NaN/inf semantics kept.
 FAST = {"reassoc", "contract"}
+# The interior point's call tree (setup, solve, the Newton stage and their helpers, down to
+# ``project_dual_cone``) works in the caller's buffer and allocates nothing, so it is compiled
+# without numba's reference counting (``_nrt=False``, as the active set's prepared solve in
+# ``kernels``): each view of the buffer and each array handed to a helper otherwise costs an
+# atomic increment and decrement. Measured at n = 3 (4 sphere grasps, bench's interleaved
+# rounds): solve phase 5.9 -> 4.8 us. A kernel that allocates does not compile this way.
 
 # Fraction of the step to the cone's boundary taken by the interior-point method.
 STEP_FRACTION = 0.99
@@ -46,7 +52,7 @@ ROOT_HALF = math.sqrt(0.5)
 REFINE_BELOW = 1e-8
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) -> float:
     """The largest a with x + a d in SOC(3), for x in its interior (inf when d never leaves it).
 
@@ -75,7 +81,7 @@ def _max_step(x0: float, x1: float, x2: float, d0: float, d1: float, d2: float) 
     return qc / (root - qb)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _cholesky(m: np.ndarray, dim: int) -> bool:
     """In-place lower Cholesky factor L of the symmetric positive definite m (lower triangle read),
     with 1 / L_jj on the diagonal: the factorization and the solves multiply, never divide."""
@@ -95,7 +101,7 @@ def _cholesky(m: np.ndarray, dim: int) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
     """x <- (L L^T)^{-1} x, L = low's strict lower triangle and 1 / diag (see :func:`_cholesky`)."""
     for i in range(dim):
@@ -110,7 +116,7 @@ def _cholesky_solve(low: np.ndarray, dim: int, x: np.ndarray) -> None:
         x[i] = t * low[i, i]
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: float, inverse: bool) -> tuple:
     """W v (or W^{-1} v) for cone i: W = eta Wbar, Wbar = [w0 w1^T; w1 I + w1 w1^T / (1 + w0)],
     Wbar^{-1} = J Wbar J (J = diag(1, -1, -1))."""
@@ -123,7 +129,7 @@ def _scale_apply(w: np.ndarray, eta: float, i: int, v0: float, v1: float, v2: fl
     return f * o0, f * (v1 + k * w1), f * (v2 + k * w2)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v2: float) -> tuple:
     """W^{-2} v for cone k from its eigen-decomposition (weights ew[k], unit vectors ev[k] as rows):
     a sum of nonnegative terms, so the tiny eigenvalues survive (the matrix entries would cancel)."""
@@ -139,7 +145,7 @@ def _winv2_apply(ev: np.ndarray, ew: np.ndarray, k: int, v0: float, v1: float, v
     return o0, o1, o2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _refine(
     a: np.ndarray,
     at: np.ndarray,
@@ -198,19 +204,19 @@ NEWTON_MIN_STEP = 0.5**3
 NEWTON_DIVERGED = 1e3
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _ipm_size(rows: int, dim: int) -> int:
     return HEADER + rows * (4 * dim + 16) + dim * (dim + 6) + (rows // 3) * 29
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def ipm_work_size(rows: int, dim: int) -> int:
     """The length of the buffer of :func:`ipm_setup` / :func:`ipm_solve` for 3n = rows, dim h = dim
     (the interior point's part, then the Newton stage's)."""
     return _ipm_size(rows, dim) + 2 * rows * rows + 7 * rows + 18 * (rows // 3)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
     """(forces, z, basis N, f_p, A = D N, A^T, c = D f_p / sigma, a dim x rows scratch matrix, the
     offset after them): the buffer's data part."""
@@ -233,7 +239,7 @@ def _data_views(work: np.ndarray, rows: int, dim: int) -> tuple:
     return forces, z, basis, particular, a, at, c, wide[1], used
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def ipm_setup(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -249,7 +255,7 @@ def ipm_setup(
     _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _setup(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -292,7 +298,7 @@ def _setup(
     work[H_FP2] = fp2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def ipm_solve(work: np.ndarray) -> int:
     """The solve phase: :func:`socp_ipm_core`'s iterations on a buffer made by :func:`ipm_setup`.
     Returns the code; writes iterations and the final gap (or certificate radius) into the header,
@@ -303,7 +309,7 @@ def ipm_solve(work: np.ndarray) -> int:
     return code
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def ipm_solve_warm(work: np.ndarray, dual: np.ndarray) -> int:
     """:func:`ipm_solve` warm-started: the Newton stage (whatever the buffer's choice) starts from
     ``dual``, a previous answer's z in force units (D-scaled, as ``ipm_solve`` leaves it), instead of
@@ -321,7 +327,7 @@ def ipm_solve_warm(work: np.ndarray, dual: np.ndarray) -> int:
     return code
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def socp_ipm_core(
     basis: np.ndarray,
     particular: np.ndarray,
@@ -346,7 +352,7 @@ def socp_ipm_core(
     return iterations, code, gap
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     """Primal-dual interior-point method (Nesterov-Todd scaling, Mehrotra predictor-corrector) for
     min ||h||^2 s.t. D (f_p + N h) in K, on a buffer made by :func:`ipm_setup`. The problem is
@@ -664,7 +670,7 @@ def _ipm_run(work: np.ndarray) -> tuple[int, int, float]:
     return iterations + int(work[H_NEWTON_ITERATIONS]), code, gap
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _project_cone(y0: float, y1: float, y2: float, v: np.ndarray) -> tuple:
     """The projection of y onto SOC(3), and its (Clarke) Jacobian written into the 3 x 3 ``v``:
     I inside, 0 in the polar cone, else 1/2 [1 w^T; w (1 + q) I - q w w^T], w = y1 / |y1|, q = y0 / |y1|."""
@@ -692,7 +698,7 @@ def _project_cone(y0: float, y1: float, y2: float, v: np.ndarray) -> tuple:
     return half, half * w1, half * w2
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _natural_residual(
     c: np.ndarray, q: np.ndarray, z: np.ndarray, s: np.ndarray, p: np.ndarray, v: np.ndarray
 ) -> float:
@@ -713,7 +719,7 @@ def _natural_residual(
     return total
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _lu_solve(m: np.ndarray, b: np.ndarray) -> bool:
     """b <- m^{-1} b by Gaussian elimination with partial pivoting (m overwritten); False if singular."""
     n = b.shape[0]
@@ -745,7 +751,7 @@ def _lu_solve(m: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
 def _newton(
     work: np.ndarray,
     a: np.ndarray,
@@ -863,7 +869,7 @@ def _newton(
 # A lam in C^* with N^T lam ~ 0 and f_p.lam < 0 is a Farkas ray: ||h|| >= -f_p.lam / ||N^T lam||.
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def project_dual_cone(lam: np.ndarray, mu: np.ndarray) -> None:
     """lam <- its projection onto C_1^* x ... x C_n^*, C_i^* = {y : ||y_t|| <= y_n / mu_i}, in place
     (closed form: inside, the polar cone's 0, or the nearest point of the boundary ray)."""
