@@ -93,6 +93,16 @@ def solve_median(
     return float(np.median(timed.times_ns)) * 1e-9, timed.result
 
 
+def solve_phase_ratio(first: str, second: str, formulation: Formulation, rounds: int) -> float:
+    """The ratio of two methods' solve phases as the runner times them (its timing loop: a fresh
+    build per repeat, so every solve is cold), the medians of alternating rounds of 20 repeats."""
+    times: dict[str, list[float]] = {first: [], second: []}
+    for _ in range(rounds):
+        for name in (first, second):
+            times[name].append(solve_median(name, formulation, 20)[0])
+    return float(np.median(times[first]) / np.median(times[second]))
+
+
 def verified(result: Any, formulation: Formulation) -> bool:
     ref = get_method("qp-clarabel")
     expected = ref().solve(formulation, ref.resolve_options())
@@ -687,10 +697,11 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
     clarabel_method, clarabel_options = solver("socp-clarabel")
     das, das_options = solver("dual-active-set")
     rounds = max(10, repeats // 10)
-    adapter, bare, bare_whole, pyramid, details, unverified, checked = [], [], [], [], [], 0, 0
+    adapter, bare, bare_whole, pyramid, pyramid_whole, details, unverified, checked = [], [], [], [], [], [], 0, 0
     for n in sizes:
         problems = exact_feasible(random_grasps(3 * problems_per_n, n, seed=900 + n), faces)[:problems_per_n]
         per_adapter, per_bare, per_pyramid, per_time, per_solve_time, per_bare_whole = [], [], [], [], [], []
+        per_pyramid_whole = []
         for problem in problems:
             f = build_formulation(problem, faces)
             result, expected = ipm.solve(f, ipm_options), clarabel_method.solve(f, clarabel_options)
@@ -708,18 +719,21 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
             per_bare.append(ratio)
             per_solve_time.append(solve_time)
             per_bare_whole.append(interleaved_ratio(bare_solve, ours, rounds)[0])
-            per_pyramid.append(interleaved_ratio(ours, functools.partial(das.solve, f, das_options), rounds)[0])
+            per_pyramid.append(solve_phase_ratio("socp-ipm", "dual-active-set", f, max(5, rounds // 3)))
+            per_pyramid_whole.append(interleaved_ratio(ours, functools.partial(das.solve, f, das_options), rounds)[0])
         adapter.append(float(np.median(per_adapter)))
         bare.append(float(np.median(per_bare)))
         bare_whole.append(float(np.median(per_bare_whole)))
         pyramid.append(float(np.median(per_pyramid)))
+        pyramid_whole.append(float(np.median(per_pyramid_whole)))
         details.append(
             f"n={n}: socp-ipm {np.median(per_time) * 1e6:.1f} us "
             f"(its solve phase {np.median(per_solve_time) * 1e6:.1f} us), "
             f"{adapter[-1]:.1f}x socp-clarabel (spread {min(per_adapter):.1f}-{max(per_adapter):.1f}), solve phase "
             f"{bare[-1]:.1f}x Clarabel's bare solve ({min(per_bare):.1f}-{max(per_bare):.1f}; whole call "
-            f"{bare_whole[-1]:.1f}x), {pyramid[-1]:.2f}x dual-active-set m={faces} "
-            f"({min(per_pyramid):.2f}-{max(per_pyramid):.2f}); {len(problems)} grasps"
+            f"{bare_whole[-1]:.1f}x), solve phase {pyramid[-1]:.2f}x dual-active-set's m={faces} "
+            f"({min(per_pyramid):.2f}-{max(per_pyramid):.2f}; whole call {pyramid_whole[-1]:.2f}x); "
+            f"{len(problems)} grasps"
         )
     tail = f"; answers off the accuracy bar (gap <= 1e-8, cone violation <= 1e-9): {unverified} of {checked}"
     worst_adapter, worst_bare = min(adapter), min(bare)
@@ -751,8 +765,11 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
         2.0,
         worst_pyramid <= 2.0 and unverified == 0,
         "x",
-        ", ".join(f"n={n}: {r:.2f}x" for n, r in zip(sizes, pyramid, strict=True))
-        + " (the exact cone against the pyramid)",
+        ", ".join(
+            f"n={n}: {r:.2f}x (whole call {w:.2f}x)" for n, r, w in zip(sizes, pyramid, pyramid_whole, strict=True)
+        )
+        + " (the exact cone against the pyramid: each method's solve phase in the runner's timing loop, fresh"
+        " builds, alternating rounds; the whole call, build included, beside it)",
     )
 
 
@@ -826,9 +843,10 @@ def target_exact_crossover(
     sizes: tuple[int, ...], faces: tuple[int, ...], repeats: int, problems_per_n: int
 ) -> Iterator[Target]:
     """Per n: the smallest m at which dual-active-set on the outer m-pyramid is as slow as socp-ipm
-    on the exact cones (median over the grasps of their interleaved time ratio), and the pyramid's
-    error there: its optimum's relative gap to the exact one (a relaxation, so below it) and its
-    forces' cone violation (reported, no goal)."""
+    on the exact cones, by their solve phases as the runner times them (the report's ranking; the
+    median over the grasps of their ratio) and, beside it, by their whole calls (build included),
+    and the pyramid's error there: its optimum's relative gap to the exact one (a relaxation, so
+    below it) and its forces' cone violation (reported, no goal)."""
     from ..scoring import score
 
     ipm, ipm_options = solver("socp-ipm")
@@ -837,46 +855,56 @@ def target_exact_crossover(
     parts, crossings = [], []
     for n in sizes:
         problems = exact_feasible(random_grasps(10 * problems_per_n, n, seed=700 + n), faces[0])[:problems_per_n]
-        found = None
-        curve = []
+        found: dict[str, tuple | None] = {"solve": None, "whole": None}
+        curves: dict[str, list[str]] = {"solve": [], "whole": []}
         for m in faces:
-            ratios, gaps, violations = [], [], []
+            ratios: dict[str, list[float]] = {"solve": [], "whole": []}
+            gaps, violations = [], []
             for problem in problems:
                 f = build_formulation(problem, m)
                 exact, pyramid = ipm.solve(f, ipm_options), das.solve(f, das_options)
                 if exact.status is not Status.OPTIMAL or pyramid.status is not Status.OPTIMAL:
                     continue
-                pyramid_solve = functools.partial(das.solve, f, das_options)
-                ratios.append(interleaved_ratio(pyramid_solve, functools.partial(ipm.solve, f, ipm_options), rounds)[0])
+                ratios["solve"].append(solve_phase_ratio("dual-active-set", "socp-ipm", f, max(3, rounds // 5)))
+                pyramid_call = functools.partial(das.solve, f, das_options)
+                exact_call = functools.partial(ipm.solve, f, ipm_options)
+                ratios["whole"].append(interleaved_ratio(pyramid_call, exact_call, rounds)[0])
                 exact_norm = float(np.linalg.norm(exact.forces))
                 gaps.append((float(np.linalg.norm(pyramid.forces)) - exact_norm) / exact_norm)
                 violations.append(score(f, pyramid.forces).cone_violation)
-            if not ratios:
+            if not gaps:
                 continue
-            ratio = float(np.median(ratios))
-            curve.append(f"m={m} {ratio:.2f}")
-            if found is None and ratio >= 1.0:
-                found = (m, ratio, min(gaps), max(violations))
-        if not curve:
+            for kind, values in ratios.items():
+                ratio = float(np.median(values))
+                curves[kind].append(f"m={m} {ratio:.2f}")
+                if found[kind] is None and ratio >= 1.0:
+                    found[kind] = (m, ratio, min(gaps), max(violations))
+        if not curves["solve"]:
             parts.append(f"n={n}: no grasp of the sample holds its wrench in the exact cones")
-        elif found is None:
-            parts.append(f"n={n}: dual-active-set stays faster up to m={faces[-1]} ({', '.join(curve)})")
-            crossings.append(float(faces[-1]))  # at least
-        else:
-            m, ratio, gap, violation = found
-            crossings.append(float(m))
-            parts.append(
-                f"n={n}: m={m} (time ratio pyramid/exact {ratio:.2f}; outer pyramid's gap to the exact optimum "
-                f"down to {gap:.2e}, its forces leave the cone by up to {violation:.2e}; ratios {', '.join(curve)})"
-            )
+            continue
+        words = []
+        for kind, label in (("solve", "solve phases"), ("whole", "whole calls")):
+            hit = found[kind]
+            if hit is None:
+                words.append(f"by {label} dual-active-set stays faster up to m={faces[-1]} ({', '.join(curves[kind])})")
+            else:
+                m, ratio, gap, violation = hit
+                words.append(
+                    f"by {label} m={m} (ratio pyramid/exact {ratio:.2f}; the outer pyramid's gap to the exact "
+                    f"optimum down to {gap:.2e}, its forces leave the cone by up to {violation:.2e}; "
+                    f"ratios {', '.join(curves[kind])})"
+                )
+        hit = found["solve"]
+        crossings.append(float(faces[-1] if hit is None else hit[0]))  # at least the largest m tried
+        parts.append(f"n={n}: " + "; ".join(words))
     yield Target(
-        "smallest m where dual-active-set (outer pyramid) is as slow as socp-ipm (exact), worst n "
+        "smallest m where dual-active-set (outer pyramid) is as slow as socp-ipm (exact), solve phases, worst n "
         "(the largest m tried where it never is)",
         max(crossings) if crossings else float("nan"),
         float("nan"),
         True,
         "",
-        "; ".join(parts) + f"; {problems_per_n} grasps per n, medians of interleaved ratios",
+        " | ".join(parts) + f"; {problems_per_n} grasps per n, medians over the grasps",
     )
 
 
