@@ -1461,6 +1461,67 @@ def prepared_layout(rows: int, dim: int, size: int, structured: bool) -> tuple[i
     return e_qt, e_t, e_vec, e_c, e_dual, e_f, e_g, e_faces, e_faces + WORK_SETTINGS, width
 
 
+@njit(cache=True, nogil=True)
+def _prepared_arrays(
+    r: np.ndarray,
+    basis: np.ndarray,
+    g: np.ndarray,
+    face_matrix: np.ndarray,
+    offset: np.ndarray,
+    particular: np.ndarray,
+    wrench: np.ndarray,
+    faces_per: int,
+    structured: bool,
+    max_iter: int,
+    reuse: bool,
+    accuracy: float,
+    dep_tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(grasp, wrench, work, iwork) of :func:`prepare_grasp`, filled in one compiled pass (numpy's
+    conversions of the same arrays cost 15-20 us at n = 3, ten times the solve)."""
+    rows, dim = r.shape
+    size = g.shape[1]
+    joined = np.empty(rows + size + 6)  # the wrench's part: b | f_p | w
+    joined[:rows] = offset
+    joined[rows : rows + size] = particular
+    joined[rows + size :] = wrench
+    contacts = size // 3
+    grasp = np.empty(6 * size + 3 * rows + rows * dim + size * dim + rows)
+    p = 0
+    for i in range(6):  # G, C-ordered
+        for j in range(size):
+            grasp[p] = g[i, j]
+            p += 1
+    for c in range(contacts):  # the diagonal blocks of the block-diagonal F: contact c's faces
+        for face in range(faces_per):
+            for e in range(3):
+                grasp[p] = face_matrix[c * faces_per + face, 3 * c + e]
+                p += 1
+    for j in range(dim):  # R^T
+        for i in range(rows):
+            grasp[p] = r[i, j]
+            p += 1
+    for i in range(size):  # N
+        for j in range(dim):
+            grasp[p] = basis[i, j]
+            p += 1
+    for i in range(rows):  # the inverse lengths of R's rows (0 for a zero row)
+        square = 0.0
+        for j in range(dim):
+            square += r[i, j] * r[i, j]
+        grasp[p] = 1.0 / math.sqrt(square) if square > 0.0 else 0.0
+        p += 1
+    ends = prepared_layout(rows, dim, size, structured)
+    iwork = np.zeros(PREPARED_HEADER + ends[-1] + rows, dtype=np.int64)
+    iwork[HEADER_ROWS], iwork[HEADER_DIM], iwork[HEADER_SIZE] = rows, dim, size
+    iwork[HEADER_CONTACTS], iwork[HEADER_FACES], iwork[HEADER_STRUCTURED] = contacts, faces_per, int(structured)
+    iwork[HEADER_MAX_ITER], iwork[HEADER_REUSE] = max_iter, int(reuse)
+    work = np.zeros(ends[-2])
+    work[ends[-2] - 2] = accuracy
+    work[ends[-2] - 1] = dep_tol
+    return grasp, joined, work, iwork
+
+
 def prepare_grasp(
     formulation: Any,
     accuracy: float,
@@ -1473,23 +1534,46 @@ def prepare_grasp(
     layout above), with its settings: tol = ``accuracy`` * max(1, ||w||), the cycle guard
     ``max_iter``, the dependence tolerance, and ``reuse=False`` to recompute everything on every
     solve (a cold solve as a new grasp would cost). ``structured`` forces the faces (True) or R
-    (False), default :func:`uses_structure`."""
-    r, _, basis, f_p, _, g, blocks = grasp_arrays(formulation)
-    rows, dim = r.shape
-    size = f_p.shape[0]
+    (False), default :func:`uses_structure`. A built formulation's arrays go to the compiled fill
+    as they are (read-only, C-contiguous: the types ``warm_up_prepare`` compiles); others as
+    C-contiguous float64 copies."""
+    arrays = (
+        formulation.reduced_matrix,
+        formulation.null_space.basis,
+        formulation.grasp_matrix,
+        formulation.face_matrix,
+        formulation.reduced_offset,
+        formulation.particular,
+        formulation.wrench,
+    )
+    rows, dim = arrays[0].shape
+    size = arrays[2].shape[1]
     if structured is None or dim == 0:  # R with no columns: the faces
         structured = bool(getattr(uses_structure, "py_func", uses_structure)(rows, dim, size))  # compiles nothing
-    squares = np.einsum("ij,ij->i", r, r)
-    inverse = np.zeros(rows)  # 0 for a zero row of R
-    np.divide(1.0, np.sqrt(squares), out=inverse, where=squares > 0.0)
-    grasp = np.concatenate([g.ravel(), blocks.ravel(), r.T.ravel(), basis.ravel(), inverse])
-    ends = prepared_layout(rows, dim, size, structured)
-    iwork = np.zeros(PREPARED_HEADER + ends[-1] + rows, dtype=np.int64)
-    header = (rows, dim, size, blocks.shape[0], blocks.shape[1], int(structured), 0, 0, 0, max_iter, int(reuse))
-    iwork[: len(header)] = header  # HEADER_ROWS .. HEADER_REUSE, in that order
-    work = np.zeros(ends[-2])
-    work[-WORK_SETTINGS:] = accuracy, dep_tol
-    return grasp, prepared_wrench(formulation), work, iwork
+    if not all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
+        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
+    settings = (int(formulation.faces), structured, int(max_iter), bool(reuse), float(accuracy), float(dep_tol))
+    return _prepared_arrays(*arrays, *settings)
+
+
+def warm_up_prepare(formulation: Any) -> None:
+    """Compile (or load) the compiled fill of :func:`prepare_grasp` for read-only and for writable
+    arrays, so that no build ever compiles."""
+    for structured in (False, True):
+        prepare_grasp(formulation, 1e-9, 10, 1e-10, structured=structured)
+    writable = [
+        np.array(a, dtype=np.float64)
+        for a in (
+            formulation.reduced_matrix,
+            formulation.null_space.basis,
+            formulation.grasp_matrix,
+            formulation.face_matrix,
+            formulation.reduced_offset,
+            formulation.particular,
+            formulation.wrench,
+        )
+    ]
+    _prepared_arrays(*writable, int(formulation.faces), False, 10, True, 1e-9, 1e-10)
 
 
 def prepared_wrench(formulation: Any) -> np.ndarray:
@@ -1507,7 +1591,8 @@ def prepared_results(work: np.ndarray, iwork: np.ndarray) -> tuple[np.ndarray, n
     active rows' buffer (the first k of them, k = ``iwork[HEADER_K]``; the iterations are
     ``iwork[HEADER_ITERATIONS]``)."""
     rows, dim, size = (int(iwork[i]) for i in (HEADER_ROWS, HEADER_DIM, HEADER_SIZE))
-    ends = prepared_layout(rows, dim, size, bool(iwork[HEADER_STRUCTURED]))
+    layout = getattr(prepared_layout, "py_func", prepared_layout)  # plain arithmetic: no dispatch
+    ends = layout(rows, dim, size, bool(iwork[HEADER_STRUCTURED]))
     return work[ends[4] : ends[5]], work[ends[3] : ends[4]], iwork[PREPARED_HEADER : PREPARED_HEADER + ends[-1]]
 
 

@@ -25,6 +25,7 @@ than tol * max(1, ||w||) and no multiplier below -tol (tol from ``accuracy``, de
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -113,6 +114,25 @@ class BuiltDualActiveSet:
     prepared: tuple[np.ndarray, ...]  # grasp, wrench, work, iwork
     kernel: Callable[..., int]
     max_iter: int
+    results: tuple[np.ndarray, np.ndarray, np.ndarray]  # views of work/iwork: forces, dual, active rows
+
+
+@functools.cache
+def prepared_solver(backend: str) -> Callable[..., int]:
+    """solve_prepared's compiled entry point (numba), or its interpreted code (backend numpy),
+    looked up once per backend (a build must not pay for the lookup)."""
+    from ..compiled import kernels
+
+    if resolve_backend(backend) == "numba":
+        return kernels.prepared_entry()  # compiles (or loads) it for the arrays a build makes
+    return kernels.interpreted(kernels.solve_prepared)
+
+
+@functools.cache
+def _header_fields() -> tuple[int, int]:
+    from ..compiled.kernels import HEADER_ITERATIONS, HEADER_K
+
+    return HEADER_K, HEADER_ITERATIONS
 
 
 class DualActiveSet(Method):
@@ -132,33 +152,31 @@ class DualActiveSet(Method):
     @staticmethod
     def kernel(options: Mapping[str, Any]) -> Callable[..., int]:
         """solve_prepared's compiled entry point, or its interpreted code (backend numpy)."""
-        from ..compiled import kernels
-
-        if resolve_backend(options["backend"]) == "numba":
-            return kernels.prepared_entry()  # compiles (or loads) it for the arrays a build makes
-        return kernels.interpreted(kernels.solve_prepared)
+        return prepared_solver(options["backend"])
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         from graspbench.problems import build_formulation
         from graspbench.problems.paper import paper_example
 
-        from ..compiled.kernels import prepare_grasp
+        from ..compiled.kernels import prepare_grasp, warm_up_prepare
 
         solve = self.kernel(options)
+        formulation = build_formulation(paper_example(1), 4)
+        warm_up_prepare(formulation)
         for structured in (False, True):  # both cores
-            prepared = prepare_grasp(build_formulation(paper_example(1), 4), 1e-9, 10, DEPENDENCE_TOLERANCE,
-                                     structured=structured)  # fmt: skip
+            prepared = prepare_grasp(formulation, 1e-9, 10, DEPENDENCE_TOLERANCE, structured=structured)
             solve(*prepared, NO_ACTIVE_SET)
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        from ..compiled.kernels import prepare_grasp
+        from ..compiled.kernels import prepare_grasp, prepared_results
 
         accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
         prepared = prepare_grasp(formulation, accuracy, max_iter, DEPENDENCE_TOLERANCE)
-        return BuiltDualActiveSet(formulation, prepared, self.kernel(options), max_iter)
+        results = prepared_results(prepared[2], prepared[3])  # the layout is fixed for the build's life
+        return BuiltDualActiveSet(formulation, prepared, self.kernel(options), max_iter, results)
 
     def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
         """A trajectory step of the same grasp: only the wrench's arrays change; the workspace (E's
@@ -187,11 +205,10 @@ class DualActiveSet(Method):
         return built.kernel(*built.prepared, warm)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
-        from ..compiled.kernels import HEADER_ITERATIONS, HEADER_K, prepared_results
-
         code, iwork = int(raw), built.prepared[3]
-        k, iterations = int(iwork[HEADER_K]), int(iwork[HEADER_ITERATIONS])
-        forces, dual, active = prepared_results(built.prepared[2], iwork)
+        k_at, iterations_at = _header_fields()
+        k, iterations = int(iwork[k_at]), int(iwork[iterations_at])
+        forces, dual, active = built.results
         forces, dual, active = forces.copy(), dual.copy(), active[:k].copy()  # the workspace is reused
         if code == AS_OPTIMAL:
             return MethodResult(
