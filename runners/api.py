@@ -79,7 +79,7 @@ def solve(
     references (``qp-clarabel``, ``socp-clarabel``) are solved too, so an ``||f||`` method's optimum is
     checked against them and the gaps are filled in; without it such an answer is ``unverified``."""
     from . import checking
-    from .commands.solve import result_record, run_method
+    from .solving import result_record, run_method
 
     grasp = _as_problem(problem)
     cls = get_method(method)

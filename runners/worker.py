@@ -133,11 +133,11 @@ def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str
     if isinstance(task, RefsTask):
         out: dict[str, Any] = {"refs": reference_rows(task)}
     elif isinstance(task, SolveTask):  # graspbench solve, one file
-        from .commands.solve import solve_task
+        from .solving import solve_task
 
         return {"record": solve_task(task, beat)}
     elif isinstance(task, CheckTask):  # graspbench check-method, one check of the battery
-        from .commands.check_method import check_task
+        from .battery import check_task
 
         return {"check": check_task(task, beat)}
     elif isinstance(task, CellTask):

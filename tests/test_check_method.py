@@ -2,7 +2,7 @@
 
 import pytest
 from graspbench.methods import all_methods
-from graspbench.runners.commands.check_method import run_battery
+from graspbench.runners.battery import run_battery
 
 # Every method at its defaults (paper-dual's tolerance follows its eps), plus paper-dual run tight.
 BATTERY_OPTIONS = {"paper-dual": {}, "paper-dual-tight": {"eps": "1e-10", "alpha": "0.5"}}

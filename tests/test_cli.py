@@ -149,15 +149,53 @@ def test_run_says_cells_and_method_settings(tmp_path, capsys):
     assert "cells" in err and "2 method settings of 1 method," in err
 
 
-def test_no_command_module_imports_the_cli() -> None:
-    """The CLI imports the command modules; none imports it back (no hidden import cycle)."""
+def _runner_imports(source: str, path: Path) -> list[str]:
+    """The modules of ``graspbench.runners`` that ``source``, a file at ``path`` in runners/,
+    imports (relative or absolute, at the top or inside a function)."""
     import ast
 
-    for path in sorted((ROOT / "runners").glob("*.py")):
-        if path.name in ("cli.py", "api.py"):  # api runs a sweep through the CLI's main, as a user would
+    package = ["graspbench", "runners", *path.relative_to(ROOT / "runners").parent.parts]
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                target = ".".join([*base, node.module] if node.module else base)
+            else:
+                target = node.module or ""
+            names = [target] + [f"{target}.{alias.name}" for alias in node.names]  # a name may be a module
+        elif isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        else:
             continue
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom):
-                assert not (node.level == 1 and node.module == "cli"), f"{path.name} imports .cli"
-                assert node.module != "graspbench.runners.cli", f"{path.name} imports the CLI"
+        found += [name for name in names if name.startswith("graspbench.runners")]
+    return found
+
+
+def _import_faults(source: str, path: Path) -> list[str]:
+    imports = _runner_imports(source, path)
+    faults = [name for name in imports if name == "graspbench.runners.cli"]
+    if path.parent == ROOT / "runners":  # the engine
+        faults += [name for name in imports if name.startswith("graspbench.runners.commands")]
+    return faults
+
+
+def test_no_command_module_imports_the_cli_and_the_engine_imports_no_command() -> None:
+    """The CLI imports the command modules and none imports it back; the engine they share
+    (runners/*.py) never imports a command module (no import cycle hidden in a function)."""
+    front_ends = {ROOT / "runners" / "cli.py", ROOT / "runners" / "api.py"}  # api runs sweeps through main
+    for path in sorted((ROOT / "runners").rglob("*.py")):
+        if path not in front_ends:
+            faults = _import_faults(path.read_text(), path)
+            assert not faults, f"{path.relative_to(ROOT)} imports {faults}"
+
+
+def test_the_runner_import_scan_sees_what_it_must_refuse() -> None:
+    source = "def f():\n    from ..cli import main\n    from . import solve\n"
+    assert set(_import_faults(source, ROOT / "runners" / "commands" / "x.py")) == {"graspbench.runners.cli"}
+    engine = "def f():\n    from .commands.run import run\n    from graspbench.runners import cli\n"
+    faults = set(_import_faults(engine, ROOT / "runners" / "x.py"))
+    assert {"graspbench.runners.cli", "graspbench.runners.commands.run"} <= faults
+    assert not _import_faults("from .solving import run_method\n", ROOT / "runners" / "x.py")
+
+

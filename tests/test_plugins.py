@@ -11,8 +11,8 @@ from graspbench.methods import Status, all_methods, get_method, plugin_errors, r
 from graspbench.methods.registry import reload_plugins
 from graspbench.problems import build_formulation
 from graspbench.problems.paper import paper_example
+from graspbench.runners.battery import run_battery
 from graspbench.runners.cli import main
-from graspbench.runners.commands.check_method import run_battery
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 METHODS_README = Path(__file__).resolve().parents[1] / "methods" / "README.md"
