@@ -279,8 +279,13 @@ def target_setup(cells: list[tuple[int, int]], repeats: int, fast: tuple[str, ..
 
 def target_paper_numba(repeats: int) -> Iterator[Target]:
     f = build_formulation(paper_example(1), 12)
-    numpy_time, numpy_result = solve_median("paper-dual", f, max(3, repeats // 20), options={"backend": "numpy"})
-    numba_time, numba_result = solve_median("paper-dual", f, repeats, options={"backend": "numba"})
+    numpy_times, numba_times = [], []
+    for _ in range(5):  # alternating rounds: a slow spell of the machine falls on both sides
+        numpy_time, numpy_result = solve_median("paper-dual", f, max(3, repeats // 100), options={"backend": "numpy"})
+        numba_time, numba_result = solve_median("paper-dual", f, max(3, repeats // 5), options={"backend": "numba"})
+        numpy_times.append(numpy_time)
+        numba_times.append(numba_time)
+    numpy_time, numba_time = float(np.median(numpy_times)), float(np.median(numba_times))
     same = numpy_result.iterations == numba_result.iterations
     speedup = numpy_time / numba_time
     yield Target(
@@ -289,7 +294,7 @@ def target_paper_numba(repeats: int) -> Iterator[Target]:
         30.0,
         speedup >= 30.0 and same,
         "x",
-        f"numpy {numpy_time * 1e6:.0f} us, numba {numba_time * 1e6:.1f} us, "
+        f"numpy {numpy_time * 1e6:.0f} us, numba {numba_time * 1e6:.1f} us (medians of 5 alternating rounds), "
         f"steps {numpy_result.iterations} / {numba_result.iterations}",
     )
     yield Target(
