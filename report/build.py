@@ -454,8 +454,11 @@ def _realtime_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str
         return s.add(Text("This run has no trajectory rows: no real-time figures."))
     s.add(Text("Trajectory families, solved step by step in order, warm-started from the previous step where the "
                "method supports it. Latency is setup, build (or in-place update), solve and output time per step "
-               "(what a controller waits for); a "
-               "failed step misses every deadline. Trajectories of different lengths are kept apart (one row of "
+               "(what a controller waits for). A step is answered when its outcome is right: optimal on a "
+               "feasible step, or infeasible on a step whose grasp cannot hold its wrench (a controller must learn "
+               "that as promptly; such steps are counted apart); a failed step (any other outcome) misses every "
+               "deadline. The latency percentiles and iterations are over the optimal steps, the deadline misses "
+               "over every step. Trajectories of different lengths are kept apart (one row of "
                "panels, one table row each): a longer trajectory has more steps to warm-start from."))
     s.add(Figure("trajectory-latency", figures.render_png(figures.trajectory_latency, traj, styles, families),
                  "Per-step latency along trajectories, per trajectory length and method family, with 1 ms and 10 ms "
@@ -467,6 +470,7 @@ def _realtime_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str
     s.add(Table("realtime", table, formats=formats, headers={
         "p50_s": "p50 (us)", "p99_s": "p99 (us)", "max_s": "max (us)", "solve_p50_s": "solve only p50 (us)",
         "miss_1ms": "miss 1 ms", "miss_10ms": "miss 10 ms", "failed_steps": "failed steps", "faces": "m",
+        "infeasible_steps": "steps rightly infeasible",
         "median_iterations": "median iterations", "trajectory_steps": "trajectory length (steps)"}))
     return s
 

@@ -501,9 +501,9 @@ def trajectory_latency(traj: pd.DataFrame, styles: dict, families: Mapping[str, 
                 g = part[part["label"] == label]
                 if g.empty:
                     continue
-                solved = g[g["timed"]].groupby("trajectory_step")["latency_us"].median()
+                solved = g[g["timed"]].groupby("trajectory_step")["latency_us"].median()  # optimal steps
                 ax.plot(solved.index, solved.to_numpy(), lw=1, **_no_marker(styles[label]), label=plot_text(label))
-                failed = g[~g["timed"]].groupby("trajectory_step")["latency_us"].median()
+                failed = g[~g["solved"]].groupby("trajectory_step")["latency_us"].median()
                 if len(failed):
                     ax.plot(failed.index, failed.fillna(top).to_numpy(), "x", color=styles[label]["color"], ms=5)
             for deadline in tables.DEADLINES_S:
@@ -517,6 +517,6 @@ def trajectory_latency(traj: pd.DataFrame, styles: dict, families: Mapping[str, 
             ax.set_ylabel("step latency (us)")
             _title(ax, f"{int(length)}-step trajectories: {title}")
             _panel_legend(ax)
-    fig.suptitle("Per-step latency along trajectories (median over trajectories and m; x: failed step; "
-                 "dashed: deadlines)")
+    fig.suptitle("Per-step latency along trajectories (median over trajectories and m; x: failed step, a wrong or "
+                 "missing answer; dashed: deadlines)")
     return fig

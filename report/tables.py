@@ -608,7 +608,11 @@ def trajectory_lengths(traj: pd.DataFrame) -> pd.Series:
 
 def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
     """Section 6: per method, trajectory length and face count on trajectory rows, per-step latency
-    (:func:`step_latency_s`, what a controller waits for each step). A failed step never meets a deadline."""
+    (:func:`step_latency_s`, what a controller waits for each step). A step is answered when its
+    outcome is the right one (``solved``: optimal on a feasible step, infeasible on an infeasible
+    one, which a controller must learn as promptly); a failed step (any other outcome) never meets
+    a deadline. The latency percentiles and iterations are over the optimal steps, as every time
+    statistic of the report; the deadline misses over every step."""
     traj = trajectory_rows(df)
     if traj.empty:
         return pd.DataFrame()
@@ -616,7 +620,8 @@ def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (label, length, faces), g in traj.groupby(["label", "trajectory_steps", traj["faces"].fillna(0)], sort=True):
         latency = step_latency_s(g)
-        ok = g["timed"] & latency.notna()
+        answered = g["solved"] & latency.notna()
+        ok = g["timed"] & latency.notna()  # the percentiles, as every time statistic: optimal answers
         lat = latency[ok]
         row = {
             "method": label,
@@ -624,14 +629,15 @@ def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
             "faces": faces,
             "steps": len(g),
             "warm": bool(g["warm"].any()),
-            "failed_steps": int((~ok).sum()),
+            "failed_steps": int((~answered).sum()),
+            "infeasible_steps": int((answered & g["infeasible"]).sum()),  # answered: rightly reported infeasible
             "p50_s": lat.median() if len(lat) else np.nan,
             "p99_s": lat.quantile(0.99) if len(lat) else np.nan,
             "max_s": lat.max() if len(lat) else np.nan,
             "solve_p50_s": g["solve_time_median_s"][ok].median() if ok.any() else np.nan,
         }
         for deadline in DEADLINES_S:
-            met = ok & (latency <= deadline)
+            met = answered & (latency <= deadline)
             row[f"miss_{deadline * 1e3:g}ms"] = 1.0 - met.mean()
         row["median_iterations"] = g.loc[ok, "iterations"].median() if ok.any() else np.nan
         rows.append(row)

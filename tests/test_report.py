@@ -503,6 +503,23 @@ def test_latency_is_kept_apart_per_trajectory_length(results):
     assert (table.groupby(["method", "trajectory_steps"]).size() == 1).all()
 
 
+def test_a_step_rightly_reported_infeasible_is_an_answer_not_a_missed_deadline(results):
+    traj = results[results["trajectory_step"].notna() & (results["method"] == "qp-daqp")].copy()
+    traj = traj[traj["status"] == "optimal"]
+    steps = sorted(traj["trajectory_step"].unique())
+    infeasible_step, failed_step = steps[1], steps[2]
+    at = traj["trajectory_step"] == infeasible_step
+    traj.loc[at, ["expected_status", "status", "claimed_status"]] = "infeasible"  # rightly detected
+    failed = traj["trajectory_step"] == failed_step
+    traj.loc[failed, ["status", "claimed_status"]] = "iteration_limit"  # a wrong outcome
+    table = tables.realtime_table(tables.prepare(traj))
+    assert table["infeasible_steps"].sum() == at.sum() > 0
+    assert table["failed_steps"].sum() == failed.sum() > 0
+    # only the wrong outcome counts against the deadlines (every answered step here is far below 1 ms)
+    expected_miss = table["failed_steps"] / table["steps"]
+    assert np.allclose(table["miss_1ms"], expected_miss)
+
+
 def _many_methods(results: pd.DataFrame, copies: int = 4) -> pd.DataFrame:
     """The fixture with every method copied under new names: 24 method settings, many per family."""
     parts = [results]
