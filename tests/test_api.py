@@ -4,6 +4,8 @@ the runner's check, and bad input raises one-line errors."""
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,7 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
     assert match, "README.md has no library example block"
     monkeypatch.chdir(ROOT)
     try:
-        exec(compile(match.group(1), "README.md", "exec"), {})
+        exec(compile(match.group(1), "README.md", "exec"), {"__name__": "__main__"})
     finally:
         reload_plugins()
         worker._state.update(initialized=False, prepared={})
@@ -31,7 +33,20 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
     assert "qp-daqp: ||f|| = 12.5732" in out
     assert "\nunverified\n" in out  # no reference solved: the claim is not taken as the verdict
     assert "\noptimal (duality gap " in out  # ... unless the method's multipliers certify it
-    assert "dual-active-set" in out and "qp-daqp" in out
+    times = re.findall(r'^(dual-active-set|qp-daqp|\s+)\s+\{.*"(?:backend|api)":"(\w+)".*\}\s+([\d.]+|nan)$', out, re.M)
+    assert len(times) == 3 and all(t[2] != "nan" and float(t[2]) > 0 for t in times), out  # three settings, timed
+
+
+def test_the_readme_example_runs_as_a_script(tmp_path: Path) -> None:
+    """As a user runs it: a script whose sweep spawns workers (they import the script again)."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"<!-- library-example -->\s*```python\n(.*?)```", text, re.S).group(1)
+    script = tmp_path / "example.py"
+    script.write_text(block)
+    proc = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "Error" not in proc.stderr, proc.stderr[-2000:]
+    assert proc.stdout.count("qp-daqp: ||f|| = 12.5732") == 1  # printed once: the workers did not rerun it
+    assert "NaN" not in proc.stdout and "nan" not in proc.stdout
 
 
 def test_solve_takes_a_problem_a_document_or_a_path() -> None:
