@@ -38,7 +38,7 @@ def test_bench_table_replaces_only_the_generated_part_of_the_readme(tmp_path):
     text = readme.read_text()
     assert "old table" not in text and text.startswith("# top\n\nprose stays\n") and text.endswith("after\n")
     assert "| harness overhead [1] | 0.1us | <= 1us | yes |" in text
-    assert "| growth of x [2] | 0.4 | reported | yes |" in text and "| **no** |" in text
+    assert "| growth of x [2] | 0.4 | reported | - |" in text and "| **no** |" in text
     assert "3. slow" in text
     once = text
     assert main(["bench", "--readme", str(readme), "--from-json", str(saved)]) == 0

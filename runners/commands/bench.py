@@ -978,7 +978,8 @@ def targets_markdown(rows: list[dict[str, Any]], machine: str) -> str:
         goal_text = "reported" if goal is None else f"{word} {goal:g}{unit}"
         measured = row["measured"]
         measured_text = "n/a" if measured is None or measured != measured else f"{measured:.3g}{unit}"
-        lines.append(f"| {row['target']} [{i}] | {measured_text} | {goal_text} | {'yes' if row['met'] else '**no**'} |")
+        met = "-" if goal is None else "yes" if row["met"] else "**no**"  # a reported figure meets nothing
+        lines.append(f"| {row['target']} [{i}] | {measured_text} | {goal_text} | {met} |")
         details.append(f"{i}. {row.get('detail', '')}")
     return "\n".join([*lines, "", *details])
 
