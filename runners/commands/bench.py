@@ -1000,7 +1000,7 @@ def machine_line() -> str:
 
     git = git_commit()
     commit = (git.get("commit") or "unknown")[:10] + (" (dirty)" if git.get("dirty") else "")
-    return f"{cpu_model()}, {os.cpu_count()} cores, {platform.python_version()}, commit {commit}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, commit {commit}"
 
 
 def add_parser(sub: Any) -> None:
