@@ -226,7 +226,8 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
             return "two cold solves returned different forces"
         return ""
 
-    yield "agrees with the references (3 grasps, m = 4, 8, 12, " + "/".join(pyramids) + " pyramid)", agrees
+    where = "exact cone" if method_cls.cone is Cone.EXACT else "m = 4, 8, 12, " + "/".join(pyramids) + " pyramid"
+    yield f"agrees with the references (3 grasps, {where})", agrees
     yield "never optimal on a grasp that cannot hold its wrench", infeasible
     yield "rank-deficient G (two-finger pinch)", rank_deficient
     yield "warm start gives the same answer" + ("" if method_cls.supports_warm_start else " (n/a)"), warm
