@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -120,19 +122,11 @@ def batch_records(
     every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
     from graspbench.methods.native.batched import prepare_batch, solve_stacked, stack_problems
 
-    tol = checking.tolerance_for(options)
     prepare_batch()  # compile or load the kernel before the clock starts
     data = stack_problems(problems, faces, pyramid)
-    start = time.perf_counter_ns()
-    result = solve_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"], threads=threads)
-    per_grasp = (time.perf_counter_ns() - start) * 1e-9 / len(problems)
-    records = []
-    for k, (problem, formulation, status) in enumerate(zip(problems, formulations, result.statuses, strict=True)):
-        forces = result.forces[k] if status is Status.OPTIMAL else None
-        outcome = MethodResult(status, forces, int(result.iterations[k]), "batched dual active set")
-        record = result_record(problem, formulation, "dual-active-set", outcome, per_grasp, tol=tol)
-        records.append({**record, "batched": True, "threads": result.threads})
-    return records
+    solve = functools.partial(solve_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    label = ("dual-active-set", "batched dual active set")
+    return timed_batch_records(problems, formulations, options, solve, threads, *label)
 
 
 def exact_batch_records(
@@ -142,17 +136,33 @@ def exact_batch_records(
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
     from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
 
-    tol = checking.tolerance_for(options)
     prepare_exact_batch()  # compile or load the kernel before the clock starts
     data = stack_exact(problems)
+    solve = functools.partial(solve_exact_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    label = ("socp-ipm", "batched socp-ipm (exact cones)")
+    return timed_batch_records(problems, formulations, options, solve, threads, *label)
+
+
+def timed_batch_records(
+    problems: list[GraspProblem],
+    formulations: list[Formulation],
+    options: dict[str, Any],
+    solve: Callable[..., Any],
+    threads: int | None,
+    method: str,
+    message: str,
+) -> list[dict]:
+    """``solve(threads=threads)`` timed (the stacking done before), each grasp's answer scored as
+    ``method``'s; solve_time_s is the batch's wall time per grasp."""
+    tol = checking.tolerance_for(options)
     start = time.perf_counter_ns()
-    result = solve_exact_stacked(*data, accuracy=options["accuracy"], max_iter=options["max_iter"], threads=threads)
+    result = solve(threads=threads)
     per_grasp = (time.perf_counter_ns() - start) * 1e-9 / len(problems)
     records = []
     for k, (problem, formulation, status) in enumerate(zip(problems, formulations, result.statuses, strict=True)):
         forces = result.forces[k] if status is Status.OPTIMAL else None
-        outcome = MethodResult(status, forces, int(result.iterations[k]), "batched socp-ipm (exact cones)")
-        record = result_record(problem, formulation, "socp-ipm", outcome, per_grasp, tol=tol)
+        outcome = MethodResult(status, forces, int(result.iterations[k]), message)
+        record = result_record(problem, formulation, method, outcome, per_grasp, tol=tol)
         records.append({**record, "batched": True, "threads": result.threads})
     return records
 
