@@ -1462,6 +1462,17 @@ def prepared_layout(rows: int, dim: int, size: int, structured: bool) -> tuple[i
 
 
 @njit(cache=True, nogil=True)
+def _wrench_part(offset: np.ndarray, particular: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """The ``wrench`` array of a prepared solve: b | f_p | w."""
+    rows, size = offset.shape[0], particular.shape[0]
+    joined = np.empty(rows + size + 6)
+    joined[:rows] = offset
+    joined[rows : rows + size] = particular
+    joined[rows + size :] = wrench
+    return joined
+
+
+@njit(cache=True, nogil=True)
 def _prepared_arrays(
     r: np.ndarray,
     basis: np.ndarray,
@@ -1481,10 +1492,7 @@ def _prepared_arrays(
     conversions of the same arrays cost 15-20 us at n = 3, ten times the solve)."""
     rows, dim = r.shape
     size = g.shape[1]
-    joined = np.empty(rows + size + 6)  # the wrench's part: b | f_p | w
-    joined[:rows] = offset
-    joined[rows : rows + size] = particular
-    joined[rows + size :] = wrench
+    joined = _wrench_part(offset, particular, wrench)
     contacts = size // 3
     grasp = np.empty(6 * size + 3 * rows + rows * dim + size * dim + rows)
     p = 0
@@ -1574,16 +1582,17 @@ def warm_up_prepare(formulation: Any) -> None:
         )
     ]
     _prepared_arrays(*writable, int(formulation.faces), False, 10, True, 1e-9, 1e-10)
+    prepared_wrench(formulation)
+    _wrench_part(*writable[4:])
 
 
 def prepared_wrench(formulation: Any) -> np.ndarray:
-    """The ``wrench`` part of :func:`prepare_grasp` for another wrench on the same grasp."""
-    return np.concatenate(
-        [
-            np.asarray(a, dtype=np.float64)
-            for a in (formulation.reduced_offset, formulation.particular, formulation.wrench)
-        ]
-    )
+    """The ``wrench`` part of :func:`prepare_grasp` for another wrench on the same grasp (a
+    trajectory step), by the same compiled fill."""
+    arrays = (formulation.reduced_offset, formulation.particular, formulation.wrench)
+    if not all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
+        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
+    return _wrench_part(*arrays)
 
 
 def prepared_results(work: np.ndarray, iwork: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
