@@ -286,8 +286,10 @@ def time_vs_faces(by_faces: pd.DataFrame, exact: pd.DataFrame, styles: dict, fam
             if len(e):
                 level = float(e["median"].iloc[0]) * 1e6
                 drawn.append(level)
-                ax.axhline(level, color=styles[label]["color"], ls="--", lw=1.2,
-                           label=plot_text(f"{label} (exact cone, no m)"))
+                share = float(e["count"].iloc[0]) / max(int(e["feasible"].iloc[0]), 1)
+                # a median of a few optimal answers must not pass for a fast method
+                note = f"exact, {share:.0%} optimal" if share < 0.5 else "exact cone, no m"
+                ax.axhline(level, color=styles[label]["color"], ls="--", lw=1.2, label=plot_text(f"{label} ({note})"))
         _value_ticks(ax, grid)
         ax.set_xlim(float(grid.min()) / 1.1, float(grid.max()) * 1.1)
         ax.set_yscale("log")

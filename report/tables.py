@@ -524,8 +524,12 @@ def _budget_key(seconds: float) -> str:
 def exact_reference_times(df: pd.DataFrame) -> pd.DataFrame:
     """Per exact-cone method: the median solve time over its optimal answers on feasible static
     problems (every m is the same problem for it): the reference line of the time-against-m figure."""
-    q = grouped_quantiles(df[df["cone"] == "exact"].assign(all_m=0), ["label", "all_m"])
-    return q[q["enough"].astype(bool)][["label", "median", "q25", "q75", "count"]].reset_index(drop=True)
+    exact = df[df["cone"] == "exact"]
+    q = grouped_quantiles(exact.assign(all_m=0), ["label", "all_m"])
+    q = q[q["enough"].astype(bool)][["label", "median", "q25", "q75", "count"]].reset_index(drop=True)
+    # what the median rests on: its optimal answers among the method's solves of feasible static problems
+    feasible = exact[exact["feasible"] & exact["static"]].groupby("label").size()
+    return q.assign(feasible=q["label"].map(feasible).fillna(0).astype(int))
 
 
 def profile_table(ratios: pd.DataFrame, taus: tuple[float, ...] = (1.0, 2.0, 4.0, 10.0, 100.0)) -> pd.DataFrame:

@@ -491,7 +491,10 @@ def test_profiles_and_rankings_stay_within_a_problem_class(results):
     assert summary.loc["socp-clarabel", "sgm_ratio"] == pytest.approx(1.0)
     # exact-cone methods are not a series over m
     assert "socp-clarabel" not in set(tables.time_quantiles(df, "faces", cone="pyramid")["label"])
-    assert list(tables.exact_reference_times(df)["label"]) == ["socp-clarabel"]
+    reference = tables.exact_reference_times(df)
+    assert list(reference["label"]) == ["socp-clarabel"]
+    # the reference line says what its median rests on: optimal answers among the feasible solves
+    assert (reference["feasible"] >= reference["count"]).all() and (reference["count"] > 0).all()
 
 
 def test_latency_is_kept_apart_per_trajectory_length(results):
