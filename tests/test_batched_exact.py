@@ -1,4 +1,4 @@
-"""Batched exact cones (issue 13): the compiled batch of socp-ipm gives the single solves' answers."""
+"""Batched exact cones (issue 13): the compiled batch of dual-exact-newton gives the single solves' answers."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def compiled():
 
 
 def single(problem: GraspProblem):
-    cls = get_method("socp-ipm")
+    cls = get_method("dual-exact-newton")
     return cls().solve(build_formulation(problem, 4), cls.resolve_options())
 
 
@@ -86,11 +86,11 @@ def test_solve_batch_cone_exact_cli(tmp_path, capsys):
     reference = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["status"] for r in batched] == [r["status"] for r in reference]
     for b, r in zip(batched, reference, strict=True):
-        assert b["method"] == "socp-ipm" and b["batched"]
+        assert b["method"] == "dual-exact-newton" and b["batched"]
         if r["status"] == "optimal":
             assert b["objective"] == pytest.approx(r["objective"], rel=1e-8)
             assert b["metrics"]["cone_violation"] <= 1e-9
     assert main(["solve", paths[0], "--cone", "exact"]) == 2
     assert "--cone goes with --batch" in capsys.readouterr().err
     assert main(["solve", paths[0], "--batch", "--cone", "exact", "--method", "qp-daqp"]) == 2
-    assert "socp-ipm" in capsys.readouterr().err
+    assert "dual-exact-newton" in capsys.readouterr().err

@@ -11,7 +11,10 @@ from graspbench.runners.scoring import score
 
 from tests.grasps import cannot_hold_problem, pinch_problem, sphere_problem
 
-EXACT_METHODS = ["socp-ipm", "paper-dual-exact", "dual-exact-fista"]
+EXACT_METHODS = ["socp-ipm", "dual-exact-newton", "paper-dual-exact", "dual-exact-fista"]
+# The compiled second-order methods, held to the bench's accuracy bar; the equilibrium residual each
+# leaves (socp-ipm balances by construction, the Newton method drives G f + w to tol / 10).
+SECOND_ORDER = {"socp-ipm": 1e-12, "dual-exact-newton": 1e-10}
 
 
 def solve(name: str, formulation, warm=None, **given):
@@ -37,7 +40,7 @@ def sample_problems() -> list[GraspProblem]:
     return problems
 
 
-@pytest.mark.parametrize("name", ["socp-ipm"])
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
 def test_agrees_with_the_reference_at_high_accuracy(name):
     """The bench's accuracy target: objective within 1e-8 and cone violation <= 1e-9 (relative)."""
     compared = 0
@@ -50,17 +53,18 @@ def test_agrees_with_the_reference_at_high_accuracy(name):
         assert result.status is Status.OPTIMAL, (problem.name, result.message)
         metrics = score(f, result.forces)
         assert relative_gap(result, expected) <= 1e-8, problem.name
-        assert metrics.cone_violation <= 1e-9 and metrics.equilibrium_residual <= 1e-12, problem.name
+        assert metrics.cone_violation <= 1e-9 and metrics.equilibrium_residual <= SECOND_ORDER[name], problem.name
         compared += 1
     assert compared >= 12
 
 
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
 @pytest.mark.parametrize("accuracy", ["low", "mid", "high"])
-def test_the_accuracy_knob_bounds_the_error(accuracy):
+def test_the_accuracy_knob_bounds_the_error(name, accuracy):
     tol = ACCURACY[accuracy]
     for problem in sample_problems()[:10]:
         f = build_formulation(problem, 4)
-        expected, result = reference(f), solve("socp-ipm", f, accuracy=accuracy)
+        expected, result = reference(f), solve(name, f, accuracy=accuracy)
         if expected.status is Status.OPTIMAL:
             assert result.status is Status.OPTIMAL
             assert relative_gap(result, expected) <= 10 * tol
@@ -74,15 +78,17 @@ def test_a_grasp_that_cannot_hold_is_infeasible_by_certificate(name):
     assert "certificate" in result.message
 
 
-def test_a_wrench_outside_the_range_of_g_is_infeasible():
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
+def test_a_wrench_outside_the_range_of_g_is_infeasible(name):
     pinch = pinch_problem()
     twisted = pinch.with_wrench([0.0, 0.0, -0.2, 0.3, 0.0, 0.0])  # a torque about the finger axis
     f = build_formulation(twisted, 4)
     assert f.rank == 5 and not f.equilibrium_feasible
-    assert solve("socp-ipm", f).status is Status.INFEASIBLE
+    assert solve(name, f).status is Status.INFEASIBLE
 
 
-def test_no_null_space_gives_f_p_or_infeasible():
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
+def test_no_null_space_gives_f_p_or_infeasible(name):
     """A 6 x 6 grasp matrix of full rank: f = f_p is the only balancing force."""
     rng = np.random.default_rng(3)
     g = rng.normal(size=(6, 6))
@@ -92,25 +98,27 @@ def test_no_null_space_gives_f_p_or_infeasible():
         problem = GraspProblem.create(Grasp.from_matrix(g, 0.5), -g @ forces, "square")
         f = build_formulation(problem, 4)
         assert f.null_dim == 0
-        result = solve("socp-ipm", f)
+        result = solve(name, f)
         assert result.status is status
         if status is Status.OPTIMAL:
             np.testing.assert_allclose(result.forces, forces, atol=1e-9)
 
 
-def test_zero_wrench_gives_zero_forces():
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
+def test_zero_wrench_gives_zero_forces(name):
     problem = sphere_problem(0, 4).with_wrench(np.zeros(6))
-    result = solve("socp-ipm", build_formulation(problem, 4))
+    result = solve(name, build_formulation(problem, 4))
     assert result.status is Status.OPTIMAL and np.allclose(result.forces, 0.0)
 
 
-def test_left_handed_frames_change_nothing():
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
+def test_left_handed_frames_change_nothing(name):
     """Flipping t2 of every contact mirrors the tangential forces; the optimum stays."""
     problem = sphere_problem(5, 4)
     flipped = Grasp.from_matrix(problem.grasp.grasp_matrix * np.tile([1.0, 1.0, -1.0], 4), problem.grasp.mu)
     mirrored = GraspProblem.create(flipped, problem.wrench, "mirrored")
-    a = solve("socp-ipm", build_formulation(problem, 4))
-    b = solve("socp-ipm", build_formulation(mirrored, 4))
+    a = solve(name, build_formulation(problem, 4))
+    b = solve(name, build_formulation(mirrored, 4))
     assert a.status is b.status is Status.OPTIMAL
     np.testing.assert_allclose(b.forces.reshape(-1, 3) * [1, 1, -1], a.forces.reshape(-1, 3), atol=1e-7)
 
@@ -232,7 +240,7 @@ def test_the_dual_cone_projection_is_the_moreau_projection():
     np.testing.assert_allclose(project_dual_cone(p, mu), p, atol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista", "socp-ipm"])
+@pytest.mark.parametrize("name", ["paper-dual-exact", "dual-exact-fista", "socp-ipm", "dual-exact-newton"])
 def test_warm_start_along_a_trajectory_saves_iterations(name):
     problem = sphere_problem(2, 4)
     first = build_formulation(problem, 4)
@@ -244,13 +252,14 @@ def test_warm_start_along_a_trajectory_saves_iterations(name):
     assert abs(np.linalg.norm(warm.forces) - np.linalg.norm(cold.forces)) <= 1e-3 * np.linalg.norm(cold.forces)
 
 
+@pytest.mark.parametrize("name", sorted(SECOND_ORDER))
 @pytest.mark.parametrize("scale", [1e-6, 1e6])
-def test_socp_ipm_scales_with_the_wrench(scale):
-    """The cones are homogeneous: scaling w scales the optimal forces (the kernel solves at the
-    force scale, so its tolerances are relative)."""
+def test_second_order_methods_scale_with_the_wrench(name, scale):
+    """The cones are homogeneous: scaling w scales the optimal forces (the kernels solve at the
+    force scale, so their tolerances are relative)."""
     problem = sphere_problem(1, 5)
-    base = solve("socp-ipm", build_formulation(problem, 4))
-    scaled = solve("socp-ipm", build_formulation(problem.with_wrench(problem.wrench * scale), 4))
+    base = solve(name, build_formulation(problem, 4))
+    scaled = solve(name, build_formulation(problem.with_wrench(problem.wrench * scale), 4))
     assert base.status is scaled.status is Status.OPTIMAL
     np.testing.assert_allclose(scaled.forces / scale, base.forces, rtol=0, atol=1e-7 * np.abs(base.forces).max())
 
@@ -260,4 +269,85 @@ def test_list_methods_states_warm_start(capsys):
 
     assert main(["list", "methods"]) == 0
     lines = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[1:]}
-    assert lines["socp-ipm"][5] == lines["paper-dual-exact"][5] == lines["dual-exact-fista"][5] == "yes"
+    assert all(lines[name][5] == "yes" for name in EXACT_METHODS)
+
+
+# --- dual-exact-newton ---------------------------------------------------------------------------
+
+
+def test_newton_answers_most_grasps_alone_in_few_steps():
+    """The six-multiplier Newton method answers without its fallback on most sample grasps, in a
+    handful of steps, and its forces lie on or inside the cones by construction."""
+    alone, steps = 0, []
+    for problem in sample_problems():
+        f = build_formulation(problem, 4)
+        result = solve("dual-exact-newton", f)
+        if result.status is Status.OPTIMAL and "fallback" not in result.info:
+            alone += 1
+            steps.append(result.iterations)
+            assert score(f, result.forces).cone_violation <= 1e-12
+    assert alone >= 12 and np.median(steps) <= 10
+
+
+@pytest.mark.parametrize("seed", [18, 48])
+def test_newton_gives_up_to_the_interior_point_not_to_a_wrong_answer(seed):
+    """A grasp close to infeasibility (the dual far out): after max_iter steps the interior point
+    answers in the same call, and agrees with the reference; with fallback=off the status is
+    iteration_limit, never a guess."""
+    f = build_formulation(sphere_problem(seed, 3), 4)
+    expected, result = reference(f), solve("dual-exact-newton", f)
+    assert result.info["fallback"] == "ipm" and result.info["newton_steps"] == 20
+    assert expected.status is result.status is Status.OPTIMAL
+    assert relative_gap(result, expected) <= 1e-8 and score(f, result.forces).cone_violation <= 1e-9
+    alone = solve("dual-exact-newton", f, fallback="off")
+    assert alone.status is Status.ITERATION_LIMIT and alone.forces is None
+
+
+def test_newton_numpy_and_numba_take_the_same_steps():
+    for problem in (paper_example(1), sphere_problem(1, 5), pinch_problem()):
+        f = build_formulation(problem, 4)
+        compiled = solve("dual-exact-newton", f)
+        interpreted = solve("dual-exact-newton", f, backend="numpy")
+        assert compiled.status is interpreted.status is Status.OPTIMAL
+        assert abs(compiled.iterations - interpreted.iterations) <= 1
+        np.testing.assert_allclose(compiled.forces, interpreted.forces, atol=1e-8)
+
+
+def test_newton_build_solves_again_and_update_moves_it_to_a_new_wrench():
+    """solve_built twice on one build gives the same answer, the first not overwritten; update()
+    of a build to a trajectory step answers as a fresh build of that step."""
+    cls = get_method("dual-exact-newton")
+    options = cls.resolve_options()
+    method = cls()
+    method.prepare(options)
+    problem = sphere_problem(2, 5)
+    f = build_formulation(problem, 4)
+    built = method.build(f, options)
+    first = method.to_result(built, method.solve_built(built, options), options)
+    kept = first.forces.copy()
+    second = method.to_result(built, method.solve_built(built, options), options)
+    assert first.status is second.status is Status.OPTIMAL and first.iterations == second.iterations
+    np.testing.assert_array_equal(first.forces, kept)
+    np.testing.assert_array_equal(second.forces, kept)
+    step = f.with_wrench(problem.with_wrench(problem.wrench * 1.05))
+    assert method.update(built, step, options)
+    moved = method.to_result(built, method.solve_built(built, options), options)
+    fresh = method.solve(step, options)
+    assert moved.status is Status.OPTIMAL and moved.iterations == fresh.iterations
+    np.testing.assert_allclose(moved.forces, fresh.forces, atol=1e-12)
+    warm = method.to_result(built, method.solve_built(built, options, first.warm_state), options)
+    assert warm.status is Status.OPTIMAL and warm.iterations < fresh.iterations
+    assert relative_gap(warm, fresh) <= 1e-8
+
+
+def test_newton_certificate_is_checked_again_in_numpy():
+    """An infeasible grasp's certificate holds in numpy: every balancing force inside the cones
+    would be larger than the radius the message states; a wrong ray is not reported infeasible."""
+    from graspbench.methods.native.dual_exact_newton import newton_certificate_radius
+
+    f = build_formulation(cannot_hold_problem(), 4)
+    result = solve("dual-exact-newton", f)
+    assert result.status is Status.INFEASIBLE and "certificate" in result.message
+    assert newton_certificate_radius(f, np.zeros(6)) == 0.0
+    assert newton_certificate_radius(f, f.wrench) == 0.0  # v.w > 0: no bound
+    assert newton_certificate_radius(f, -f.wrench) > 0.0

@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FOLDERS = {"problems": "graspbench.problems", "methods": "graspbench.methods", "runners": "graspbench.runners",
            "report": "graspbench.report", "tests": "tests"}
 # Every built-in method and its home (``graspbench list methods`` before the layout moved them).
-OURS = ("dual-active-set", "dual-bb", "dual-exact-fista", "dual-fista", "dual-safe-step", "kkt-enum", "paper-dual",
-        "paper-dual-exact", "socp-ipm")
+OURS = ("dual-active-set", "dual-bb", "dual-exact-fista", "dual-exact-newton", "dual-fista", "dual-safe-step",
+        "kkt-enum", "paper-dual", "paper-dual-exact", "socp-ipm")
 ADAPTERS = ("lp-max-normal", "lp-sum-normal", "qp-clarabel", "qp-cvxpy", "qp-daqp", "qp-highs", "qp-osqp", "qp-piqp",
             "qp-proxqp", "qp-quadprog", "socp-clarabel", "socp-cvxpy", "socp-max-normal", "socp-scs", "socp-sum-normal")
 BUILT_IN = {**dict.fromkeys(OURS, "native"), **dict.fromkeys(ADAPTERS, "adapters")}

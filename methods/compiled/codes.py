@@ -42,6 +42,12 @@ IPM_CAPPED = 1
 IPM_INFEASIBLE = 2
 IPM_NUMERICAL = 3
 
+# The semismooth Newton method on the exact cone's six-dimensional dual (dual-exact-newton, the
+# exact-cone batch's first try): it gives up (to the interior point) rather than guess.
+NEWTON_OPTIMAL = 0
+NEWTON_GAVE_UP = 1  # the step cap, a failed factorization or a non-finite phi
+NEWTON_INFEASIBLE = 2  # a dual ray that the kernel certified
+
 # Per-grasp codes of both batches (batched, batched_exact): their cores' codes as they are, and
 # a wrench outside range(G).
 BATCH_OPTIMAL = AS_OPTIMAL
@@ -49,4 +55,3 @@ BATCH_CAPPED = AS_CAPPED
 BATCH_INFEASIBLE = AS_INFEASIBLE
 BATCH_NUMERICAL = AS_NUMERICAL
 BATCH_UNBALANCEABLE = 4
-

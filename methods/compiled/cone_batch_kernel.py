@@ -1,10 +1,14 @@
 """The compiled batch loop of ``methods.batched_exact`` (imported only when a batch is solved: it
 imports numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems.setup_kernel``, ``methods.compiled.cone_kernels``): clear ``__pycache__`` after changing them.
+(``problems.setup_kernel``, ``methods.compiled.cone_kernels``, ``methods.compiled.cone_newton``):
+clear ``__pycache__`` after changing them.
 
-Per grasp: the compiled null-space setup of one grasp (a pivoted Householder QR of G^T: rank, f_p and
-N), the range check, then the core of ``socp-ipm`` (its Newton stage, then the interior point where that
-gives up) in a work buffer allocated once per share of the grasps (again only when a grasp's
+Per grasp: ``dual-exact-newton``'s Newton method on G, w and mu as they are (G's blocks formed, from
+lam = 0, whose first step is the least-squares one): its answer, optimal or a certificate of
+infeasibility, stands. Where it gives up, the path of ``socp-ipm``: the compiled null-space setup of
+one grasp (a pivoted Householder QR of G^T: rank, f_p and N), the range check, then its core (its
+interior point without its own Newton stage), as ``dual-exact-newton``'s fallback. Work buffers
+are allocated once per share of the grasps (the interior point's again only when a grasp's
 null-space dimension differs from the last one's).
 """
 
@@ -17,7 +21,8 @@ from graspbench.problems.setup_kernel import compiled_kernels
 from numba import njit, prange
 
 from . import cone_kernels as _cone_kernels
-from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL
+from . import cone_newton as _cone_newton
+from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL, NEWTON_GAVE_UP, NEWTON_OPTIMAL
 
 _setup = compiled_kernels()
 _factor = _setup.factor
@@ -27,7 +32,8 @@ _particular_and_basis = _setup.particular_and_basis
 _range_residual = _setup.range_residual
 _ipm = _cone_kernels.socp_ipm_core
 _work_size = _cone_kernels.ipm_work_size
-
+_newton = _cone_newton.dual_newton
+_grams = _cone_newton.grams
 
 
 @njit(cache=True, nogil=True)
@@ -46,8 +52,13 @@ def _trivial(f_p, mu, tol):
 @njit(cache=True, nogil=True)
 def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, iterations):
     """Grasps start..stop-1, one after the other, in workspaces allocated once."""
-    tol, max_iter, rank_tol, range_tol, certificate = settings
+    tol, newton_steps, max_iter, rank_tol, range_tol, certificate = settings
     k = g_all.shape[2]
+    contacts = k // 3
+    gram = np.empty(21 * contacts)
+    lam = np.empty(6)
+    ray = np.empty(6)
+    scratch = np.empty(5 * contacts + 72)
     at, vecs, betas, norms, rhs, perm = _factor_workspace(k)
     f_p = np.empty(k)
     z = np.empty(k)
@@ -56,6 +67,22 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
     work = np.empty(0)
     for j in range(start, stop):
         g, w = g_all[j], w_all[j]
+        _grams(g, gram)
+        for r in range(6):
+            lam[r] = 0.0
+        code, its, _, _, _ = _newton(
+            g, gram, w, mu_all[j], tol, newton_steps, certificate, lam, forces[j], ray, scratch
+        )
+        if code != NEWTON_GAVE_UP:  # an answer: optimal, or a certificate of infeasibility
+            iterations[j] = its
+            codes[j] = BATCH_OPTIMAL if code == NEWTON_OPTIMAL else BATCH_INFEASIBLE
+            if code != NEWTON_OPTIMAL:
+                for row in range(k):
+                    forces[j, row] = np.nan
+            continue
+        taken = its
+        for row in range(k):
+            forces[j, row] = np.nan  # the Newton method's last iterate is no answer
         steps = _factor(g, at, vecs, betas, perm, norms)
         rank = _rank(at, steps, rank_tol)
         if k - rank != d:
@@ -73,8 +100,9 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
                 for row in range(k):
                     forces[j, row] = f_p[row]
             continue
-        its, code, _ = _ipm(basis_t.T, f_p, mu_all[j], tol, max_iter, certificate, work, forces[j], z)
-        iterations[j] = its
+        # the interior point alone, as dual-exact-newton's fallback: the Newton method has had its go
+        its, code, _ = _ipm(basis_t.T, f_p, mu_all[j], tol, max_iter, certificate, work, forces[j], z, 0)
+        iterations[j] = taken + its
         codes[j] = code
         if code != IPM_OPTIMAL:
             for row in range(k):
@@ -88,20 +116,20 @@ def _outputs(count, k):
 
 
 @njit(cache=True, nogil=True)
-def run_exact_batch_serial(g_all, w_all, mu_all, tol, max_iter, rank_tol, range_tol, certificate):
-    """Setup and interior point for each grasp on the calling thread."""
+def run_exact_batch_serial(g_all, w_all, mu_all, tol, newton_steps, max_iter, rank_tol, range_tol, certificate):
+    """Each grasp's Newton method (and where needed setup and interior point) on the calling thread."""
     forces, codes, iterations = _outputs(g_all.shape[0], g_all.shape[2])
-    settings = (tol, max_iter, rank_tol, range_tol, certificate)
+    settings = (tol, newton_steps, max_iter, rank_tol, range_tol, certificate)
     _run_range(g_all, w_all, mu_all, settings, 0, g_all.shape[0], forces, codes, iterations)
     return forces, codes, iterations
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def run_exact_batch(g_all, w_all, mu_all, tol, max_iter, rank_tol, range_tol, certificate, chunks):
+def run_exact_batch(g_all, w_all, mu_all, tol, newton_steps, max_iter, rank_tol, range_tol, certificate, chunks):
     """The same in ``chunks`` contiguous shares run in parallel."""
     count = g_all.shape[0]
     forces, codes, iterations = _outputs(count, g_all.shape[2])
-    settings = (tol, max_iter, rank_tol, range_tol, certificate)
+    settings = (tol, newton_steps, max_iter, rank_tol, range_tol, certificate)
     for chunk in prange(chunks):
         first = chunk * count // chunks
         last = (chunk + 1) * count // chunks

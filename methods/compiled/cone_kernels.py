@@ -338,12 +338,12 @@ def socp_ipm_core(
     work: np.ndarray,
     forces: np.ndarray,
     z: np.ndarray,
+    newton: int,
 ) -> tuple[int, int, float]:
-    """Setup and solve in one call (the batch's per-grasp step, with ``socp-ipm``'s default choice
-    of the Newton stage): returns (iterations, code, measure) and copies the forces (f_p unless
+    """Setup and solve in one call (the batch's per-grasp fallback, with the Newton stage first
+    where ``newton`` is 1): returns (iterations, code, measure) and copies the forces (f_p unless
     optimal) and the dual z out of the buffer."""
     rows = basis.shape[0]
-    newton = 1 if rows >= 3 * NEWTON_FROM_CONTACTS else 0
     _setup(basis, particular, mu, tol, max_iter, certificate_radius, newton, work)
     iterations, code, gap = _ipm_run(work)
     for i in range(rows):

@@ -1,10 +1,12 @@
-"""Batched exact-cone solving: K grasps of the same n, setup and ``socp-ipm`` in one compiled loop.
+"""Batched exact-cone solving: K grasps of the same n, ``dual-exact-newton`` in one compiled loop.
 
-For each grasp the loop runs the compiled null-space setup of one grasp (``problems.setup_kernel``)
-and the core of ``socp-ipm`` (``methods.compiled.cone_kernels.socp_ipm_core``: its Newton stage with its
-default rule, then the interior point where that gives up) in a work buffer allocated once per
-share of the grasps, with no Python between grasps. Statuses as ``socp-ipm``: ``optimal`` only when
-its stopping test held (cone slack and true duality gap within tol), ``infeasible`` with a Farkas
+For each grasp the loop runs ``dual-exact-newton``'s method (``methods.compiled.cone_newton``: the
+semismooth Newton method on the six-dimensional dual, from lam = 0) and, where it gives up, its
+fallback: the compiled null-space setup of one grasp (``problems.setup_kernel``), the range check
+and ``socp-ipm``'s interior point (``methods.compiled.cone_kernels.socp_ipm_core``), in work buffers
+allocated once per share of the grasps, with no Python between grasps. Statuses as
+``dual-exact-newton``: ``optimal`` only when a stopping test held (the Newton method's residual and
+duality gap, or the interior point's cone slack and gap, within tol), ``infeasible`` with a Farkas
 certificate (or a wrench outside range(G)), ``iteration_limit`` and ``numerical_error`` otherwise.
 ``graspbench solve --batch --cone exact`` and ``graspbench bench`` use it; the pyramid's batch is
 ``methods.batched``.
@@ -20,7 +22,12 @@ from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
 from ..base import ACCURACY
 from .batched import BatchResult, run_shared
+from .dual_exact_newton import DualExactNewton
 from .reduced_dual import CERTIFICATE_RADIUS
+from .socp_ipm import SocpIpm
+
+NEWTON_MAX_STEPS = DualExactNewton.options["max_iter"]
+IPM_MAX_ITER = SocpIpm.options["max_iter"]
 
 
 def exact_batch_kernels() -> tuple[Callable, Callable]:
@@ -46,18 +53,23 @@ def solve_exact_stacked(
     w: np.ndarray,
     mu: np.ndarray,
     accuracy: str = "high",
-    max_iter: int = 100,
+    max_iter: int = NEWTON_MAX_STEPS,
     threads: int | None = None,
 ) -> BatchResult:
     """Solve stacked data (see :func:`stack_exact`) on ``threads`` threads (default: every core;
-    fewer for a small batch), in contiguous shares handed out as threads come free."""
+    fewer for a small batch), in contiguous shares handed out as threads come free. ``max_iter`` is
+    the Newton method's step cap (``dual-exact-newton``'s option); the interior point has socp-ipm's."""
     serial, parallel = exact_batch_kernels()
-    arguments = (g, w, mu, ACCURACY[accuracy], int(max_iter), RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
+    steps = (int(max_iter), IPM_MAX_ITER)
+    arguments = (g, w, mu, ACCURACY[accuracy], *steps, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
     return run_shared(serial, parallel, arguments, len(g), threads)
 
 
 def solve_exact_batch(
-    problems: Sequence[GraspProblem], accuracy: str = "high", max_iter: int = 100, threads: int | None = None
+    problems: Sequence[GraspProblem],
+    accuracy: str = "high",
+    max_iter: int = NEWTON_MAX_STEPS,
+    threads: int | None = None,
 ) -> BatchResult:
     """Solve many grasps of one size on the exact cones; raises ValueError for mixed sizes."""
     return solve_exact_stacked(*stack_exact(problems), accuracy=accuracy, max_iter=max_iter, threads=threads)
@@ -68,6 +80,6 @@ def prepare_exact_batch() -> None:
     from graspbench.problems.paper import paper_example
 
     serial, parallel = exact_batch_kernels()
-    arguments = (*stack_exact([paper_example(1)] * 2), 1e-9, 10, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
+    arguments = (*stack_exact([paper_example(1)] * 2), 1e-9, 5, 10, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
     serial(*arguments)
     parallel(*arguments, 2)

@@ -686,19 +686,26 @@ def exact_verified(result: Any, expected: Any, f: Formulation) -> bool:
     return abs(a - b) <= 1e-8 * b and score(f, result.forces).cone_violation <= 1e-9
 
 
+# The fastest single-grasp exact-cone method, by the solve phases this bench prints beside its
+# targets (dual-exact-newton against socp-ipm, per n).
+FASTEST_EXACT = "dual-exact-newton"
+
+
 def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int, faces: int = 16) -> Iterator[Target]:
-    """socp-ipm against Clarabel (through socp-clarabel, and its bare solve on a prebuilt solver
+    """The fastest exact-cone method (``FASTEST_EXACT``; its solve phase against socp-ipm's is printed
+    per n) against Clarabel (through socp-clarabel, and its bare solve on a prebuilt solver
     object, the stricter baseline) and against dual-active-set at m = 16, each pair timed in
     alternating blocks on the same grasp; medians over the grasps per n.
 
     Against the bare solve, each side is timed at its solve phase (the fair-timing issue's "its best
     call"): Clarabel's ``solver.solve()`` with its constructor done untimed (its copy, equilibration,
     KKT assembly and its symbolic factorization, and our ``cone_data`` conversion for it), against
-    socp-ipm's ``solve_built`` with its ``build`` done untimed (the buffer, N and f_p copied, A = D N,
-    A^T and c = D f_p scaled: data conversion only). Both solve phases do all the iterative work
-    (the starting point, every factorization and step); the whole-call ratio (socp-ipm's build,
+    dual-exact-newton's ``solve_built`` with its ``build`` done untimed (the buffer: G, w and mu copied,
+    G_i G_i^T per contact and the least-squares multipliers of f_p, the start: data of the shared
+    setup, no iteration). Both solve phases do all the iterative work (every factorization and
+    step, and the interior point where the Newton method gives up); the whole-call ratio (its build,
     solve and result against the same bare solve) is printed beside it."""
-    ipm, ipm_options = solver("socp-ipm")
+    fast, fast_options = solver(FASTEST_EXACT)
     clarabel_method, clarabel_options = solver("socp-clarabel")
     das, das_options = solver("dual-active-set")
     rounds = max(10, repeats // 10)
@@ -706,25 +713,26 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
     for n in sizes:
         problems = exact_feasible(random_grasps(3 * problems_per_n, n, seed=900 + n), faces)[:problems_per_n]
         per_adapter, per_bare, per_pyramid, per_time, per_solve_time, per_bare_whole = [], [], [], [], [], []
-        per_pyramid_whole = []
+        per_pyramid_whole, per_ipm = [], []
         for problem in problems:
             f = build_formulation(problem, faces)
-            result, expected = ipm.solve(f, ipm_options), clarabel_method.solve(f, clarabel_options)
+            result, expected = fast.solve(f, fast_options), clarabel_method.solve(f, clarabel_options)
             checked += 1
             unverified += not exact_verified(result, expected, f)
-            ours = functools.partial(ipm.solve, f, ipm_options)
+            ours = functools.partial(fast.solve, f, fast_options)
             theirs = functools.partial(clarabel_method.solve, f, clarabel_options)
-            ratio, _, ipm_time = interleaved_ratio(theirs, ours, rounds)
+            ratio, _, fast_time = interleaved_ratio(theirs, ours, rounds)
             per_adapter.append(ratio)
-            per_time.append(ipm_time)
-            built = ipm.build(f, ipm_options)
-            ours_solve = functools.partial(ipm.solve_built, built, ipm_options)
+            per_time.append(fast_time)
+            built = fast.build(f, fast_options)
+            ours_solve = functools.partial(fast.solve_built, built, fast_options)
             bare_solve = clarabel_bare_solve(f)
             ratio, _, solve_time = interleaved_ratio(bare_solve, ours_solve, rounds)
             per_bare.append(ratio)
             per_solve_time.append(solve_time)
             per_bare_whole.append(interleaved_ratio(bare_solve, ours, rounds)[0])
-            per_pyramid.append(solve_phase_ratio("socp-ipm", "dual-active-set", f, max(5, rounds // 3)))
+            per_pyramid.append(solve_phase_ratio(FASTEST_EXACT, "dual-active-set", f, max(5, rounds // 3)))
+            per_ipm.append(solve_phase_ratio(FASTEST_EXACT, "socp-ipm", f, max(5, rounds // 3)))
             per_pyramid_whole.append(interleaved_ratio(ours, functools.partial(das.solve, f, das_options), rounds)[0])
         adapter.append(float(np.median(per_adapter)))
         bare.append(float(np.median(per_bare)))
@@ -732,18 +740,18 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
         pyramid.append(float(np.median(per_pyramid)))
         pyramid_whole.append(float(np.median(per_pyramid_whole)))
         details.append(
-            f"n={n}: socp-ipm {np.median(per_time) * 1e6:.1f} us "
+            f"n={n}: {FASTEST_EXACT} {np.median(per_time) * 1e6:.1f} us "
             f"(its solve phase {np.median(per_solve_time) * 1e6:.1f} us), "
             f"{adapter[-1]:.1f}x socp-clarabel (spread {min(per_adapter):.1f}-{max(per_adapter):.1f}), solve phase "
             f"{bare[-1]:.1f}x Clarabel's bare solve ({min(per_bare):.1f}-{max(per_bare):.1f}; whole call "
             f"{bare_whole[-1]:.1f}x), solve phase {pyramid[-1]:.2f}x dual-active-set's m={faces} "
-            f"({min(per_pyramid):.2f}-{max(per_pyramid):.2f}; whole call {pyramid_whole[-1]:.2f}x); "
-            f"{len(problems)} grasps"
+            f"({min(per_pyramid):.2f}-{max(per_pyramid):.2f}; whole call {pyramid_whole[-1]:.2f}x), solve phase "
+            f"{np.median(per_ipm):.2f}x socp-ipm's; {len(problems)} grasps"
         )
     tail = f"; answers off the accuracy bar (gap <= 1e-8, cone violation <= 1e-9): {unverified} of {checked}"
     worst_adapter, worst_bare = min(adapter), min(bare)
     yield Target(
-        "socp-ipm speed-up over socp-clarabel, cold (n = 3, 5, 8, worst n of the per-n medians)",
+        f"{FASTEST_EXACT} speed-up over socp-clarabel, cold (n = 3, 5, 8, worst n of the per-n medians)",
         worst_adapter,
         10.0,
         worst_adapter >= 10.0 and unverified == 0,
@@ -751,21 +759,22 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
         "; ".join(details) + tail,
     )
     yield Target(
-        "socp-ipm speed-up over Clarabel's bare solve (prebuilt solver object), solve phase against solve, "
+        f"{FASTEST_EXACT} speed-up over Clarabel's bare solve (prebuilt solver object), solve phase against solve, "
         "cold (worst n)",
         worst_bare,
         10.0,
         worst_bare >= 10.0 and unverified == 0,
         "x",
         "the stricter baseline of the fair-timing issue: Clarabel's own solve() with its setup (constructor: "
-        "copy, equilibration, KKT assembly and symbolic factorization) done untimed, against socp-ipm's "
-        "solve_built with its build (data conversion: A = D N, A^T, scaled c, the buffer) done untimed; both do every "
+        f"copy, equilibration, KKT assembly and symbolic factorization) done untimed, against {FASTEST_EXACT}'s "
+        "solve_built with its build (data conversion: the buffer, G_i G_i^T, the least-squares dual of f_p) "
+        "done untimed; both do every "
         "iteration and the starting point in the timed call; "
         + ", ".join(f"n={n}: {b:.1f}x (whole call {w:.1f}x)" for n, b, w in zip(sizes, bare, bare_whole, strict=True)),
     )
     worst_pyramid = max(pyramid)
     yield Target(
-        f"socp-ipm / dual-active-set at m={faces} median solve time, cold (worst n)",
+        f"{FASTEST_EXACT} / dual-active-set at m={faces} median solve time, cold (worst n)",
         worst_pyramid,
         2.0,
         worst_pyramid <= 2.0 and unverified == 0,
@@ -786,6 +795,7 @@ def target_exact_iterations() -> Iterator[Target]:
         ("paper-dual-exact", {"backend": "numba"}),
         ("dual-exact-fista", {}),
         ("socp-ipm", {}),
+        ("dual-exact-newton", {}),
     )
     parts, exact_steps = [], 0
     for example in (1, 2):
@@ -811,7 +821,7 @@ def target_exact_iterations() -> Iterator[Target]:
 
 def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
     """Throughput of the batched exact cone (``solve --batch --cone exact``) on one thread against a
-    Python loop of setup plus socp-ipm (the fastest single-grasp exact method) over a sample of the
+    Python loop of setup plus ``FASTEST_EXACT`` (the fastest single-grasp exact method) over a sample of the
     same grasps, round by round; the ratio of the fastest rounds, the median of the rounds' ratios
     beside it (as ``target_batch``)."""
     from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
@@ -819,7 +829,7 @@ def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
     prepare_exact_batch()
     problems = random_grasps(count, 4, seed=42)
     data = stack_exact(problems)
-    method, options = solver("socp-ipm")
+    method, options = solver(FASTEST_EXACT)
     loop_sample = problems[: max(200, count // 10)]
 
     def loop() -> None:
@@ -833,12 +843,12 @@ def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
         looped[i] = median_time(loop, 1) * count / len(loop_sample)
     ratio = float(looped.min() / one_thread.min())
     yield Target(
-        f"batched exact-cone throughput / Python loop over socp-ipm (K={count}, n=4, one thread)",
+        f"batched exact-cone throughput / Python loop over {FASTEST_EXACT} (K={count}, n=4, one thread)",
         ratio,
         10.0,
         ratio >= 10.0,
         "x",
-        f"batch on 1 thread {count / one_thread.min():,.0f} grasps/s; loop (setup + socp-ipm) "
+        f"batch on 1 thread {count / one_thread.min():,.0f} grasps/s; loop (setup + {FASTEST_EXACT}) "
         f"{count / looped.min():,.0f} grasps/s; fastest of {rounds} rounds each; the median of the rounds' "
         f"ratios is {np.median(looped / one_thread):.2f}x",
     )
@@ -847,14 +857,14 @@ def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
 def target_exact_crossover(
     sizes: tuple[int, ...], faces: tuple[int, ...], repeats: int, problems_per_n: int
 ) -> Iterator[Target]:
-    """Per n: the smallest m at which dual-active-set on the outer m-pyramid is as slow as socp-ipm
-    on the exact cones, by their solve phases as the runner times them (the report's ranking; the
+    """Per n: the smallest m at which dual-active-set on the outer m-pyramid is as slow as
+    ``FASTEST_EXACT`` on the exact cones, by their solve phases as the runner times them (the report's ranking; the
     median over the grasps of their ratio) and, beside it, by their whole calls (build included),
     and the pyramid's error there: its optimum's relative gap to the exact one (a relaxation, so
     below it) and its forces' cone violation (reported, no goal)."""
     from ..scoring import score
 
-    ipm, ipm_options = solver("socp-ipm")
+    fast, fast_options = solver(FASTEST_EXACT)
     das, das_options = solver("dual-active-set")
     rounds = max(10, repeats // 10)
     parts, crossings = [], []
@@ -867,12 +877,12 @@ def target_exact_crossover(
             gaps, violations = [], []
             for problem in problems:
                 f = build_formulation(problem, m)
-                exact, pyramid = ipm.solve(f, ipm_options), das.solve(f, das_options)
+                exact, pyramid = fast.solve(f, fast_options), das.solve(f, das_options)
                 if exact.status is not Status.OPTIMAL or pyramid.status is not Status.OPTIMAL:
                     continue
-                ratios["solve"].append(solve_phase_ratio("dual-active-set", "socp-ipm", f, max(3, rounds // 5)))
+                ratios["solve"].append(solve_phase_ratio("dual-active-set", FASTEST_EXACT, f, max(3, rounds // 5)))
                 pyramid_call = functools.partial(das.solve, f, das_options)
-                exact_call = functools.partial(ipm.solve, f, ipm_options)
+                exact_call = functools.partial(fast.solve, f, fast_options)
                 ratios["whole"].append(interleaved_ratio(pyramid_call, exact_call, rounds)[0])
                 exact_norm = float(np.linalg.norm(exact.forces))
                 gaps.append((float(np.linalg.norm(pyramid.forces)) - exact_norm) / exact_norm)
@@ -903,8 +913,8 @@ def target_exact_crossover(
         crossings.append(float(faces[-1] if hit is None else hit[0]))  # at least the largest m tried
         parts.append(f"n={n}: " + "; ".join(words))
     yield Target(
-        "smallest m where dual-active-set (outer pyramid) is as slow as socp-ipm (exact), solve phases, worst n "
-        "(the largest m tried where it never is)",
+        f"smallest m where dual-active-set (outer pyramid) is as slow as {FASTEST_EXACT} (exact), solve phases, "
+        "worst n (the largest m tried where it never is)",
         max(crossings) if crossings else float("nan"),
         float("nan"),
         True,

@@ -51,7 +51,7 @@ def add_parser(sub: Any) -> None:
         "--cone",
         choices=("pyramid", "exact"),
         default=None,
-        help="with --batch: pyramid (the batched dual active set, default) or exact (the batched socp-ipm)",
+        help="with --batch: pyramid (the batched dual active set, default) or exact (the batched dual-exact-newton)",
     )
     p.set_defaults(handler=run)
 
@@ -132,14 +132,14 @@ def batch_records(
 def exact_batch_records(
     problems: list[GraspProblem], formulations: list[Formulation], options: dict[str, Any], threads: int | None = None
 ) -> list[dict]:
-    """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled socp-ipm),
+    """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled dual-exact-newton),
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
     from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
 
     prepare_exact_batch()  # compile or load the kernel before the clock starts
     data = stack_exact(problems)
     solve = functools.partial(solve_exact_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
-    label = ("socp-ipm", "batched socp-ipm (exact cones)")
+    label = ("dual-exact-newton", "batched dual-exact-newton (exact cones)")
     return timed_batch_records(problems, formulations, options, solve, threads, *label)
 
 
@@ -172,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cone is not None and not args.batch:
         raise UsageError("--cone goes with --batch (a single solve's cone is its method's)")
     if args.batch:
-        batch_method = "socp-ipm" if args.cone == "exact" else "dual-active-set"
+        batch_method = "dual-exact-newton" if args.cone == "exact" else "dual-active-set"
         if args.method not in (None, batch_method):
             cone = args.cone or "pyramid"
             raise UsageError(f"--batch with --cone {cone} solves with {batch_method}: leave out --method")

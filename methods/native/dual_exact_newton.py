@@ -1,0 +1,256 @@
+"""``dual-exact-newton``: a compiled semismooth Newton method on the exact-cone problem's dual in
+the wrench's six multipliers, with ``socp-ipm``'s interior point behind it.
+
+    min ||f||^2  s.t.  G f = -w,  f in K      dual:  min_lam 1/2 ||P_K(G^T lam)||^2 + w.lam
+
+The dual has six variables whatever the number of contacts, and each Newton step costs one 6 x 6
+Cholesky factorization (``methods.compiled.cone_newton``, where the method is derived): no
+null-space reduction is needed, and the forces f = P_K(G^T lam) lie on the cones by construction.
+It takes 5-8 steps on most grasps. Where it gives up (``max_iter`` steps, a failed factorization:
+grasps close to infeasible, whose dual lies far out) the same solve call runs ``socp-ipm``'s
+interior point (option ``fallback``: ipm, the default, or off), whose result is then the answer;
+``info["fallback"]`` says which answered.
+
+Three phases (``methods.base``): ``build`` copies G, w, mu and the settings into one buffer, forms
+G_i G_i^T per contact (data of the grasp alone) and the start, lam_p = pinv(G)^T f_p, from the
+shared setup's pseudo-inverse (no decomposition, no iteration); ``solve_built`` is one call of the
+compiled ``newton_solve`` on it (and, where it gives up, the interior point's build and solve);
+``to_result`` reads the buffer. A cold solve starts at lam_p (G^T lam_p = f_p), the point the first
+Newton step from 0 reaches.
+
+Statuses:
+- ``optimal``: ||G f + w|| <= tol / 10 (relative to ||w||) and the duality gap within
+  tol max(1, ||f||^2), f inside the cones up to rounding.
+- ``infeasible``: a Farkas certificate v (the dual or its runaway step): every balancing force in
+  the cones would have ||f|| >= -v.w / ||P_K(G^T v)||, beyond 1e6 times the force scale, re-checked
+  here in numpy. A wrench outside range(G) is answered by the build, as every method's.
+- otherwise the interior point's status (``fallback=ipm``), or ``iteration_limit`` (``off``).
+
+tol = ``ACCURACY[accuracy]`` (default high, 1e-9). Warm start: an optimal answer's ``warm_state`` is
+its lam (six floats, in the wrench's units); given as ``warm_start`` the Newton method starts there
+(along a trajectory a step or two). ``update`` moves a build to a new wrench of the same grasp.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from graspbench.problems import Formulation
+
+from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..compiled.codes import NEWTON_INFEASIBLE, NEWTON_OPTIMAL
+from .backend import BACKENDS, check_backend, resolve_backend
+from .reduced_dual import CERTIFICATE_RADIUS
+from .socp_ipm import SocpIpm, trivial_exact
+
+FALLBACK_CHOICES = ("ipm", "off")
+CONVERGED_MESSAGE = "converged: equilibrium residual and duality gap within tol (forces on the cones by construction)"
+SOLVE_SIGNATURE = "int64(float64[::1])"
+WARM_SIGNATURE = "int64(float64[::1], float64[::1])"
+
+
+@dataclass(frozen=True, slots=True)
+class NewtonKernels:
+    """The kernels of one backend and the buffer's layout (``methods.compiled.cone_newton``)."""
+
+    setup: Callable[..., None]
+    solve: Callable[[np.ndarray], int]
+    solve_warm: Callable[[np.ndarray, np.ndarray], int]
+    work_size: Callable[[int], int]
+    lam_at: Callable[[int], int]  # lam, then f, then the certificate's v, from this offset
+    steps_at: int
+    residual_at: int
+    gap_at: int
+
+
+@functools.cache
+def newton_kernels(backend: str) -> NewtonKernels:
+    """The compiled kernels (entered without numba's type dispatch: only this module's own
+    buffers reach them), or (numpy backend, or no numba) the same code interpreted."""
+    from ..compiled import cone_newton as cn
+
+    if resolve_backend(backend) == "numba" and hasattr(cn.newton_solve, "compile"):
+        setup = cn.newton_setup
+        solve, warm = cn.newton_solve.compile(SOLVE_SIGNATURE), cn.newton_solve_warm.compile(WARM_SIGNATURE)
+    else:
+        setup, solve, warm = (cn.interpreted(k) for k in (cn.newton_setup, cn.newton_solve, cn.newton_solve_warm))
+
+    @functools.cache
+    def lam_at(contacts: int) -> int:
+        return cn.HEADER + 18 * contacts + 12 + 22 * contacts
+
+    size = functools.cache(cn.newton_work_size)
+    return NewtonKernels(setup, solve, warm, size, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP)
+
+
+def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """G, w and mu as C-contiguous float64 (the formulation's own arrays where they are)."""
+    return tuple(  # type: ignore[return-value]
+        a if a.flags.c_contiguous and a.dtype == np.float64 else np.array(a, dtype=np.float64, order="C")
+        for a in (formulation.grasp_matrix, formulation.wrench, formulation.mu)
+    )
+
+
+def least_norm_dual(formulation: Formulation) -> np.ndarray:
+    """lam_p = pinv(G)^T f_p = -pinv(G G^T) w: the multipliers whose G^T lam is f_p, the least-norm
+    balancing force, from the shared setup's pseudo-inverse (the first Newton step from 0 reaches it)."""
+    return formulation.null_space.pseudo_inverse.T @ formulation.particular
+
+
+def newton_buffer(kernels: NewtonKernels, formulation: Formulation, tol: float, max_steps: int) -> np.ndarray:
+    """The build phase: one buffer with G, w, mu, the start and the settings (``newton_setup``)."""
+    work = np.empty(kernels.work_size(formulation.n_contacts))
+    kernels.setup(*newton_arrays(formulation), least_norm_dual(formulation), tol, max_steps, CERTIFICATE_RADIUS, work)
+    return work
+
+
+def cone_projection_norm(formulation: Formulation, v: np.ndarray) -> float:
+    """||P_K(G^T v)||, in numpy (the driver's own check of a certificate)."""
+    u = (formulation.grasp_matrix.T @ v).reshape(-1, 3)
+    mu = formulation.mu
+    radial = np.hypot(u[:, 1], u[:, 2])
+    inside = radial <= mu * u[:, 0]
+    polar = mu * radial <= -u[:, 0]
+    t = (u[:, 0] + mu * radial) / (1.0 + mu * mu)
+    boundary = np.where(inside | polar, 0.0, t * t * (1.0 + mu * mu))
+    return float(np.sqrt(np.sum(np.where(inside, np.sum(u * u, axis=1), boundary))))
+
+
+def newton_certificate_radius(formulation: Formulation, v: np.ndarray) -> float:
+    """No f in the cones with G f = -w has ||f|| below -v.w / ||P_K(G^T v)|| (0 if v.w >= 0)."""
+    vw = float(v @ formulation.wrench)
+    if not vw < 0.0:
+        return 0.0
+    norm = cone_projection_norm(formulation, v)
+    return np.inf if norm == 0.0 else -vw / norm
+
+
+@dataclass(eq=False, slots=True)
+class BuiltNewton:
+    """A problem in the kernel's buffer; ``fallback`` holds the interior point's build once the
+    Newton method has given up on it (``fallback_code`` its code)."""
+
+    formulation: Formulation
+    work: np.ndarray
+    kernels: NewtonKernels
+    max_steps: int
+    fallback: Any = None
+    fallback_code: Any = None
+
+
+class DualExactNewton(Method):
+    name = "dual-exact-newton"
+    description = (
+        "Semismooth Newton on the exact cones' dual in the 6 wrench multipliers (6 x 6 Cholesky, Armijo), "
+        "compiled; socp-ipm where it gives up"
+    )
+    family = "newton"
+    cone = Cone.EXACT
+    supports_warm_start = True
+    options = {"accuracy": "high", "max_iter": 20, "backend": "auto", "fallback": "ipm"}
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any]) -> None:
+        check_choice(options, "accuracy", tuple(ACCURACY))
+        check_choice(options, "fallback", FALLBACK_CHOICES)
+        check_positive(options, "max_iter")
+        check_backend(options, BACKENDS)
+
+    def prepare(self, options: Mapping[str, Any]) -> None:
+        """Compile (or load from numba's cache) the kernels, the interior point's with them."""
+        from graspbench.problems import build_formulation
+        from graspbench.problems.paper import paper_example
+
+        kernels = newton_kernels(options["backend"])
+        work = newton_buffer(kernels, build_formulation(paper_example(1), 4), 1e-9, 5)
+        kernels.solve(work)
+        kernels.solve_warm(work, np.zeros(6))
+        if options["fallback"] == "ipm":
+            SocpIpm().prepare(self._ipm_options(options))
+
+    @staticmethod
+    def _ipm_options(options: Mapping[str, Any]) -> dict[str, Any]:
+        return SocpIpm.resolve_options(
+            {"accuracy": options["accuracy"], "backend": options["backend"], "newton": "off"}
+        )
+
+    def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
+        early = unbalanceable(formulation)
+        if early is not None:
+            return early
+        tol = ACCURACY[options["accuracy"]]
+        if formulation.null_dim == 0:
+            return trivial_exact(formulation, tol)
+        kernels = newton_kernels(options["backend"])
+        max_steps = int(options["max_iter"])
+        return BuiltNewton(formulation, newton_buffer(kernels, formulation, tol, max_steps), kernels, max_steps)
+
+    def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
+        """A new wrench for the same grasp: only w changes in the buffer."""
+        if type(built) is not BuiltNewton or unbalanceable(formulation) is not None:
+            return False
+        at = built.kernels.lam_at(formulation.n_contacts) - 22 * formulation.n_contacts - 12  # w, mu, G's blocks, start
+        built.work[at : at + 6] = formulation.wrench
+        built.work[at + 22 * formulation.n_contacts + 6 : at + 22 * formulation.n_contacts + 12] = least_norm_dual(
+            formulation
+        )
+        built.formulation = formulation
+        built.fallback = built.fallback_code = None
+        return True
+
+    def solve_built(self, built: BuiltNewton, options: Mapping[str, Any], warm_start: Any = None) -> int:
+        kernels = built.kernels
+        if warm_start is None:
+            code = kernels.solve(built.work)
+        else:
+            if type(warm_start) is not np.ndarray or warm_start.shape != (6,) or warm_start.dtype != np.float64:
+                warm_start = np.asarray(warm_start, dtype=np.float64) if np.ndim(warm_start) == 1 else None
+            if warm_start is None or warm_start.shape != (6,) or not np.all(np.isfinite(warm_start)):
+                code = kernels.solve(built.work)  # not a dual of this method: a cold solve
+            else:
+                code = kernels.solve_warm(built.work, np.ascontiguousarray(warm_start))
+        built.fallback = None
+        if code != NEWTON_OPTIMAL and code != NEWTON_INFEASIBLE and options["fallback"] == "ipm":
+            ipm = SocpIpm()
+            ipm_options = self._ipm_options(options)
+            built.fallback = ipm.build(built.formulation, ipm_options)
+            built.fallback_code = ipm.solve_built(built.fallback, ipm_options)
+        return code
+
+    def to_result(self, built: BuiltNewton, raw: int, options: Mapping[str, Any]) -> MethodResult:
+        work, formulation, kernels = built.work, built.formulation, built.kernels
+        steps = int(work[kernels.steps_at])
+        if built.fallback is not None:
+            ipm_options = self._ipm_options(options)
+            result = SocpIpm().to_result(built.fallback, built.fallback_code, ipm_options)
+            info = {**(result.info or {}), "fallback": "ipm", "newton_steps": steps}
+            message = f"the Newton method gave up after {steps} steps; the interior point: {result.message}"
+            return MethodResult(result.status, result.forces, steps + result.iterations, message, None, info)
+        start, rows = kernels.lam_at(formulation.n_contacts), formulation.n_vars
+        if raw == NEWTON_OPTIMAL:
+            answer = work[start : start + 6 + rows].copy()  # lam and f in one copy: the buffer is reused
+            info = {"gap": float(work[kernels.gap_at]), "residual": float(work[kernels.residual_at])}
+            return MethodResult(Status.OPTIMAL, answer[6:], steps, CONVERGED_MESSAGE, answer[:6], info)
+        if raw == NEWTON_INFEASIBLE:
+            ray = work[start + 6 + rows : start + 12 + rows]
+            radius = newton_certificate_radius(formulation, ray)
+            # the kernel's force scale: max(1, ||f_p||) at ||w|| = 1 (the problem is homogeneous)
+            scale = max(float(np.linalg.norm(formulation.wrench)), float(np.linalg.norm(formulation.particular)))
+            if radius > CERTIFICATE_RADIUS * scale:
+                return MethodResult.failure(
+                    Status.INFEASIBLE,
+                    f"Farkas certificate: any balancing forces inside the cones need ||f|| >= {radius:.3g}",
+                    steps,
+                )
+            return MethodResult.failure(
+                Status.NUMERICAL_ERROR, f"a dual ray that did not survive the exact check (radius {radius:.3g})", steps
+            )
+        return MethodResult.failure(
+            Status.ITERATION_LIMIT,
+            f"the Newton method gave up after {steps} steps (max_iter={built.max_steps}; no fallback)",
+            steps,
+        )
