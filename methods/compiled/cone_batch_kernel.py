@@ -58,7 +58,7 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
     gram = np.empty(21 * contacts)
     lam = np.empty(6)
     ray = np.empty(6)
-    scratch = np.empty(5 * contacts + 72)
+    scratch = np.empty(6 * contacts + 84)
     at, vecs, betas, norms, rhs, perm = _factor_workspace(k)
     f_p = np.empty(k)
     z = np.empty(k)

@@ -11,15 +11,20 @@ Its Lagrange dual over the equalities alone is unconstrained and has six variabl
 piecewise smooth; its generalized Hessian is G J G^T with J block diagonal, J_i the Jacobian of
 the projection onto cone i: I inside the cone, 0 in its polar cone, between them a a^T + c b b^T
 (a the unit ray through the projection, b the circle's tangent, c = mu t / ||ft input|| in (0, 1)).
-So a Newton step costs two rank-one updates per sliding contact and one 6 x 6 Cholesky
-factorization; a backtracking (Armijo) line search on phi globalizes it. At the answer f lies on
+So a Newton step costs two rank-one updates per sliding contact and one 6 x 6 L D L^T
+factorization (no square roots: at n = 4 a Cholesky's six made the step a fifth slower); a
+backtracking (Armijo) line search on phi with quadratic interpolation globalizes it, its first
+trial bounded by a remembered reach (a contact that carries no force leaves G J G^T nearly
+singular, and the full step then overshoots by orders of magnitude, step after step). At the answer f lies on
 the cones by construction (a projection) and G f + w is the gradient, driven to round-off.
 
 The stopping test (in units of the wrench, ||w|| = 1 inside the kernel: the problem is
 homogeneous): ||G f + w|| <= tol / 10 and the duality gap lam.(G f + w) = 1/2 ||f||^2 - (-phi)
 within tol max(1, ||f||^2). Infeasibility is a certificate, not a cap: for any v, every f in K
 with G f = -w has ||f|| >= -v.w / ||P_K(G^T v)|| (since v.G f = -v.w and (G^T v).f <= P_K(G^T v).f);
-v = lam, or v = a step that more than doubles lam (the dual runs away along a ray), and a radius
+v = lam, or v = a step longer than a quarter of lam while ||G f + w|| stalls (the dual runs away
+along a ray: there the regularization is cut a hundredfold a step, so the runaway speeds up rather
+than creeping at the regularized step's length), and a radius
 beyond ``radius`` times the force scale (max(1, ||f_p||), f_p the least-norm balancing force)
 answers ``NEWTON_INFEASIBLE`` with v kept for the driver's check. ``NEWTON_GAVE_UP`` after
 ``max_steps`` steps, a failed factorization or a non-finite phi: the driver falls back to the
@@ -47,13 +52,19 @@ HEADER = 8
 H_CONTACTS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_NORM = range(HEADER)
 # Levenberg-Marquardt regularization of the Newton matrix: G J G^T is singular where contacts
 # carry no force (J = 0) or too few constrain the wrench; delta (1 + H_pp) on its diagonal, with
-# delta = REGULARIZATION min(REGULARIZATION_CAP, ||G f + w||) + DELTA_FLOOR, vanishes at the answer
-# (superlinear convergence kept). Measured on 60 sphere grasps per n = 3, 4, 5, 8: the median
-# steps are the same from 1e-4 to 1e-2; at 1e-4 the runaway dual of an infeasible grasp shows its
-# certificate within 20 steps (at 1e-2 it crept).
+# delta = damping min(REGULARIZATION_CAP, ||G f + w||) + DELTA_FLOOR, vanishes at the answer
+# (superlinear convergence kept). damping starts at REGULARIZATION and is cut by DAMPING_CUT at
+# every step whose residual did not fall below STALL times the last one's. Measured on 60 sphere
+# grasps per n = 3, 4, 5, 8: the median steps are the same from 1e-4 to 1e-2; on 10 000 sphere
+# grasps at n = 4 the cut took the grasps handed to the interior point (infeasible ones whose
+# dual crept out) from 3.1% to 1.3%.
 REGULARIZATION = 1e-4
 REGULARIZATION_CAP = 1e-3
 DELTA_FLOOR = 1e-12
+STALL = 0.9
+DAMPING_CUT = 1e-2
+# A step longer than this times ||lam|| while the residual stalls is tested as a Farkas ray.
+RAY_TEST_STEP = 0.25
 ARMIJO = 1e-4
 LINE_SEARCH_HALVINGS = 30
 
@@ -63,7 +74,7 @@ def newton_work_size(contacts: int) -> int:
     k = 3 * contacts
     data = 6 * k + 6 + contacts + 21 * contacts + 6
     outputs = 6 + k + 6
-    scratch = k + 2 * contacts + 36 + 6 * 6
+    scratch = k + 3 * contacts + 36 + 8 * 6
     return HEADER + data + outputs + scratch
 
 
@@ -165,19 +176,29 @@ def _solve(work: np.ndarray, warm: np.ndarray, from_warm: bool) -> int:
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
-def _project(g: np.ndarray, mu: np.ndarray, lam: np.ndarray, f: np.ndarray, state: np.ndarray) -> float:
+def _contact_input(g: np.ndarray, v: np.ndarray, j: int) -> tuple[float, float, float]:
+    """(G^T v) at columns j, j + 1, j + 2: one contact's force before its projection."""
+    a = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    for r in range(6):
+        a += g[r, j] * v[r]
+        b1 += g[r, j + 1] * v[r]
+        b2 += g[r, j + 2] * v[r]
+    return a, b1, b2
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
+def _project(
+    g: np.ndarray, mu: np.ndarray, share: np.ndarray, lam: np.ndarray, f: np.ndarray, state: np.ndarray
+) -> float:
     """f = P_K(G^T lam) per contact, and ||f||^2; state[i] = 0 (in the polar cone: f_i = 0),
-    1 (inside: f_i = u_i) or 2 + c (projected onto the boundary, c in (0, 1) as in the module text)."""
+    1 (inside: f_i = u_i) or 2 + c (projected onto the boundary, c in (0, 1) as in the module text);
+    share[i] = 1 / (1 + mu_i^2)."""
     total = 0.0
     for i in range(mu.shape[0]):
         j = 3 * i
-        a = 0.0
-        b1 = 0.0
-        b2 = 0.0
-        for r in range(6):
-            a += g[r, j] * lam[r]
-            b1 += g[r, j + 1] * lam[r]
-            b2 += g[r, j + 2] * lam[r]
+        a, b1, b2 = _contact_input(g, lam, j)
         m = mu[i]
         radial = math.sqrt(b1 * b1 + b2 * b2)
         if radial <= m * a:
@@ -191,7 +212,7 @@ def _project(g: np.ndarray, mu: np.ndarray, lam: np.ndarray, f: np.ndarray, stat
             f[j + 2] = 0.0
             state[i] = 0.0
         else:
-            t = (a + m * radial) / (1.0 + m * m)
+            t = (a + m * radial) * share[i]
             ratio = m * t / radial
             f[j] = t
             f[j + 1] = ratio * b1
@@ -207,13 +228,7 @@ def _cone_norm(g: np.ndarray, mu: np.ndarray, v: np.ndarray, projected: bool) ->
     total = 0.0
     for i in range(mu.shape[0]):
         j = 3 * i
-        a = 0.0
-        b1 = 0.0
-        b2 = 0.0
-        for r in range(6):
-            a += g[r, j] * v[r]
-            b1 += g[r, j + 1] * v[r]
-            b2 += g[r, j + 2] * v[r]
+        a, b1, b2 = _contact_input(g, v, j)
         if not projected:
             total += a * a + b1 * b1 + b2 * b2
             continue
@@ -244,7 +259,7 @@ def dual_newton(
     """The method (module text) from ``lam`` (in the wrench's units; zeros for a cold start).
     Returns (code, steps, ||G f + w|| / ||w||, the gap / max(1, ||f||^2), ||w||), with lam and f
     (and ray, for ``NEWTON_INFEASIBLE``) written in the wrench's units. Allocates nothing:
-    ``gram`` is :func:`grams` of G; ``scratch`` has at least 5 n + 72 floats."""
+    ``gram`` is :func:`grams` of G; ``scratch`` has at least 6 n + 84 floats."""
     contacts = mu.shape[0]
     k = 3 * contacts
     trial_f = scratch[0:k]
@@ -259,6 +274,9 @@ def dual_newton(
     trial = scratch[at + 18 : at + 24]
     va = scratch[at + 24 : at + 30]
     vb = scratch[at + 30 : at + 36]
+    diag_inv = scratch[at + 36 : at + 42]
+    row = scratch[at + 42 : at + 48]
+    share = scratch[at + 48 : at + 48 + contacts]
     # The problem is homogeneous (f(s w) = s f(w), lam likewise): solve it at ||w|| = 1.
     norm_w = 0.0
     for r in range(6):
@@ -277,7 +295,9 @@ def dual_newton(
         lam[r] *= inv_w
         if lam[r] != 0.0:
             cold = False
-    f2 = _project(g, mu, lam, f, state)
+    for i in range(contacts):
+        share[i] = 1.0 / (1.0 + mu[i] * mu[i])
+    f2 = _project(g, mu, share, lam, f, state)
     phi = 0.5 * f2
     for r in range(6):
         phi += w[r] * lam[r]
@@ -287,6 +307,8 @@ def dual_newton(
     code = NEWTON_GAVE_UP
     steps = 0
     reach = math.inf  # the longest first trial of the line search (in lam)
+    damping = REGULARIZATION
+    last_rn = math.inf
     residual = 0.0
     gap = 0.0
     for step in range(max_steps + 1):
@@ -333,44 +355,51 @@ def dual_newton(
                         packed += 1
             elif s_i > 2.0:
                 m = mu[i]
-                e1 = f[j + 1] / (m * f[j])
-                e2 = f[j + 2] / (m * f[j])
-                inv = 1.0 / math.sqrt(1.0 + m * m)
-                root = math.sqrt(s_i - 2.0)
+                unit = 1.0 / (m * f[j])  # e = ft / ||ft||, and ||ft|| = mu fn on the boundary
+                e1 = f[j + 1] * unit
+                e2 = f[j + 2] * unit
+                c = s_i - 2.0
+                ray_weight = share[i]
                 for p in range(6):
-                    va[p] = (g[p, j] + m * (g[p, j + 1] * e1 + g[p, j + 2] * e2)) * inv
-                    vb[p] = (g[p, j + 2] * e1 - g[p, j + 1] * e2) * root
+                    va[p] = g[p, j] + m * (g[p, j + 1] * e1 + g[p, j + 2] * e2)
+                    vb[p] = g[p, j + 2] * e1 - g[p, j + 1] * e2
                 for p in range(6):
                     for q in range(p + 1):
-                        h[p, q] += va[p] * va[q] + vb[p] * vb[q]
-        delta = REGULARIZATION * min(REGULARIZATION_CAP, rn) + DELTA_FLOOR
+                        h[p, q] += ray_weight * va[p] * va[q] + c * vb[p] * vb[q]
+        stalled = rn > STALL * last_rn
+        if stalled:
+            damping *= DAMPING_CUT
+        last_rn = rn
+        delta = damping * min(REGULARIZATION_CAP, rn) + DELTA_FLOOR
         for p in range(6):
             h[p, p] += delta * (1.0 + h[p, p])
-        # Cholesky H = L L^T in place, then L L^T d = -(G f + w)
+        # H = L D L^T in place, no square roots: h[q, p] = L_qp D_p below the diagonal, diag_inv
+        # the 1 / D_p; then L D L^T d = -(G f + w)
         for p in range(6):
-            s = h[p, p]
+            pivot = h[p, p]
             for c in range(p):
-                s -= h[p, c] * h[p, c]
-            if not s > 0.0:
+                row[c] = h[p, c] * diag_inv[c]  # L_pc
+                pivot -= h[p, c] * row[c]
+            if not pivot > 0.0:
                 return NEWTON_GAVE_UP, step, residual, gap, norm_w
-            s = math.sqrt(s)
-            h[p, p] = s
-            inv = 1.0 / s
+            diag_inv[p] = 1.0 / pivot
             for q in range(p + 1, 6):
                 t = h[q, p]
                 for c in range(p):
-                    t -= h[q, c] * h[p, c]
-                h[q, p] = t * inv
+                    t -= h[q, c] * row[c]
+                h[q, p] = t
         for p in range(6):
             t = -res[p]
             for c in range(p):
-                t -= h[p, c] * d[c]
-            d[p] = t / h[p, p]
+                t -= h[p, c] * diag_inv[c] * d[c]
+            d[p] = t
+        for p in range(6):
+            d[p] *= diag_inv[p]
         for p in range(5, -1, -1):
             t = d[p]
             for c in range(p + 1, 6):
-                t -= h[c, p] * d[c]
-            d[p] = t / h[p, p]
+                t -= h[c, p] * diag_inv[p] * d[c]
+            d[p] = t
         slope = 0.0
         for r in range(6):
             slope += res[r] * d[r]
@@ -386,7 +415,7 @@ def dual_newton(
         for _ in range(LINE_SEARCH_HALVINGS):
             for r in range(6):
                 trial[r] = lam[r] + t * d[r]
-            new_f2 = _project(g, mu, trial, trial_f, trial_state)
+            new_f2 = _project(g, mu, share, trial, trial_f, trial_state)
             new_phi = 0.5 * new_f2
             for r in range(6):
                 new_phi += w[r] * trial[r]
@@ -407,7 +436,7 @@ def dual_newton(
             # from lam = 0 the first step is the least-squares one: G^T d = f_p, the least-norm
             # balancing force, whose size is the force scale of the certificate
             scale = max(1.0, t * _cone_norm(g, mu, d, False))
-        elif t * t * step2 > 4.0 * lam2:
+        elif stalled and t * t * step2 > RAY_TEST_STEP**2 * lam2:
             # the dual more than doubled: is the step a ray?
             dw = 0.0
             for r in range(6):

@@ -4,7 +4,7 @@ the wrench's six multipliers, with ``socp-ipm``'s interior point behind it.
     min ||f||^2  s.t.  G f = -w,  f in K      dual:  min_lam 1/2 ||P_K(G^T lam)||^2 + w.lam
 
 The dual has six variables whatever the number of contacts, and each Newton step costs one 6 x 6
-Cholesky factorization (``methods.compiled.cone_newton``, where the method is derived): no
+L D L^T factorization (``methods.compiled.cone_newton``, where the method is derived): no
 null-space reduction is needed, and the forces f = P_K(G^T lam) lie on the cones by construction.
 It takes 5-8 steps on most grasps. Where it gives up (``max_iter`` steps, a failed factorization:
 grasps close to infeasible, whose dual lies far out) the same solve call runs ``socp-ipm``'s
@@ -145,7 +145,7 @@ class BuiltNewton:
 class DualExactNewton(Method):
     name = "dual-exact-newton"
     description = (
-        "Semismooth Newton on the exact cones' dual in the 6 wrench multipliers (6 x 6 Cholesky, Armijo), "
+        "Semismooth Newton on the exact cones' dual in the 6 wrench multipliers (6 x 6 LDL^T, Armijo), "
         "compiled; socp-ipm where it gives up"
     )
     family = "newton"
