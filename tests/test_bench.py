@@ -13,8 +13,8 @@ def test_bench_json_lists_every_target(capsys):
     assert main(["bench", "--quick", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     names = " | ".join(r["target"] for r in rows)
-    needles = ("harness overhead", "setup", "numba speed-up", "DAQP", "cold", "warm", "batched", "growth", "socp-ipm",
-               "qp-osqp solve through graspbench / its bare call", "bare kernel call")
+    needles = ("harness overhead", "setup", "numba speed-up", "DAQP", "cold", "warm", "batched", "growth",
+               "dual-exact-newton", "qp-osqp solve through graspbench / its bare call", "bare kernel call")
     for needle in needles:
         assert needle in names
     for row in rows:
