@@ -30,6 +30,8 @@ from graspbench.runners.store import CONTRACT, RunLock, load_results
 from graspbench.runners.sweep import cell_tasks, expand_cases, load_config, validate_config
 from graspbench.runners.timing import timed_solves
 
+from tests.plugins.faulty import SLOW_ENV
+
 ROOT = Path(__file__).resolve().parent.parent
 NON_TIMING = [
     "problem_id",
@@ -98,13 +100,16 @@ def _non_timing(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[NON_TIMING].sort_values(KEY).reset_index(drop=True)
 
 
-def _subprocess(args: list[str]) -> subprocess.Popen:
+def _subprocess(args: list[str], slow_s: float | None = None) -> subprocess.Popen:
+    """``graspbench run`` in a child; ``slow_s``: test-slow's sleep a solve there."""
+    env = None if slow_s is None else {**os.environ, SLOW_ENV: str(slow_s)}
     return subprocess.Popen(
         [sys.executable, "-m", "graspbench.runners.cli", "run", *args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
 
 
@@ -206,8 +211,10 @@ def test_interrupt_then_kill_then_resume_equals_uninterrupted(
 ) -> None:
     out = tmp_path / "killed"
     common = ["--config", str(config_file), "--out", str(out), "--quiet"]
-    # Ctrl-C mid-sweep: a clean stop, a consistent store, a hint to resume
-    first = _subprocess(common)
+    # Ctrl-C mid-sweep: a clean stop, a consistent store, a hint to resume. test-slow sleeps longer
+    # there, so that the signal cannot land after the last cell (under load the run once finished
+    # between the poll that saw 5 cells and the signal, and exited 0)
+    first = _subprocess(common, slow_s=0.15)
     _wait_for_cells(first, out, 5)
     first.send_signal(signal.SIGINT)
     _, err = first.communicate(timeout=60)
@@ -215,7 +222,7 @@ def test_interrupt_then_kill_then_resume_equals_uninterrupted(
     assert "--resume" in err
     after_interrupt = _done(out)
     # SIGKILL mid-sweep of the resumed run
-    second = _subprocess([*common, "--resume"])
+    second = _subprocess([*common, "--resume"], slow_s=0.15)
     _wait_for_cells(second, out, after_interrupt + 5)
     os.kill(second.pid, signal.SIGKILL)
     second.wait(timeout=30)

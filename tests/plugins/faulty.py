@@ -76,6 +76,10 @@ class Liar(_Faulty):
         return MethodResult(Status.OPTIMAL, np.array(formulation.particular), 1, "trust me")
 
 
+# The seconds test-slow sleeps a solve (a test that interrupts a sweep widens its window with it).
+SLOW_ENV = "GRASPBENCH_TEST_SLOW_S"
+
+
 class Slow(_Faulty):
     name = "test-slow"
     description = "the pyramid reference after a short sleep (for interrupting runs mid-sweep)"
@@ -84,6 +88,6 @@ class Slow(_Faulty):
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         from graspbench.methods import get_method
 
-        time.sleep(0.03)
+        time.sleep(float(os.environ.get(SLOW_ENV, "0.03")))
         cls = get_method("qp-clarabel")
         return cls().solve(formulation, cls.resolve_options())
