@@ -351,3 +351,25 @@ def test_newton_certificate_is_checked_again_in_numpy():
     assert newton_certificate_radius(f, np.zeros(6)) == 0.0
     assert newton_certificate_radius(f, f.wrench) == 0.0  # v.w > 0: no bound
     assert newton_certificate_radius(f, -f.wrench) > 0.0
+
+
+def test_newton_agrees_with_the_reference_on_160_sphere_grasps():
+    """The README's accuracy row: on 40 sphere grasps per n = 3, 4, 5, 8 the same status as
+    socp-clarabel at high accuracy, and every optimal answer within the bench's bar (gap <= 1e-8,
+    cone violation <= 1e-9) with a residual <= 1e-10; where Clarabel fails, an optimal answer of
+    ours must still balance the wrench inside the cones."""
+    counts = {"optimal": 0, "infeasible": 0, "fallback": 0}
+    for n in (3, 4, 5, 8):
+        for seed in range(40):
+            f = build_formulation(sphere_problem(seed, n), 4)
+            expected, result = reference(f), solve("dual-exact-newton", f)
+            counts["fallback"] += "fallback" in result.info
+            if expected.status in (Status.OPTIMAL, Status.INFEASIBLE):
+                assert result.status is expected.status, (n, seed, result.message)
+                counts[str(expected.status)] += 1
+            if result.status is Status.OPTIMAL:
+                metrics = score(f, result.forces)
+                assert metrics.cone_violation <= 1e-9 and metrics.equilibrium_residual <= 1e-10, (n, seed)
+                if expected.status is Status.OPTIMAL:
+                    assert relative_gap(result, expected) <= 1e-8, (n, seed)
+    assert counts["optimal"] >= 135 and counts["infeasible"] >= 15 and counts["fallback"] <= 4  # 142, 18, 1
