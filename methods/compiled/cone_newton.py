@@ -437,7 +437,7 @@ def dual_newton(
             # balancing force, whose size is the force scale of the certificate
             scale = max(1.0, t * _cone_norm(g, mu, d, False))
         elif stalled and t * t * step2 > RAY_TEST_STEP**2 * lam2:
-            # the dual more than doubled: is the step a ray?
+            # a long step while the residual stalls: is it a ray?
             dw = 0.0
             for r in range(6):
                 dw += d[r] * w[r]
