@@ -69,6 +69,21 @@ ARMIJO = 1e-4
 LINE_SEARCH_HALVINGS = 30
 
 
+def wrench_offset(contacts: int) -> int:
+    """Where w starts in a buffer (plain Python: the driver's ``update`` writes a new one there)."""
+    return HEADER + 18 * contacts
+
+
+def start_offset(contacts: int) -> int:
+    """Where the cold start (six floats) starts: after w, mu and G's blocks."""
+    return wrench_offset(contacts) + 6 + 22 * contacts
+
+
+def outputs_offset(contacts: int) -> int:
+    """Where the outputs start: lam (6), f (3n), the certificate's v (6)."""
+    return start_offset(contacts) + 6
+
+
 def newton_work_size(contacts: int) -> int:
     """Floats in a buffer for n contacts: the header, the data, the outputs and the scratch."""
     k = 3 * contacts

@@ -42,7 +42,7 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
-from ..compiled.codes import NEWTON_INFEASIBLE, NEWTON_OPTIMAL
+from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .backend import BACKENDS, check_backend, resolve_backend
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, trivial_exact
@@ -61,6 +61,8 @@ class NewtonKernels:
     solve: Callable[[np.ndarray], int]
     solve_warm: Callable[[np.ndarray, np.ndarray], int]
     work_size: Callable[[int], int]
+    wrench_at: Callable[[int], int]  # w, for update()
+    start_at: Callable[[int], int]  # the cold start lam_p
     lam_at: Callable[[int], int]  # lam, then f, then the certificate's v, from this offset
     steps_at: int
     residual_at: int
@@ -79,12 +81,9 @@ def newton_kernels(backend: str) -> NewtonKernels:
     else:
         setup, solve, warm = (cn.interpreted(k) for k in (cn.newton_setup, cn.newton_solve, cn.newton_solve_warm))
 
-    @functools.cache
-    def lam_at(contacts: int) -> int:
-        return cn.HEADER + 18 * contacts + 12 + 22 * contacts
-
-    size = functools.cache(cn.newton_work_size)
-    return NewtonKernels(setup, solve, warm, size, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP)
+    layouts = (cn.wrench_offset, cn.start_offset, cn.outputs_offset, cn.newton_work_size)
+    wrench_at, start_at, lam_at, size = (functools.cache(layout) for layout in layouts)
+    return NewtonKernels(setup, solve, warm, size, wrench_at, start_at, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP)
 
 
 def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -193,11 +192,9 @@ class DualExactNewton(Method):
         """A new wrench for the same grasp: only w changes in the buffer."""
         if type(built) is not BuiltNewton or unbalanceable(formulation) is not None:
             return False
-        at = built.kernels.lam_at(formulation.n_contacts) - 22 * formulation.n_contacts - 12  # w, mu, G's blocks, start
+        at, start = built.kernels.wrench_at(formulation.n_contacts), built.kernels.start_at(formulation.n_contacts)
         built.work[at : at + 6] = formulation.wrench
-        built.work[at + 22 * formulation.n_contacts + 6 : at + 22 * formulation.n_contacts + 12] = least_norm_dual(
-            formulation
-        )
+        built.work[start : start + 6] = least_norm_dual(formulation)
         built.formulation = formulation
         built.fallback = built.fallback_code = None
         return True
@@ -214,7 +211,7 @@ class DualExactNewton(Method):
             else:
                 code = kernels.solve_warm(built.work, np.ascontiguousarray(warm_start))
         built.fallback = None
-        if code != NEWTON_OPTIMAL and code != NEWTON_INFEASIBLE and options["fallback"] == "ipm":
+        if code == NEWTON_GAVE_UP and options["fallback"] == "ipm":
             ipm = SocpIpm()
             ipm_options = self._ipm_options(options)
             built.fallback = ipm.build(built.formulation, ipm_options)
