@@ -94,3 +94,15 @@ def test_solve_batch_cone_exact_cli(tmp_path, capsys):
     assert "--cone goes with --batch" in capsys.readouterr().err
     assert main(["solve", paths[0], "--batch", "--cone", "exact", "--method", "qp-daqp"]) == 2
     assert "dual-exact-newton" in capsys.readouterr().err
+
+
+def test_batch_takes_the_methods_fallback_and_refuses_the_numpy_backend(tmp_path, capsys):
+    near = sphere_problem(18, n=3)  # the Newton method gives up on it
+    assert solve_exact_batch([near]).statuses == [Status.OPTIMAL]
+    assert solve_exact_batch([near], fallback=False).statuses == [Status.ITERATION_LIMIT]
+    path = tmp_path / "near.json"
+    save_problem(near, path)
+    assert main(["solve", str(path), "--batch", "--cone", "exact", "--option", "fallback=off", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "iteration_limit"
+    assert main(["solve", str(path), "--batch", "--cone", "exact", "--option", "backend=numpy"]) == 2
+    assert "backend=numpy does not apply to a batch" in capsys.readouterr().err

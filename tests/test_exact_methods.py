@@ -373,3 +373,46 @@ def test_newton_agrees_with_the_reference_on_160_sphere_grasps():
                 if expected.status is Status.OPTIMAL:
                     assert relative_gap(result, expected) <= 1e-8, (n, seed)
     assert counts["optimal"] >= 135 and counts["infeasible"] >= 15 and counts["fallback"] <= 4  # 142, 18, 1
+
+
+def test_newton_at_a_tiny_friction_coefficient_keeps_the_boundary_contacts():
+    """mu = 1e-17: the cones are nearly rays, and a contact on a cone's boundary must still count in
+    the Newton matrix (its curvature c is about mu, far below 1 + c's rounding). A push through the
+    centre of a sphere is held by normal forces alone: optimal without the fallback, no pulling
+    normal force, no tangential force, and the objective of mu = 1e-12 (continuity)."""
+    base = sphere_problem(3, 8, mu=1e-17)
+    push = base.with_wrench([0.2, -0.1, 0.3, 0.0, 0.0, 0.0])
+    result = solve("dual-exact-newton", build_formulation(push, 4), fallback="off")
+    assert result.status is Status.OPTIMAL, result.message
+    forces = result.forces.reshape(-1, 3)
+    scale = np.linalg.norm(result.forces)
+    assert forces[:, 0].min() >= -1e-12 * scale and np.abs(forces[:, 1:]).max() <= 1e-9 * scale
+    nearby = sphere_problem(3, 8, mu=1e-12).with_wrench(push.wrench)
+    other = solve("dual-exact-newton", build_formulation(nearby, 4), fallback="off")
+    assert other.status is Status.OPTIMAL and relative_gap(result, other) <= 1e-6
+
+
+def test_newton_warm_starts_that_lead_nowhere_are_retried_cold():
+    """A tiny multiple of the optimal dual (its certificate test uses the driver's force scale, so
+    it cannot claim a ray the driver rejects) and an absurd one (phi overflows) both end optimal,
+    without the fallback."""
+    f = build_formulation(sphere_problem(2, 5), 4)
+    cold = solve("dual-exact-newton", f)
+    for factor in (1e-13, 1e200):
+        warm = solve("dual-exact-newton", f, cold.warm_state * factor, fallback="off")
+        assert warm.status is Status.OPTIMAL, (factor, warm.message)
+        assert relative_gap(warm, cold) <= 1e-8
+
+
+def test_newton_says_which_way_it_failed_without_the_fallback():
+    f = build_formulation(sphere_problem(18, 3), 4)  # near infeasibility: the dual lies far out
+    capped = solve("dual-exact-newton", f, fallback="off", max_iter=3)
+    assert capped.status is Status.ITERATION_LIMIT and "max_iter=3" in capped.message
+
+
+def test_newton_max_iter_has_a_ceiling():
+    from graspbench.methods import OptionError
+
+    cls = get_method("dual-exact-newton")
+    with pytest.raises(OptionError, match="at most 10000"):
+        cls.check_options(cls.resolve_options({"max_iter": 2**63 - 1}))

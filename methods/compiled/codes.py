@@ -45,8 +45,9 @@ IPM_NUMERICAL = 3
 # The semismooth Newton method on the exact cone's six-dimensional dual (dual-exact-newton, the
 # exact-cone batch's first try): it gives up (to the interior point) rather than guess.
 NEWTON_OPTIMAL = 0
-NEWTON_GAVE_UP = 1  # the step cap, a failed factorization or a non-finite phi
+NEWTON_GAVE_UP = 1  # the step cap
 NEWTON_INFEASIBLE = 2  # a dual ray that the kernel certified
+NEWTON_NUMERICAL = 3  # a failed factorization or a non-finite phi
 
 # Per-grasp codes of both batches (batched, batched_exact): their cores' codes as they are, and
 # a wrench outside range(G).

@@ -5,7 +5,8 @@ clear ``__pycache__`` after changing them.
 
 Per grasp: ``dual-exact-newton``'s Newton method on G, w and mu as they are (G's blocks formed, from
 lam = 0, whose first step is the least-squares one): its answer, optimal or a certificate of
-infeasibility, stands. Where it gives up, the path of ``socp-ipm``: the compiled null-space setup of
+infeasibility (as the kernel computed it: the single solve's numpy re-check is not repeated here),
+stands. Where it gives up (and ``fallback`` is true), the path of ``socp-ipm``: the compiled null-space setup of
 one grasp (a pivoted Householder QR of G^T: rank, f_p and N), the range check, then its core (its
 interior point without its own Newton stage), as ``dual-exact-newton``'s fallback. Work buffers
 are allocated once per share of the grasps (the interior point's again only when a grasp's
@@ -22,7 +23,17 @@ from numba import njit, prange
 
 from . import cone_kernels as _cone_kernels
 from . import cone_newton as _cone_newton
-from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, IPM_OPTIMAL, NEWTON_GAVE_UP, NEWTON_OPTIMAL
+from .codes import (
+    BATCH_CAPPED,
+    BATCH_INFEASIBLE,
+    BATCH_NUMERICAL,
+    BATCH_OPTIMAL,
+    BATCH_UNBALANCEABLE,
+    IPM_OPTIMAL,
+    NEWTON_GAVE_UP,
+    NEWTON_INFEASIBLE,
+    NEWTON_OPTIMAL,
+)
 
 _setup = compiled_kernels()
 _factor = _setup.factor
@@ -52,7 +63,7 @@ def _trivial(f_p, mu, tol):
 @njit(cache=True, nogil=True)
 def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, iterations):
     """Grasps start..stop-1, one after the other, in workspaces allocated once."""
-    tol, newton_steps, max_iter, rank_tol, range_tol, certificate = settings
+    tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate = settings
     k = g_all.shape[2]
     contacts = k // 3
     gram = np.empty(21 * contacts)
@@ -71,9 +82,9 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
         for r in range(6):
             lam[r] = 0.0
         code, its, _, _, _ = _newton(
-            g, gram, w, mu_all[j], tol, newton_steps, certificate, lam, forces[j], ray, scratch
+            g, gram, w, mu_all[j], tol, newton_steps, certificate, 0.0, lam, forces[j], ray, scratch
         )
-        if code != NEWTON_GAVE_UP:  # an answer: optimal, or a certificate of infeasibility
+        if code in (NEWTON_OPTIMAL, NEWTON_INFEASIBLE):  # an answer: optimal, or a certificate
             iterations[j] = its
             codes[j] = BATCH_OPTIMAL if code == NEWTON_OPTIMAL else BATCH_INFEASIBLE
             if code != NEWTON_OPTIMAL:
@@ -83,6 +94,10 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
         taken = its
         for row in range(k):
             forces[j, row] = np.nan  # the Newton method's last iterate is no answer
+        if not fallback:
+            iterations[j] = its
+            codes[j] = BATCH_CAPPED if code == NEWTON_GAVE_UP else BATCH_NUMERICAL
+            continue
         steps = _factor(g, at, vecs, betas, perm, norms)
         rank = _rank(at, steps, rank_tol)
         if k - rank != d:
@@ -116,20 +131,24 @@ def _outputs(count, k):
 
 
 @njit(cache=True, nogil=True)
-def run_exact_batch_serial(g_all, w_all, mu_all, tol, newton_steps, max_iter, rank_tol, range_tol, certificate):
+def run_exact_batch_serial(
+    g_all, w_all, mu_all, tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate
+):
     """Each grasp's Newton method (and where needed setup and interior point) on the calling thread."""
     forces, codes, iterations = _outputs(g_all.shape[0], g_all.shape[2])
-    settings = (tol, newton_steps, max_iter, rank_tol, range_tol, certificate)
+    settings = (tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate)
     _run_range(g_all, w_all, mu_all, settings, 0, g_all.shape[0], forces, codes, iterations)
     return forces, codes, iterations
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def run_exact_batch(g_all, w_all, mu_all, tol, newton_steps, max_iter, rank_tol, range_tol, certificate, chunks):
+def run_exact_batch(
+    g_all, w_all, mu_all, tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate, chunks
+):
     """The same in ``chunks`` contiguous shares run in parallel."""
     count = g_all.shape[0]
     forces, codes, iterations = _outputs(count, g_all.shape[2])
-    settings = (tol, newton_steps, max_iter, rank_tol, range_tol, certificate)
+    settings = (tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate)
     for chunk in prange(chunks):
         first = chunk * count // chunks
         last = (chunk + 1) * count // chunks

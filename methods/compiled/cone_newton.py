@@ -27,8 +27,8 @@ along a ray: there the regularization is cut a hundredfold a step, so the runawa
 than creeping at the regularized step's length), and a radius
 beyond ``radius`` times the force scale (max(1, ||f_p||), f_p the least-norm balancing force)
 answers ``NEWTON_INFEASIBLE`` with v kept for the driver's check. ``NEWTON_GAVE_UP`` after
-``max_steps`` steps, a failed factorization or a non-finite phi: the driver falls back to the
-interior point (near-infeasible grasps, whose dual is far out, need it).
+``max_steps`` steps, ``NEWTON_NUMERICAL`` at a failed factorization or a non-finite phi: the
+driver falls back to the interior point (near-infeasible grasps, whose dual is far out, need it).
 
 Every kernel here works in the caller's buffer and allocates nothing (``_nrt=False``, as
 ``cone_kernels``)."""
@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from .codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
+from .codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_NUMERICAL, NEWTON_OPTIMAL
 from .jit import interpreter, njit
 
 interpreted = interpreter(globals())
@@ -48,8 +48,8 @@ interpreted = interpreter(globals())
 FAST = {"reassoc", "contract"}
 # The buffer: a header, then G (6 x 3n), w, mu, G's blocks (``grams``), and the outputs lam, f and
 # the certificate's v.
-HEADER = 8
-H_CONTACTS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_NORM = range(HEADER)
+HEADER = 9
+H_CONTACTS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_NORM, H_SCALE = range(HEADER)
 # Levenberg-Marquardt regularization of the Newton matrix: G J G^T is singular where contacts
 # carry no force (J = 0) or too few constrain the wrench; delta (1 + H_pp) on its diagonal, with
 # delta = damping min(REGULARIZATION_CAP, ||G f + w||) + DELTA_FLOOR, vanishes at the answer
@@ -125,17 +125,20 @@ def newton_setup(
     tol: float,
     max_steps: int,
     radius: float,
+    force_scale: float,
     work: np.ndarray,
 ) -> None:
     """The build phase: G, w, mu, the cold start and the settings copied into ``work``
     (``newton_work_size(n)`` long), and G's blocks formed (:func:`grams`). ``start`` is the dual of the
     least-norm balancing force f_p (G^T start = f_p: the point a cold solve begins from, as the
-    first step from 0 would reach), or zeros."""
+    first step from 0 would reach), or zeros. ``force_scale`` (max(||w||, ||f_p||), the driver's) is
+    the scale of the certificate's radius; 0: the kernel's own (module text)."""
     contacts = mu.shape[0]
     work[H_CONTACTS] = contacts
     work[H_TOL] = tol
     work[H_MAX_STEPS] = max_steps
     work[H_RADIUS] = radius
+    work[H_SCALE] = force_scale
     g, w, mu_copy, gram, start_copy, _, _, _, _ = _views(work, contacts)
     for r in range(6):
         w[r] = wrench[r]
@@ -181,7 +184,7 @@ def _solve(work: np.ndarray, warm: np.ndarray, from_warm: bool) -> int:
     for r in range(6):
         lam[r] = source[r]
     code, steps, residual, gap, norm = dual_newton(
-        g, gram, w, mu, work[H_TOL], int(work[H_MAX_STEPS]), work[H_RADIUS], lam, f, ray, scratch
+        g, gram, w, mu, work[H_TOL], int(work[H_MAX_STEPS]), work[H_RADIUS], work[H_SCALE], lam, f, ray, scratch
     )
     work[H_STEPS] = steps
     work[H_RESIDUAL] = residual
@@ -208,7 +211,8 @@ def _project(
     g: np.ndarray, mu: np.ndarray, share: np.ndarray, lam: np.ndarray, f: np.ndarray, state: np.ndarray
 ) -> float:
     """f = P_K(G^T lam) per contact, and ||f||^2; state[i] = 0 (in the polar cone: f_i = 0),
-    1 (inside: f_i = u_i) or 2 + c (projected onto the boundary, c in (0, 1) as in the module text);
+    1 (inside: f_i = u_i) or -c (projected onto the boundary, c in (0, 1) as in the module text:
+    negative, so that a tiny c, of a tiny mu, stays apart from the other two states);
     share[i] = 1 / (1 + mu_i^2)."""
     total = 0.0
     for i in range(mu.shape[0]):
@@ -232,7 +236,7 @@ def _project(
             f[j] = t
             f[j + 1] = ratio * b1
             f[j + 2] = ratio * b2
-            state[i] = 2.0 + ratio
+            state[i] = -max(ratio, 1e-300)
         total += f[j] * f[j] + f[j + 1] * f[j + 1] + f[j + 2] * f[j + 2]
     return total
 
@@ -266,6 +270,7 @@ def dual_newton(
     tol: float,
     max_steps: int,
     radius: float,
+    force_scale: float,
     lam: np.ndarray,
     f: np.ndarray,
     ray: np.ndarray,
@@ -316,9 +321,14 @@ def dual_newton(
     phi = 0.5 * f2
     for r in range(6):
         phi += w[r] * lam[r]
-    # the force scale: ||f_p|| at the least-norm start (||G^T lam|| >= ||f_p|| at any lam that
-    # balances w), from the first step's f_p when starting from 0
-    scale = max(1.0, _cone_norm(g, mu, lam, False))
+    # the certificate's force scale, max(1, ||f_p||) at ||w|| = 1: the driver's (force_scale, in the
+    # wrench's units), else ||G^T lam|| at the start (>= ||f_p|| wherever lam balances w) or, from
+    # lam = 0, the first step's f_p
+    if force_scale > 0.0:
+        scale = max(1.0, force_scale * inv_w)
+        cold = False
+    else:
+        scale = max(1.0, _cone_norm(g, mu, lam, False))
     code = NEWTON_GAVE_UP
     steps = 0
     reach = math.inf  # the longest first trial of the line search (in lam)
@@ -344,6 +354,7 @@ def dual_newton(
         residual = rn
         gap = abs(lr) / max(1.0, f2)
         if not (rn <= 1e300 and abs(phi) <= 1e300):
+            code = NEWTON_NUMERICAL
             break
         if rn <= 0.1 * tol and gap <= tol:
             code = NEWTON_OPTIMAL
@@ -368,12 +379,12 @@ def dual_newton(
                     for q in range(p + 1):
                         h[p, q] += gram[packed]
                         packed += 1
-            elif s_i > 2.0:
+            elif s_i < 0.0:
                 m = mu[i]
                 unit = 1.0 / (m * f[j])  # e = ft / ||ft||, and ||ft|| = mu fn on the boundary
                 e1 = f[j + 1] * unit
                 e2 = f[j + 2] * unit
-                c = s_i - 2.0
+                c = -s_i
                 ray_weight = share[i]
                 for p in range(6):
                     va[p] = g[p, j] + m * (g[p, j + 1] * e1 + g[p, j + 2] * e2)
@@ -396,13 +407,16 @@ def dual_newton(
                 row[c] = h[p, c] * diag_inv[c]  # L_pc
                 pivot -= h[p, c] * row[c]
             if not pivot > 0.0:
-                return NEWTON_GAVE_UP, step, residual, gap, norm_w
+                code = NEWTON_NUMERICAL
+                break
             diag_inv[p] = 1.0 / pivot
             for q in range(p + 1, 6):
                 t = h[q, p]
                 for c in range(p):
                     t -= h[q, c] * row[c]
                 h[q, p] = t
+        if code == NEWTON_NUMERICAL:
+            break
         for p in range(6):
             t = -res[p]
             for c in range(p):

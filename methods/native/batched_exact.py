@@ -55,12 +55,14 @@ def solve_exact_stacked(
     accuracy: str = "high",
     max_iter: int = NEWTON_MAX_STEPS,
     threads: int | None = None,
+    fallback: bool = True,
 ) -> BatchResult:
     """Solve stacked data (see :func:`stack_exact`) on ``threads`` threads (default: every core;
-    fewer for a small batch), in contiguous shares handed out as threads come free. ``max_iter`` is
-    the Newton method's step cap (``dual-exact-newton``'s option); the interior point has socp-ipm's."""
+    fewer for a small batch), in contiguous shares handed out as threads come free. ``max_iter`` and
+    ``fallback`` are ``dual-exact-newton``'s options (the Newton method's step cap; the interior point
+    where it gives up, with socp-ipm's cap, or ``iteration_limit`` / ``numerical_error``)."""
     serial, parallel = exact_batch_kernels()
-    steps = (int(max_iter), IPM_MAX_ITER)
+    steps = (int(max_iter), bool(fallback), IPM_MAX_ITER)
     arguments = (g, w, mu, ACCURACY[accuracy], *steps, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
     return run_shared(serial, parallel, arguments, len(g), threads)
 
@@ -70,9 +72,11 @@ def solve_exact_batch(
     accuracy: str = "high",
     max_iter: int = NEWTON_MAX_STEPS,
     threads: int | None = None,
+    fallback: bool = True,
 ) -> BatchResult:
     """Solve many grasps of one size on the exact cones; raises ValueError for mixed sizes."""
-    return solve_exact_stacked(*stack_exact(problems), accuracy=accuracy, max_iter=max_iter, threads=threads)
+    data = stack_exact(problems)
+    return solve_exact_stacked(*data, accuracy=accuracy, max_iter=max_iter, threads=threads, fallback=fallback)
 
 
 def prepare_exact_batch() -> None:
@@ -80,6 +84,15 @@ def prepare_exact_batch() -> None:
     from graspbench.problems.paper import paper_example
 
     serial, parallel = exact_batch_kernels()
-    arguments = (*stack_exact([paper_example(1)] * 2), 1e-9, 5, 10, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
+    arguments = (
+        *stack_exact([paper_example(1)] * 2),
+        1e-9,
+        5,
+        True,
+        10,
+        RANK_RTOL,
+        RANGE_TOLERANCE,
+        CERTIFICATE_RADIUS,
+    )
     serial(*arguments)
     parallel(*arguments, 2)

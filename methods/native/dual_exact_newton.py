@@ -22,9 +22,12 @@ Statuses:
 - ``optimal``: ||G f + w|| <= tol / 10 (relative to ||w||) and the duality gap within
   tol max(1, ||f||^2), f inside the cones up to rounding.
 - ``infeasible``: a Farkas certificate v (the dual or its runaway step): every balancing force in
-  the cones would have ||f|| >= -v.w / ||P_K(G^T v)||, beyond 1e6 times the force scale, re-checked
-  here in numpy. A wrench outside range(G) is answered by the build, as every method's.
-- otherwise the interior point's status (``fallback=ipm``), or ``iteration_limit`` (``off``).
+  the cones would have ||f|| >= -v.w / ||P_K(G^T v)||, beyond 1e6 times the force scale
+  max(||w||, ||f_p||) (the kernel's and this driver's), re-checked here in numpy. A wrench outside
+  range(G) is answered by the build, as every method's.
+- otherwise the interior point's status (``fallback=ipm``), or (``off``) ``iteration_limit`` at the
+  step cap and ``numerical_error`` where the Newton matrix lost definiteness or phi overflowed.
+A warm start from which the Newton method finds no answer is retried from the cold start first.
 
 tol = ``ACCURACY[accuracy]`` (default high, 1e-9). Warm start: an optimal answer's ``warm_state`` is
 its lam (six floats, in the wrench's units); given as ``warm_start`` the Newton method starts there
@@ -41,13 +44,26 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import (
+    ACCURACY,
+    Cone,
+    Method,
+    MethodResult,
+    OptionError,
+    Status,
+    check_choice,
+    check_positive,
+    unbalanceable,
+)
 from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .backend import BACKENDS, check_backend, resolve_backend
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, trivial_exact
 
 FALLBACK_CHOICES = ("ipm", "off")
+# A Newton method that has not converged in this many steps will not (5-8 is typical); the cap keeps
+# the count an exact float in the buffer.
+MAX_STEPS_LIMIT = 10_000
 CONVERGED_MESSAGE = "converged: equilibrium residual and duality gap within tol (forces on the cones by construction)"
 SOLVE_SIGNATURE = "int64(float64[::1])"
 WARM_SIGNATURE = "int64(float64[::1], float64[::1])"
@@ -67,6 +83,7 @@ class NewtonKernels:
     steps_at: int
     residual_at: int
     gap_at: int
+    scale_at: int
 
 
 @functools.cache
@@ -83,7 +100,9 @@ def newton_kernels(backend: str) -> NewtonKernels:
 
     layouts = (cn.wrench_offset, cn.start_offset, cn.outputs_offset, cn.newton_work_size)
     wrench_at, start_at, lam_at, size = (functools.cache(layout) for layout in layouts)
-    return NewtonKernels(setup, solve, warm, size, wrench_at, start_at, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP)
+    return NewtonKernels(
+        setup, solve, warm, size, wrench_at, start_at, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP, cn.H_SCALE
+    )
 
 
 def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -94,16 +113,26 @@ def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.
     )
 
 
+def plural(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
 def least_norm_dual(formulation: Formulation) -> np.ndarray:
     """lam_p = pinv(G)^T f_p = -pinv(G G^T) w: the multipliers whose G^T lam is f_p, the least-norm
     balancing force, from the shared setup's pseudo-inverse (the first Newton step from 0 reaches it)."""
     return formulation.null_space.pseudo_inverse.T @ formulation.particular
 
 
+def certificate_scale(formulation: Formulation) -> float:
+    """max(||w||, ||f_p||): the force scale of a certificate's radius, the kernel's and this driver's."""
+    return max(float(np.linalg.norm(formulation.wrench)), float(np.linalg.norm(formulation.particular)))
+
+
 def newton_buffer(kernels: NewtonKernels, formulation: Formulation, tol: float, max_steps: int) -> np.ndarray:
     """The build phase: one buffer with G, w, mu, the start and the settings (``newton_setup``)."""
     work = np.empty(kernels.work_size(formulation.n_contacts))
-    kernels.setup(*newton_arrays(formulation), least_norm_dual(formulation), tol, max_steps, CERTIFICATE_RADIUS, work)
+    start, scale = least_norm_dual(formulation), certificate_scale(formulation)
+    kernels.setup(*newton_arrays(formulation), start, tol, max_steps, CERTIFICATE_RADIUS, scale, work)
     return work
 
 
@@ -157,6 +186,8 @@ class DualExactNewton(Method):
         check_choice(options, "accuracy", tuple(ACCURACY))
         check_choice(options, "fallback", FALLBACK_CHOICES)
         check_positive(options, "max_iter")
+        if options["max_iter"] > MAX_STEPS_LIMIT:
+            raise OptionError(f"option 'max_iter' must be at most {MAX_STEPS_LIMIT}, got {options['max_iter']!r}")
         check_backend(options, BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
@@ -195,6 +226,7 @@ class DualExactNewton(Method):
         at, start = built.kernels.wrench_at(formulation.n_contacts), built.kernels.start_at(formulation.n_contacts)
         built.work[at : at + 6] = formulation.wrench
         built.work[start : start + 6] = least_norm_dual(formulation)
+        built.work[built.kernels.scale_at] = certificate_scale(formulation)
         built.formulation = formulation
         built.fallback = built.fallback_code = None
         return True
@@ -210,8 +242,10 @@ class DualExactNewton(Method):
                 code = kernels.solve(built.work)  # not a dual of this method: a cold solve
             else:
                 code = kernels.solve_warm(built.work, np.ascontiguousarray(warm_start))
+                if code not in (NEWTON_OPTIMAL, NEWTON_INFEASIBLE):
+                    code = kernels.solve(built.work)  # a start that led nowhere: again from the cold one
         built.fallback = None
-        if code == NEWTON_GAVE_UP and options["fallback"] == "ipm":
+        if code not in (NEWTON_OPTIMAL, NEWTON_INFEASIBLE) and options["fallback"] == "ipm":
             ipm = SocpIpm()
             ipm_options = self._ipm_options(options)
             built.fallback = ipm.build(built.formulation, ipm_options)
@@ -225,7 +259,7 @@ class DualExactNewton(Method):
             ipm_options = self._ipm_options(options)
             result = SocpIpm().to_result(built.fallback, built.fallback_code, ipm_options)
             info = {**(result.info or {}), "fallback": "ipm", "newton_steps": steps}
-            message = f"the Newton method gave up after {steps} steps; the interior point: {result.message}"
+            message = f"the Newton method gave up after {plural(steps, 'step')}; the interior point: {result.message}"
             return MethodResult(result.status, result.forces, steps + result.iterations, message, None, info)
         start, rows = kernels.lam_at(formulation.n_contacts), formulation.n_vars
         if raw == NEWTON_OPTIMAL:
@@ -235,9 +269,7 @@ class DualExactNewton(Method):
         if raw == NEWTON_INFEASIBLE:
             ray = work[start + 6 + rows : start + 12 + rows]
             radius = newton_certificate_radius(formulation, ray)
-            # the kernel's force scale: max(1, ||f_p||) at ||w|| = 1 (the problem is homogeneous)
-            scale = max(float(np.linalg.norm(formulation.wrench)), float(np.linalg.norm(formulation.particular)))
-            if radius > CERTIFICATE_RADIUS * scale:
+            if radius > CERTIFICATE_RADIUS * certificate_scale(formulation):
                 return MethodResult.failure(
                     Status.INFEASIBLE,
                     f"Farkas certificate: any balancing forces inside the cones need ||f|| >= {radius:.3g}",
@@ -246,8 +278,14 @@ class DualExactNewton(Method):
             return MethodResult.failure(
                 Status.NUMERICAL_ERROR, f"a dual ray that did not survive the exact check (radius {radius:.3g})", steps
             )
+        if raw == NEWTON_GAVE_UP:
+            return MethodResult.failure(
+                Status.ITERATION_LIMIT,
+                f"the Newton method stopped at max_iter={built.max_steps} steps (fallback=off)",
+                steps,
+            )
         return MethodResult.failure(
-            Status.ITERATION_LIMIT,
-            f"the Newton method gave up after {steps} steps (max_iter={built.max_steps}; no fallback)",
+            Status.NUMERICAL_ERROR,
+            f"the Newton matrix lost definiteness or phi overflowed after {plural(steps, 'step')} (fallback=off)",
             steps,
         )

@@ -138,7 +138,9 @@ def exact_batch_records(
 
     prepare_exact_batch()  # compile or load the kernel before the clock starts
     data = stack_exact(problems)
-    solve = functools.partial(solve_exact_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    fallback = options["fallback"] == "ipm"
+    limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"], "fallback": fallback}
+    solve = functools.partial(solve_exact_stacked, *data, **limits)
     label = ("dual-exact-newton", "batched dual-exact-newton (exact cones)")
     return timed_batch_records(problems, formulations, options, solve, threads, *label)
 
@@ -188,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
     if args.batch and importlib.util.find_spec("numba") is None:
         raise UsageError("--batch needs numba (the extra graspbench[fast]), not installed")
+    if args.batch and options.get("backend", "auto") not in ("auto", "numba"):
+        raise UsageError(f"--batch runs compiled kernels: backend={options['backend']} does not apply to a batch")
     if args.threads is not None:
         if not args.batch:
             raise UsageError("--threads goes with --batch")
