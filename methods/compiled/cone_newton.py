@@ -69,19 +69,10 @@ ARMIJO = 1e-4
 LINE_SEARCH_HALVINGS = 30
 
 
-def wrench_offset(contacts: int) -> int:
-    """Where w starts in a buffer (plain Python: the driver's ``update`` writes a new one there)."""
-    return HEADER + 18 * contacts
-
-
-def start_offset(contacts: int) -> int:
-    """Where the cold start (six floats) starts: after w, mu and G's blocks."""
-    return wrench_offset(contacts) + 6 + 22 * contacts
-
-
 def outputs_offset(contacts: int) -> int:
-    """Where the outputs start: lam (6), f (3n), the certificate's v (6)."""
-    return start_offset(contacts) + 6
+    """Where the outputs start (plain Python, for the driver): lam (6), f (3n), the certificate's v (6),
+    after the header, G, w, mu, G's blocks and the cold start."""
+    return HEADER + 18 * contacts + 6 + contacts + 21 * contacts + 6
 
 
 def newton_work_size(contacts: int) -> int:
@@ -121,33 +112,50 @@ def newton_setup(
     grasp: np.ndarray,
     wrench: np.ndarray,
     mu: np.ndarray,
-    start: np.ndarray,
+    pinv: np.ndarray,
+    particular: np.ndarray,
     tol: float,
     max_steps: int,
     radius: float,
-    force_scale: float,
     work: np.ndarray,
 ) -> None:
-    """The build phase: G, w, mu, the cold start and the settings copied into ``work``
-    (``newton_work_size(n)`` long), and G's blocks formed (:func:`grams`). ``start`` is the dual of the
-    least-norm balancing force f_p (G^T start = f_p: the point a cold solve begins from, as the
-    first step from 0 would reach), or zeros. ``force_scale`` (max(||w||, ||f_p||), the driver's) is
-    the scale of the certificate's radius; 0: the kernel's own (module text)."""
+    """The build phase: G, mu and the settings copied into ``work`` (``newton_work_size(n)`` long),
+    G's blocks formed (:func:`grams`) and the wrench's part written (:func:`newton_set_wrench`)."""
     contacts = mu.shape[0]
     work[H_CONTACTS] = contacts
     work[H_TOL] = tol
     work[H_MAX_STEPS] = max_steps
     work[H_RADIUS] = radius
-    work[H_SCALE] = force_scale
-    g, w, mu_copy, gram, start_copy, _, _, _, _ = _views(work, contacts)
+    g, _, mu_copy, gram, _, _, _, _, _ = _views(work, contacts)
     for r in range(6):
-        w[r] = wrench[r]
-        start_copy[r] = start[r]
         for j in range(3 * contacts):
             g[r, j] = grasp[r, j]
     for i in range(contacts):
         mu_copy[i] = mu[i]
     grams(g, gram)
+    newton_set_wrench(wrench, pinv, particular, work)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
+def newton_set_wrench(wrench: np.ndarray, pinv: np.ndarray, particular: np.ndarray, work: np.ndarray) -> None:
+    """What depends on the wrench (a build, or a trajectory step of the same grasp): w; the cold
+    start lam_p = pinv(G)^T f_p, the dual of the least-norm balancing force f_p (G^T lam_p = f_p,
+    where the first Newton step from 0 would arrive); and the certificate's force scale
+    max(||w||, ||f_p||), the driver's too."""
+    contacts = int(work[H_CONTACTS])
+    _, w, _, _, start, _, _, _, _ = _views(work, contacts)
+    w2 = 0.0
+    fp2 = 0.0
+    for r in range(6):
+        w[r] = wrench[r]
+        w2 += wrench[r] * wrench[r]
+        acc = 0.0
+        for j in range(3 * contacts):
+            acc += pinv[j, r] * particular[j]
+        start[r] = acc
+    for j in range(3 * contacts):
+        fp2 += particular[j] * particular[j]
+    work[H_SCALE] = math.sqrt(max(w2, fp2))
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)

@@ -76,14 +76,12 @@ class NewtonKernels:
     setup: Callable[..., None]
     solve: Callable[[np.ndarray], int]
     solve_warm: Callable[[np.ndarray, np.ndarray], int]
+    set_wrench: Callable[..., None]  # update(): w, the cold start and the force scale
     work_size: Callable[[int], int]
-    wrench_at: Callable[[int], int]  # w, for update()
-    start_at: Callable[[int], int]  # the cold start lam_p
     lam_at: Callable[[int], int]  # lam, then f, then the certificate's v, from this offset
     steps_at: int
     residual_at: int
     gap_at: int
-    scale_at: int
 
 
 @functools.cache
@@ -93,34 +91,31 @@ def newton_kernels(backend: str) -> NewtonKernels:
     from ..compiled import cone_newton as cn
 
     if resolve_backend(backend) == "numba" and hasattr(cn.newton_solve, "compile"):
-        setup = cn.newton_setup
+        setup, set_wrench = cn.newton_setup, cn.newton_set_wrench
         solve, warm = cn.newton_solve.compile(SOLVE_SIGNATURE), cn.newton_solve_warm.compile(WARM_SIGNATURE)
     else:
-        setup, solve, warm = (cn.interpreted(k) for k in (cn.newton_setup, cn.newton_solve, cn.newton_solve_warm))
-
-    layouts = (cn.wrench_offset, cn.start_offset, cn.outputs_offset, cn.newton_work_size)
-    wrench_at, start_at, lam_at, size = (functools.cache(layout) for layout in layouts)
-    return NewtonKernels(
-        setup, solve, warm, size, wrench_at, start_at, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP, cn.H_SCALE
-    )
+        kernels = (cn.newton_setup, cn.newton_set_wrench, cn.newton_solve, cn.newton_solve_warm)
+        setup, set_wrench, solve, warm = (cn.interpreted(k) for k in kernels)
+    size, lam_at = functools.cache(cn.newton_work_size), functools.cache(cn.outputs_offset)
+    return NewtonKernels(setup, solve, warm, set_wrench, size, lam_at, cn.H_STEPS, cn.H_RESIDUAL, cn.H_GAP)
 
 
-def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """G, w and mu as C-contiguous float64 (the formulation's own arrays where they are)."""
-    return tuple(  # type: ignore[return-value]
+def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, ...]:
+    """G, w, mu, pinv(G) and f_p as C-contiguous float64 (the formulation's own arrays where they are)."""
+    return tuple(
         a if a.flags.c_contiguous and a.dtype == np.float64 else np.array(a, dtype=np.float64, order="C")
-        for a in (formulation.grasp_matrix, formulation.wrench, formulation.mu)
+        for a in (
+            formulation.grasp_matrix,
+            formulation.wrench,
+            formulation.mu,
+            formulation.null_space.pseudo_inverse,
+            formulation.particular,
+        )
     )
 
 
 def plural(count: int, noun: str) -> str:
     return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
-
-
-def least_norm_dual(formulation: Formulation) -> np.ndarray:
-    """lam_p = pinv(G)^T f_p = -pinv(G G^T) w: the multipliers whose G^T lam is f_p, the least-norm
-    balancing force, from the shared setup's pseudo-inverse (the first Newton step from 0 reaches it)."""
-    return formulation.null_space.pseudo_inverse.T @ formulation.particular
 
 
 def certificate_scale(formulation: Formulation) -> float:
@@ -131,8 +126,7 @@ def certificate_scale(formulation: Formulation) -> float:
 def newton_buffer(kernels: NewtonKernels, formulation: Formulation, tol: float, max_steps: int) -> np.ndarray:
     """The build phase: one buffer with G, w, mu, the start and the settings (``newton_setup``)."""
     work = np.empty(kernels.work_size(formulation.n_contacts))
-    start, scale = least_norm_dual(formulation), certificate_scale(formulation)
-    kernels.setup(*newton_arrays(formulation), start, tol, max_steps, CERTIFICATE_RADIUS, scale, work)
+    kernels.setup(*newton_arrays(formulation), tol, max_steps, CERTIFICATE_RADIUS, work)
     return work
 
 
@@ -196,9 +190,16 @@ class DualExactNewton(Method):
         from graspbench.problems.paper import paper_example
 
         kernels = newton_kernels(options["backend"])
-        work = newton_buffer(kernels, build_formulation(paper_example(1), 4), 1e-9, 5)
+        built = build_formulation(paper_example(1), 4)
+        work = newton_buffer(kernels, built, 1e-9, 5)
         kernels.solve(work)
         kernels.solve_warm(work, np.zeros(6))
+        # the build's kernels for a formulation's read-only arrays (above) and for writable copies
+        arrays = newton_arrays(built)
+        copies = [np.array(a) for a in arrays]
+        kernels.setup(*copies, 1e-9, 5, CERTIFICATE_RADIUS, work)
+        for wrench, pinv, particular in ((arrays[1], arrays[3], arrays[4]), (copies[1], copies[3], copies[4])):
+            kernels.set_wrench(wrench, pinv, particular, work)
         if options["fallback"] == "ipm":
             SocpIpm().prepare(self._ipm_options(options))
 
@@ -223,10 +224,8 @@ class DualExactNewton(Method):
         """A new wrench for the same grasp: only w changes in the buffer."""
         if type(built) is not BuiltNewton or unbalanceable(formulation) is not None:
             return False
-        at, start = built.kernels.wrench_at(formulation.n_contacts), built.kernels.start_at(formulation.n_contacts)
-        built.work[at : at + 6] = formulation.wrench
-        built.work[start : start + 6] = least_norm_dual(formulation)
-        built.work[built.kernels.scale_at] = certificate_scale(formulation)
+        _, wrench, _, pinv, particular = newton_arrays(formulation)
+        built.kernels.set_wrench(wrench, pinv, particular, built.work)
         built.formulation = formulation
         built.fallback = built.fallback_code = None
         return True
