@@ -60,16 +60,46 @@ def _trivial(f_p, mu, tol):
     return BATCH_OPTIMAL
 
 
+@njit(cache=True, nogil=True, _nrt=False)
+def _newton_range(
+    g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations, buffers
+):
+    """The Newton method on grasps start..stop-1 (no allocation, compiled without numba's reference
+    counting, as its kernel: the views of each grasp's arrays would otherwise cost atomic counts).
+    Its answers are final; a grasp it gives up on gets BATCH_CAPPED or BATCH_NUMERICAL and NaN forces."""
+    gram, lam, ray, scratch = buffers
+    k = g_all.shape[2]
+    for j in range(start, stop):
+        g = g_all[j]
+        _grams(g, gram)
+        for r in range(6):
+            lam[r] = 0.0
+        code, its, _, _, _ = _newton(
+            g, gram, w_all[j], mu_all[j], tol, newton_steps, certificate, 0.0, lam, forces[j], ray, scratch
+        )
+        iterations[j] = its
+        if code == NEWTON_OPTIMAL:
+            codes[j] = BATCH_OPTIMAL
+            continue
+        if code == NEWTON_INFEASIBLE:
+            codes[j] = BATCH_INFEASIBLE
+        else:
+            codes[j] = BATCH_CAPPED if code == NEWTON_GAVE_UP else BATCH_NUMERICAL
+        for row in range(k):
+            forces[j, row] = np.nan  # a certificate has no forces; the last iterate is no answer
+
+
 @njit(cache=True, nogil=True)
 def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, iterations):
-    """Grasps start..stop-1, one after the other, in workspaces allocated once."""
+    """Grasps start..stop-1, one after the other, in workspaces allocated once: the Newton method
+    on all of them, then (``fallback``) the interior point on those it gave up on."""
     tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate = settings
     k = g_all.shape[2]
     contacts = k // 3
-    gram = np.empty(21 * contacts)
-    lam = np.empty(6)
-    ray = np.empty(6)
-    scratch = np.empty(6 * contacts + 84)
+    buffers = (np.empty(21 * contacts), np.empty(6), np.empty(6), np.empty(6 * contacts + 84))
+    _newton_range(g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations, buffers)
+    if not fallback:
+        return
     at, vecs, betas, norms, rhs, perm = _factor_workspace(k)
     f_p = np.empty(k)
     z = np.empty(k)
@@ -77,27 +107,10 @@ def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, itera
     basis_t = np.empty((0, k))
     work = np.empty(0)
     for j in range(start, stop):
+        if codes[j] != BATCH_CAPPED and codes[j] != BATCH_NUMERICAL:
+            continue
         g, w = g_all[j], w_all[j]
-        _grams(g, gram)
-        for r in range(6):
-            lam[r] = 0.0
-        code, its, _, _, _ = _newton(
-            g, gram, w, mu_all[j], tol, newton_steps, certificate, 0.0, lam, forces[j], ray, scratch
-        )
-        if code in (NEWTON_OPTIMAL, NEWTON_INFEASIBLE):  # an answer: optimal, or a certificate
-            iterations[j] = its
-            codes[j] = BATCH_OPTIMAL if code == NEWTON_OPTIMAL else BATCH_INFEASIBLE
-            if code != NEWTON_OPTIMAL:
-                for row in range(k):
-                    forces[j, row] = np.nan
-            continue
-        taken = its
-        for row in range(k):
-            forces[j, row] = np.nan  # the Newton method's last iterate is no answer
-        if not fallback:
-            iterations[j] = its
-            codes[j] = BATCH_CAPPED if code == NEWTON_GAVE_UP else BATCH_NUMERICAL
-            continue
+        taken = iterations[j]
         steps = _factor(g, at, vecs, betas, perm, norms)
         rank = _rank(at, steps, rank_tol)
         if k - rank != d:
