@@ -44,8 +44,9 @@ from .jit import interpreter, njit
 
 interpreted = interpreter(globals())
 
-# Reassociation and fused multiply-adds; IEEE NaN/inf semantics kept (the driver tests finiteness).
-FAST = {"reassoc", "contract"}
+# Reassociation, fused multiply-adds, reciprocals for divisions and no signed zeros (1.5% on the
+# batch at n = 4); IEEE NaN/inf semantics kept (the driver tests finiteness).
+FAST = {"reassoc", "contract", "arcp", "nsz"}
 # The buffer: a header, then G (6 x 3n), w, mu, G's blocks (``grams``), and the outputs lam, f and
 # the certificate's v.
 HEADER = 9
@@ -325,7 +326,14 @@ def dual_newton(
             cold = False
     for i in range(contacts):
         share[i] = 1.0 / (1.0 + mu[i] * mu[i])
-    f2 = _project(g, mu, share, lam, f, state)
+    if cold:  # P_K(0) = 0, every contact at the apex counted as inside: no projection to compute
+        for j in range(k):
+            f[j] = 0.0
+        for i in range(contacts):
+            state[i] = 1.0
+        f2 = 0.0
+    else:
+        f2 = _project(g, mu, share, lam, f, state)
     phi = 0.5 * f2
     for r in range(6):
         phi += w[r] * lam[r]
@@ -471,8 +479,10 @@ def dual_newton(
             lam2 += lam[r] * lam[r]
         if cold and step == 0:
             # from lam = 0 the first step is the least-squares one: G^T d = f_p, the least-norm
-            # balancing force, whose size is the force scale of the certificate
-            scale = max(1.0, t * _cone_norm(g, mu, d, False))
+            # balancing force, whose size is the force scale of the certificate; there
+            # H = G G^T (every contact at the apex counts as inside), so ||G^T d||^2 = d.H d = -w.d,
+            # the slope, up to the regularization's 1e-7
+            scale = max(1.0, t * math.sqrt(max(-slope, 0.0)))
         elif stalled and t * t * step2 > RAY_TEST_STEP**2 * lam2:
             # a long step while the residual stalls: is it a ray?
             dw = 0.0
