@@ -596,6 +596,28 @@ def target_kernel_vs_daqp(cells: list[tuple[int, int]], grasps: int, rounds: int
         )
 
 
+def setup_and_solve_loop(name: str, given: dict[str, Any] | None, problems: list[GraspProblem]) -> Callable[[], None]:
+    """A Python loop of setup (the formulation at m = 8) and one method's whole call over
+    ``problems``: the baseline the batch targets compare against."""
+    method, options = solver(name, given)
+
+    def loop() -> None:
+        for p in problems:
+            method.solve(build_formulation(p, 8), options)
+
+    return loop
+
+
+def alternating_rounds(calls: list[Callable[[], Any]], rounds: int) -> list[np.ndarray]:
+    """Each call's wall time once per round, the calls one after the other within a round (so that
+    a slow spell of the machine touches all of them): a row of times per call."""
+    times = np.empty((len(calls), rounds))
+    for i in range(rounds):
+        for j, call in enumerate(calls):
+            times[j, i] = median_time(call, 1)
+    return list(times)
+
+
 def target_batch(count: int, repeats: int) -> Iterator[Target]:
     """Throughput of the batch (every core, and one thread) against a Python loop of setup plus
     qp-daqp over a sample of the same grasps, timed round by round. The measure is the ratio of
@@ -607,19 +629,14 @@ def target_batch(count: int, repeats: int) -> Iterator[Target]:
     problems = random_grasps(count, 4, seed=42)
     data = stack_problems(problems, 8, "outer")
     threads = max_threads()
-    method, options = solver("qp-daqp", {"api": "call"})  # a new grasp each time: DAQP's one-call API is faster
     loop_sample = problems[: max(200, count // 10)]
-
-    def loop() -> None:
-        for p in loop_sample:
-            method.solve(build_formulation(p, 8), options)
-
+    # a new grasp each time: DAQP's one-call API is faster
+    loop = setup_and_solve_loop("qp-daqp", {"api": "call"}, loop_sample)
     rounds = max(3, repeats // 30)
-    batch, one_thread, looped = (np.empty(rounds) for _ in range(3))
-    for i in range(rounds):
-        batch[i] = median_time(lambda: solve_stacked(*data), 1)
-        one_thread[i] = median_time(lambda: solve_stacked(*data, threads=1), 1)
-        looped[i] = median_time(loop, 1) * count / len(loop_sample)
+    batch, one_thread, looped = alternating_rounds(
+        [lambda: solve_stacked(*data), lambda: solve_stacked(*data, threads=1), loop], rounds
+    )
+    looped *= count / len(loop_sample)
     ratio = float(looped.min() / batch.min())
     yield Target(
         f"batched throughput / Python loop over qp-daqp (K={count}, n=4, m=8)",
@@ -829,18 +846,11 @@ def target_exact_batch(count: int, repeats: int) -> Iterator[Target]:
     prepare_exact_batch()
     problems = random_grasps(count, 4, seed=42)
     data = stack_exact(problems)
-    method, options = solver(FASTEST_EXACT)
     loop_sample = problems[: max(200, count // 10)]
-
-    def loop() -> None:
-        for p in loop_sample:
-            method.solve(build_formulation(p, 8), options)
-
+    loop = setup_and_solve_loop(FASTEST_EXACT, None, loop_sample)
     rounds = max(3, repeats // 30)
-    one_thread, looped = np.empty(rounds), np.empty(rounds)
-    for i in range(rounds):
-        one_thread[i] = median_time(lambda: solve_exact_stacked(*data, threads=1), 1)
-        looped[i] = median_time(loop, 1) * count / len(loop_sample)
+    one_thread, looped = alternating_rounds([lambda: solve_exact_stacked(*data, threads=1), loop], rounds)
+    looped *= count / len(loop_sample)
     ratio = float(looped.min() / one_thread.min())
     yield Target(
         f"batched exact-cone throughput / Python loop over {FASTEST_EXACT} (K={count}, n=4, one thread)",
