@@ -251,15 +251,12 @@ def _project(
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
-def _cone_norm(g: np.ndarray, mu: np.ndarray, v: np.ndarray, projected: bool) -> float:
-    """||P_K(G^T v)|| (``projected``) or ||G^T v||, stored nowhere."""
+def _cone_norm(g: np.ndarray, mu: np.ndarray, v: np.ndarray) -> float:
+    """||P_K(G^T v)||, stored nowhere."""
     total = 0.0
     for i in range(mu.shape[0]):
         j = 3 * i
         a, b1, b2 = _contact_input(g, v, j)
-        if not projected:
-            total += a * a + b1 * b1 + b2 * b2
-            continue
         m = mu[i]
         radial = math.sqrt(b1 * b1 + b2 * b2)
         if radial <= m * a:
@@ -288,7 +285,9 @@ def dual_newton(
     """The method (module text) from ``lam`` (in the wrench's units; zeros for a cold start).
     Returns (code, steps, ||G f + w|| / ||w||, the gap / max(1, ||f||^2), ||w||), with lam and f
     (and ray, for ``NEWTON_INFEASIBLE``) written in the wrench's units. Allocates nothing:
-    ``gram`` is :func:`grams` of G; ``scratch`` has at least 6 n + 84 floats."""
+    ``gram`` is :func:`grams` of G; ``scratch`` has at least 6 n + 84 floats. ``force_scale``:
+    the certificate's force scale max(||w||, ||f_p||) in the wrench's units, or 0 for a start from
+    lam = 0 (the batch), whose first, least-squares step finds ||f_p||."""
     contacts = mu.shape[0]
     k = 3 * contacts
     trial_f = scratch[0:k]
@@ -318,15 +317,15 @@ def dual_newton(
             lam[r] = 0.0
         return NEWTON_OPTIMAL, 0, 0.0, 0.0, 0.0
     inv_w = 1.0 / norm_w
-    cold = True
+    zero_start = True
     for r in range(6):
         w[r] = w_given[r] * inv_w
         lam[r] *= inv_w
         if lam[r] != 0.0:
-            cold = False
+            zero_start = False
     for i in range(contacts):
         share[i] = 1.0 / (1.0 + mu[i] * mu[i])
-    if cold:  # P_K(0) = 0, every contact at the apex counted as inside: no projection to compute
+    if zero_start:  # P_K(0) = 0, every contact at the apex counted as inside: no projection to compute
         for j in range(k):
             f[j] = 0.0
         for i in range(contacts):
@@ -338,13 +337,9 @@ def dual_newton(
     for r in range(6):
         phi += w[r] * lam[r]
     # the certificate's force scale, max(1, ||f_p||) at ||w|| = 1: the driver's (force_scale, in the
-    # wrench's units), else ||G^T lam|| at the start (>= ||f_p|| wherever lam balances w) or, from
-    # lam = 0, the first step's f_p
-    if force_scale > 0.0:
-        scale = max(1.0, force_scale * inv_w)
-        cold = False
-    else:
-        scale = max(1.0, _cone_norm(g, mu, lam, False))
+    # wrench's units) or, without it (a start from 0: the batch), the first step's f_p
+    scale = max(1.0, force_scale * inv_w)
+    scale_from_first_step = not force_scale > 0.0
     code = NEWTON_GAVE_UP
     steps = 0
     reach = math.inf  # the longest first trial of the line search (in lam)
@@ -477,7 +472,7 @@ def dual_newton(
         lam2 = 0.0
         for r in range(6):
             lam2 += lam[r] * lam[r]
-        if cold and step == 0:
+        if scale_from_first_step and step == 0:
             # from lam = 0 the first step is the least-squares one: G^T d = f_p, the least-norm
             # balancing force, whose size is the force scale of the certificate; there
             # H = G G^T (every contact at the apex counts as inside), so ||G^T d||^2 = d.H d = -w.d,
@@ -488,7 +483,7 @@ def dual_newton(
             dw = 0.0
             for r in range(6):
                 dw += d[r] * w[r]
-            if dw < 0.0 and -dw > radius * scale * _cone_norm(g, mu, d, True):
+            if dw < 0.0 and -dw > radius * scale * _cone_norm(g, mu, d):
                 for r in range(6):
                     ray[r] = d[r]
                 code = NEWTON_INFEASIBLE
