@@ -57,6 +57,7 @@ from ..base import (
 )
 from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .backend import BACKENDS, check_backend, resolve_backend
+from .paper_dual_exact import project_dual_cone
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, trivial_exact
 
@@ -131,15 +132,9 @@ def newton_buffer(kernels: NewtonKernels, formulation: Formulation, tol: float, 
 
 
 def cone_projection_norm(formulation: Formulation, v: np.ndarray) -> float:
-    """||P_K(G^T v)||, in numpy (the driver's own check of a certificate)."""
-    u = (formulation.grasp_matrix.T @ v).reshape(-1, 3)
-    mu = formulation.mu
-    radial = np.hypot(u[:, 1], u[:, 2])
-    inside = radial <= mu * u[:, 0]
-    polar = mu * radial <= -u[:, 0]
-    t = (u[:, 0] + mu * radial) / (1.0 + mu * mu)
-    boundary = np.where(inside | polar, 0.0, t * t * (1.0 + mu * mu))
-    return float(np.sqrt(np.sum(np.where(inside, np.sum(u * u, axis=1), boundary))))
+    """||P_K(G^T v)||, in numpy (the driver's own check of a certificate): K is the dual cone of
+    friction 1/mu, so ``paper_dual_exact``'s projection with 1/mu is the projection onto K."""
+    return float(np.linalg.norm(project_dual_cone(formulation.grasp_matrix.T @ v, 1.0 / formulation.mu)))
 
 
 def newton_certificate_radius(formulation: Formulation, v: np.ndarray) -> float:
