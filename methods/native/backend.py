@@ -61,13 +61,14 @@ def readonly(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def canonical(arr: np.ndarray) -> np.ndarray:
+    """An array as the kernels are compiled for it: read-only C-contiguous float64, as a built
+    formulation holds its arrays (copied only if not, so no solve ever triggers a new compile)."""
+    if arr.flags.c_contiguous and arr.dtype == np.float64 and not arr.flags.writeable:
+        return arr
+    return readonly(np.array(arr, dtype=np.float64, order="C"))
+
+
 def kernel_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray]:
-    """R and b as the kernels are compiled for them: read-only C-contiguous float64, as a built
-    formulation holds them (copied only if not, so no solve ever triggers a new compile)."""
-
-    def canonical(arr: np.ndarray) -> np.ndarray:
-        if arr.flags.c_contiguous and arr.dtype == np.float64 and not arr.flags.writeable:
-            return arr
-        return readonly(np.array(arr, dtype=np.float64, order="C"))
-
+    """R and b as the kernels are compiled for them (:func:`canonical`)."""
     return canonical(formulation.reduced_matrix), canonical(formulation.reduced_offset)

@@ -56,7 +56,7 @@ from ..base import (
     unbalanceable,
 )
 from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
-from .backend import BACKENDS, check_backend, resolve_backend
+from .backend import BACKENDS, canonical, check_backend, resolve_backend
 from .paper_dual_exact import project_dual_cone
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, trivial_exact
@@ -102,16 +102,11 @@ def newton_kernels(backend: str) -> NewtonKernels:
 
 
 def newton_arrays(formulation: Formulation) -> tuple[np.ndarray, ...]:
-    """G, w, mu, pinv(G) and f_p as C-contiguous float64 (the formulation's own arrays where they are)."""
+    """G, w, mu, pinv(G) and f_p as the kernels are compiled for them (``backend.canonical``)."""
+    pinv = formulation.null_space.pseudo_inverse
     return tuple(
-        a if a.flags.c_contiguous and a.dtype == np.float64 else np.array(a, dtype=np.float64, order="C")
-        for a in (
-            formulation.grasp_matrix,
-            formulation.wrench,
-            formulation.mu,
-            formulation.null_space.pseudo_inverse,
-            formulation.particular,
-        )
+        canonical(a)
+        for a in (formulation.grasp_matrix, formulation.wrench, formulation.mu, pinv, formulation.particular)
     )
 
 
@@ -189,12 +184,13 @@ class DualExactNewton(Method):
         work = newton_buffer(kernels, built, 1e-9, 5)
         kernels.solve(work)
         kernels.solve_warm(work, np.zeros(6))
-        # the build's kernels for a formulation's read-only arrays (above) and for writable copies
-        arrays = newton_arrays(built)
-        copies = [np.array(a) for a in arrays]
-        kernels.setup(*copies, 1e-9, 5, CERTIFICATE_RADIUS, work)
-        for wrench, pinv, particular in ((arrays[1], arrays[3], arrays[4]), (copies[1], copies[3], copies[4])):
-            kernels.set_wrench(wrench, pinv, particular, work)
+        _, wrench, _, pinv, particular = newton_arrays(built)
+        kernels.set_wrench(wrench, pinv, particular, work)
+        # every array reaches the build's kernels canonical (read-only, C-contiguous): compiled
+        # above, they must never compile inside a timed build
+        for kernel in (kernels.setup, kernels.set_wrench):
+            if hasattr(kernel, "disable_compile"):
+                kernel.disable_compile()
         if options["fallback"] == "ipm":
             SocpIpm().prepare(self._ipm_options(options))
 

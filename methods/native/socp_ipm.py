@@ -60,7 +60,7 @@ from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
 from ..compiled.codes import IPM_CAPPED, IPM_INFEASIBLE, IPM_OPTIMAL
-from .backend import BACKENDS, check_backend, cone_kernel, readonly
+from .backend import BACKENDS, canonical, check_backend, cone_kernel
 from .reduced_dual import CERTIFICATE_RADIUS
 
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
@@ -121,14 +121,7 @@ def ipm_buffer(
 
 
 def cone_arrays(formulation: Formulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """N, f_p and mu as the kernel is compiled for them: C-contiguous float64 (read-only views of a
-    built formulation's arrays, copied only if they are not C-contiguous)."""
-
-    def canonical(arr: np.ndarray) -> np.ndarray:
-        if arr.flags.c_contiguous and arr.dtype == np.float64 and not arr.flags.writeable:
-            return arr
-        return readonly(np.array(arr, dtype=np.float64, order="C"))
-
+    """N, f_p and mu as the kernel is compiled for them (``backend.canonical``)."""
     return canonical(formulation.null_space.basis), canonical(formulation.particular), canonical(formulation.mu)
 
 
