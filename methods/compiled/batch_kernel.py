@@ -91,33 +91,40 @@ def _certificate_radius(faces, basis_t, offset, dual, scratch):
 
 
 @njit(cache=True, nogil=True)
-def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, forces, codes, iterations):
+def finish_grasp(
+    i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, warm, kept, n_eq, forces, codes, iterations
+):
     """Grasp i from its f_p and N^T: the range check, then as ``methods.compiled.kernels``'s
     ``dual_active_set_grasp``: where ``uses_structure`` says so, b = F f_p, E = range(G^T) and
     the dual active set on the faces themselves (x = f - f_p, in ``workspace``; R = F N is never
     formed), else R^T = (F N)^T, C-ordered, and the active set on R with the full Q (``dense``:
-    its workspace and R^T); and the grasp's forces, code and iteration count."""
+    its workspace and R^T); and the grasp's forces, code and iteration count. The batch starts
+    cold (``warm`` empty, ``kept`` 0); ``kept`` > 0 is a trajectory step of the real-time solver
+    (``methods.compiled.realtime_kernel``): the same G and faces as the last solve, whose active
+    set (``kept`` rows) and E's basis (``n_eq`` rows) are still factorized in the workspace.
+    Returns (k, n_eq): the answer's active rows (active[:k]) and E's basis rows."""
     accuracy, max_iter, dep_tol, range_tol, certificate = settings
     residual, _ = _range_residual(g, w, f_p)
     if residual > range_tol:
         codes[i] = BATCH_UNBALANCEABLE
-        return
+        return 0, n_eq
     size, d, rows = f_p.shape[0], basis_t.shape[0], offset.shape[0]
     tol = accuracy * max(1.0, _norm(w))
     structured = _uses_structure(rows, d, size)
     if structured:
-        qt, t, vectors, c, dual, active, is_active, cold = workspace
+        qt, t, vectors, c, dual, active, is_active, _ = workspace
         _face_offset(faces, f_p, offset)
-        n_eq = _equality_basis(g, size - d, qt, t)
-        _, its, code = _active_set(
-            faces, offset, n_eq, cold, 0, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
+        if kept == 0:  # E's basis overwrites t (its scratch): only where nothing is kept
+            n_eq = _equality_basis(g, size - d, qt, t)
+        k, its, code = _active_set(
+            faces, offset, n_eq, warm, kept, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
         )
     else:
         (qt, t, vectors, c, dual, active, is_active), reduced_t = dense
         # R is kept only as R^T, C-ordered (see givens_core); _reduce writes it through R^T's .T.
         _reduce(faces, basis_t, f_p, reduced_t.T, offset)
-        _, its, code = _givens_core(
-            reduced_t, offset, workspace[7], 0, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
+        k, its, code = _givens_core(
+            reduced_t, offset, warm, kept, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
         )
     iterations[i] = its
     if code == AS_OPTIMAL:
@@ -138,6 +145,7 @@ def _finish(i, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, fo
         certified = _certificate_radius(faces, basis_t, offset, dual, scratch) > certificate * scale
         code = AS_INFEASIBLE if certified else AS_NUMERICAL
     codes[i] = code
+    return k, n_eq
 
 
 @njit(cache=True, nogil=True)
@@ -149,7 +157,7 @@ def _dense_workspace(rows, d):
 @njit(cache=True, nogil=True)
 def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces, codes, iterations):
     """Grasps start..stop-1: LANES at a time through the lane setup where all of them have full
-    rank, one at a time otherwise (a pinch, or the last few), each then finished by :func:`_finish`."""
+    rank, one at a time otherwise (a pinch, or the last few), each then finished by :func:`finish_grasp`."""
     k = g_all.shape[2]
     rows = blocks_all.shape[1] * blocks_all.shape[2]
     at, vecs, betas, norms, rhs, perm = _factor_workspace(k)  # one grasp at a time
@@ -185,7 +193,7 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
                 dense = _dense_workspace(rows, d)
             for lane in range(LANES):
                 j = i + lane
-                _finish(
+                finish_grasp(
                     j,
                     g_all[j],
                     w_all[j],
@@ -196,6 +204,9 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
                     settings,
                     workspace,
                     dense,
+                    workspace[7],
+                    0,
+                    0,
                     forces,
                     codes,
                     iterations,
@@ -212,7 +223,11 @@ def _run_range(g_all, w_all, blocks_all, settings, rank_tol, start, stop, forces
             f_p = np.empty(k)
             basis_t = np.empty((d, k))
             _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
-            _finish(j, g, w, blocks_all[j], f_p, basis_t, offset, settings, workspace, dense, forces, codes, iterations)
+            cold = workspace[7]
+            faces = blocks_all[j]
+            finish_grasp(
+                j, g, w, faces, f_p, basis_t, offset, settings, workspace, dense, cold, 0, 0, forces, codes, iterations
+            )
         i = min(i + LANES, stop)
 
 

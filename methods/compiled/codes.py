@@ -56,3 +56,8 @@ BATCH_CAPPED = AS_CAPPED
 BATCH_INFEASIBLE = AS_INFEASIBLE
 BATCH_NUMERICAL = AS_NUMERICAL
 BATCH_UNBALANCEABLE = 4
+
+# The real-time solver's calls (methods.compiled.realtime_kernel): a batch code, or bad data
+# found before anything is solved (the driver raises ValueError).
+REALTIME_BAD_DATA = -1  # a NaN or an infinity in G or w
+REALTIME_BAD_MU = -2  # a friction coefficient that is not finite and positive

@@ -61,80 +61,114 @@ def _trivial(f_p, mu, tol):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _newton_range(
-    g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations, buffers
-):
-    """The Newton method on grasps start..stop-1 (no allocation, compiled without numba's reference
-    counting, as its kernel: the views of each grasp's arrays would otherwise cost atomic counts).
-    Its answers are final; a grasp it gives up on gets BATCH_CAPPED or BATCH_NUMERICAL and NaN forces."""
-    gram, lam, ray, scratch = buffers
-    k = g_all.shape[2]
-    for j in range(start, stop):
-        g = g_all[j]
+def newton_grasp(g, w, mu, tol, newton_steps, certificate, forces, gram, lam, ray, scratch, warm):
+    """The Newton method on one grasp (no allocation, compiled without numba's reference counting,
+    as its kernel: the views of each grasp's arrays would otherwise cost atomic counts): from
+    lam = 0, or (``warm``) from the lam already in ``lam`` (a trajectory step of the real-time
+    solver, ``methods.compiled.realtime_kernel``; G's blocks in ``gram`` then are the last call's).
+    Returns (batch code, steps). Its optimal answers and certificates are final; a grasp it gives
+    up on gets BATCH_CAPPED or BATCH_NUMERICAL and NaN forces."""
+    if not warm:
         _grams(g, gram)
         for r in range(6):
             lam[r] = 0.0
-        code, its, _, _, _ = _newton(
-            g, gram, w_all[j], mu_all[j], tol, newton_steps, certificate, 0.0, lam, forces[j], ray, scratch
+    code, its, _, _, _ = _newton(g, gram, w, mu, tol, newton_steps, certificate, 0.0, lam, forces, ray, scratch)
+    if code == NEWTON_OPTIMAL:
+        return BATCH_OPTIMAL, its
+    if code == NEWTON_INFEASIBLE:
+        batch_code = BATCH_INFEASIBLE
+    else:
+        batch_code = BATCH_CAPPED if code == NEWTON_GAVE_UP else BATCH_NUMERICAL
+    for row in range(forces.shape[0]):
+        forces[row] = np.nan  # a certificate has no forces; the last iterate is no answer
+    return batch_code, its
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _newton_range(
+    g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations, buffers
+):
+    """The Newton method on grasps start..stop-1 (:func:`newton_grasp`, from lam = 0)."""
+    gram, lam, ray, scratch = buffers
+    for j in range(start, stop):
+        codes[j], iterations[j] = newton_grasp(
+            g_all[j], w_all[j], mu_all[j], tol, newton_steps, certificate, forces[j], gram, lam, ray, scratch, False
         )
-        iterations[j] = its
-        if code == NEWTON_OPTIMAL:
-            codes[j] = BATCH_OPTIMAL
-            continue
-        if code == NEWTON_INFEASIBLE:
-            codes[j] = BATCH_INFEASIBLE
-        else:
-            codes[j] = BATCH_CAPPED if code == NEWTON_GAVE_UP else BATCH_NUMERICAL
+
+
+@njit(cache=True, nogil=True)
+def newton_buffers(contacts):
+    """(gram, lam, ray, scratch) of :func:`newton_grasp` for n contacts."""
+    return np.empty(21 * contacts), np.empty(6), np.empty(6), np.empty(6 * contacts + 84)
+
+
+@njit(cache=True, nogil=True)
+def ipm_buffers(k):
+    """The buffers of :func:`fallback_grasp` for 3n = k, sized for every rank of G (so that a
+    pinch grasp allocates nothing): the setup's factor workspace, f_p, z, N^T's and the interior
+    point's flat buffers."""
+    return _factor_workspace(k), np.empty(k), np.empty(k), np.empty(k * k), np.empty(ipm_work_size_max(k))
+
+
+@njit(cache=True, nogil=True)
+def ipm_work_size_max(k):
+    """The interior point's buffer for 3n = k at the largest of its sizes over every rank of G."""
+    most = 0
+    for d in range(k + 1):
+        most = max(most, _work_size(k, d))
+    return most
+
+
+@njit(cache=True, nogil=True)
+def fallback_grasp(g, w, mu, settings, buffers, taken, forces):
+    """``dual-exact-newton``'s fallback on one grasp the Newton method gave up on (``taken`` steps):
+    the null-space setup (a pivoted Householder QR of G^T), the range check, then socp-ipm's core
+    (its interior point without its own Newton stage), in ``buffers`` (:func:`ipm_buffers`).
+    Returns (batch code, iterations); NaN forces where it has no answer."""
+    tol, _, _, max_iter, rank_tol, range_tol, certificate = settings
+    (at, vecs, betas, norms, rhs, perm), f_p, z, basis_flat, work_flat = buffers
+    k = g.shape[1]
+    steps = _factor(g, at, vecs, betas, perm, norms)
+    rank = _rank(at, steps, rank_tol)
+    d = k - rank
+    basis_t = basis_flat[: d * k].reshape((d, k))
+    _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
+    residual, _ = _range_residual(g, w, f_p)
+    if residual > range_tol:
+        return BATCH_UNBALANCEABLE, taken
+    if d == 0:
+        code = _trivial(f_p, mu, tol)
+        if code == BATCH_OPTIMAL:
+            for row in range(k):
+                forces[row] = f_p[row]
+        return code, taken
+    # the interior point alone, as dual-exact-newton's fallback: the Newton method has had its go
+    work = work_flat[: _work_size(k, d)]
+    its, code, _ = _ipm(basis_t.T, f_p, mu, tol, max_iter, certificate, work, forces, z, 0)
+    if code != IPM_OPTIMAL:
         for row in range(k):
-            forces[j, row] = np.nan  # a certificate has no forces; the last iterate is no answer
+            forces[row] = np.nan
+    return code, taken + its
 
 
 @njit(cache=True, nogil=True)
 def _run_range(g_all, w_all, mu_all, settings, start, stop, forces, codes, iterations):
     """Grasps start..stop-1, one after the other, in workspaces allocated once: the Newton method
     on all of them, then (``fallback``) the interior point on those it gave up on."""
-    tol, newton_steps, fallback, max_iter, rank_tol, range_tol, certificate = settings
+    tol, newton_steps, fallback, _, _, _, certificate = settings
     k = g_all.shape[2]
-    contacts = k // 3
-    buffers = (np.empty(21 * contacts), np.empty(6), np.empty(6), np.empty(6 * contacts + 84))
-    _newton_range(g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations, buffers)
+    _newton_range(
+        g_all, w_all, mu_all, tol, newton_steps, certificate, start, stop, forces, codes, iterations,
+        newton_buffers(k // 3),
+    )  # fmt: skip
     if not fallback:
         return
-    at, vecs, betas, norms, rhs, perm = _factor_workspace(k)
-    f_p = np.empty(k)
-    z = np.empty(k)
-    d = -1
-    basis_t = np.empty((0, k))
-    work = np.empty(0)
+    buffers = ipm_buffers(k)
     for j in range(start, stop):
-        if codes[j] != BATCH_CAPPED and codes[j] != BATCH_NUMERICAL:
-            continue
-        g, w = g_all[j], w_all[j]
-        taken = iterations[j]
-        steps = _factor(g, at, vecs, betas, perm, norms)
-        rank = _rank(at, steps, rank_tol)
-        if k - rank != d:
-            d = k - rank
-            basis_t = np.empty((d, k))
-            work = np.empty(_work_size(k, d))
-        _particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_t)
-        residual, _ = _range_residual(g, w, f_p)
-        if residual > range_tol:
-            codes[j] = BATCH_UNBALANCEABLE
-            continue
-        if d == 0:
-            codes[j] = _trivial(f_p, mu_all[j], tol)
-            if codes[j] == BATCH_OPTIMAL:
-                for row in range(k):
-                    forces[j, row] = f_p[row]
-            continue
-        # the interior point alone, as dual-exact-newton's fallback: the Newton method has had its go
-        its, code, _ = _ipm(basis_t.T, f_p, mu_all[j], tol, max_iter, certificate, work, forces[j], z, 0)
-        iterations[j] = taken + its
-        codes[j] = code
-        if code != IPM_OPTIMAL:
-            for row in range(k):
-                forces[j, row] = np.nan
+        if codes[j] == BATCH_CAPPED or codes[j] == BATCH_NUMERICAL:
+            codes[j], iterations[j] = fallback_grasp(
+                g_all[j], w_all[j], mu_all[j], settings, buffers, iterations[j], forces[j]
+            )
 
 
 @njit(cache=True, nogil=True)
