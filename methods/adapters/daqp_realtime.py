@@ -13,6 +13,7 @@ DAQP's own C solve time of the last call is ``solve_time_s`` (its ``info["solve_
 
 from __future__ import annotations
 
+import math
 from ctypes import c_int
 from typing import Any
 
@@ -42,20 +43,24 @@ class DaqpRealtime(RealtimeSolver):
         self._a = np.zeros((rows, k))
         for i in range(self.n):
             self._a[6 + i * m : 6 + (i + 1) * m, 3 * i : 3 * i + 3] = unit
-        self._mu_rows = 6 + np.arange(self.n * m)
-        self._mu_cols = np.repeat(3 * np.arange(self.n), m)
-        self._mu_unit = np.tile(unit[:, 0], self.n)
+        # A's mu entries, A[6 + i m + j, 3 i] for contact i and face j, as one strided (n, m) view
+        item = self._a.itemsize
+        self._mu_block = np.lib.stride_tricks.as_strided(
+            self._a.ravel()[6 * k :], shape=(self.n, m), strides=((m * k + 3) * item, k * item), writeable=True
+        )
+        self._mu_unit = unit[:, 0].copy()
         self._h, self._q = 2.0 * np.eye(k), np.zeros(k)
         self._upper = np.zeros(rows)
         self._lower = np.full(rows, -NO_BOUND)
+        self._upper6, self._lower6 = self._upper[:6], self._lower[:6]
+        self._flat = self.forces.reshape(-1)
         self._cold = np.zeros(rows, dtype=c_int)
         self._cold[:6] = EQUALITY_SENSE
         self._settings = {"primal_tol": self.tol, "iter_limit": ITER_LIMIT}
         self._mu_value: Any = None
         self._model: Any = None
         self._lam: np.ndarray | None = None
-        self._iterations = 0
-        self.solve_time_s = float("nan")
+        self._info: dict[str, Any] = {}
         from graspbench.problems.families import generate_cases
 
         problem = generate_cases("sphere", self.n, 0.7, 1, 0)[0][0]  # DAQP's first calls, outside any timing
@@ -65,58 +70,64 @@ class DaqpRealtime(RealtimeSolver):
 
     @property
     def iterations(self) -> int:
-        return self._iterations
+        return int(self._info.get("iterations", 0))
+
+    @property
+    def solve_time_s(self) -> float:
+        """DAQP's own C solve time of the last call (its ``info["solve_time"]``; setup not included)."""
+        return float(self._info.get("solve_time", np.nan))
 
     def _write_mu(self, mu: Any) -> None:
-        if type(mu) is float and mu == self._mu_value:
-            return
-        values = self._as_mu(mu)
-        if not np.all(np.isfinite(values)) or not np.all(values > 0.0):
-            raise ValueError("mu must be finite and positive at every contact")
-        per_contact = np.broadcast_to(values, (self.n,))
-        self._a[self._mu_rows, self._mu_cols] = self._mu_unit * np.repeat(per_contact, self.faces)
+        if type(mu) is float:
+            if mu == self._mu_value:
+                return
+            if not (mu > 0.0 and math.isfinite(mu)):
+                raise ValueError("mu must be finite and positive at every contact")
+            np.multiply(self._mu_unit, mu, out=self._mu_block)
+        else:
+            values = self._as_mu(mu)
+            if not (np.all(np.isfinite(values)) and np.all(values > 0.0)):
+                raise ValueError("mu must be finite and positive at every contact")
+            np.multiply(self._mu_unit, values[:, None], out=self._mu_block)
         self._mu_value = mu if type(mu) is float else None
 
-    def _answer(self, raw: tuple, out: np.ndarray) -> tuple[Status, np.ndarray]:
+    def _answer(self, raw: tuple, out: np.ndarray, arrays: tuple) -> tuple[Status, np.ndarray]:
         x, _, exitflag, info = raw
-        self._iterations = int(info.get("iterations", 0))
-        self.solve_time_s = float(info.get("solve_time", np.nan))
-        status = EXITFLAGS.get(int(exitflag), (Status.NUMERICAL_ERROR, ""))[0]
-        if status is Status.OPTIMAL:
-            out.ravel()[:] = x
-            self._lam = np.asarray(info["lam"])
-        else:
-            out[:] = np.nan
-            self._lam = None
-        return status, out
+        self._info = info
+        if exitflag == 1 and np.dot(x, x) == np.dot(x, x):  # optimal, and no NaN came in
+            (self._flat if out is self.forces else out.reshape(-1))[:] = x
+            self._lam = info["lam"]
+            return Status.OPTIMAL, out
+        if not all(np.isfinite(a).all() for a in arrays):
+            self._ready = False
+            raise ValueError("G and w must be finite (a NaN or an infinity was given)")
+        out[:] = np.nan
+        self._lam = None
+        return EXITFLAGS.get(int(exitflag), (Status.NUMERICAL_ERROR, ""))[0], out
 
     def solve(self, G: Any, w: Any, mu: Any, out: np.ndarray | None = None) -> tuple[Status, np.ndarray]:
         if type(G) is not np.ndarray or G.dtype is not _F64 or G.shape != self._g_shape:
             G = self._as_grasp(G)
         if type(w) is not np.ndarray or w.dtype is not _F64 or w.shape != _W_SHAPE:
             w = self._as_wrench(w)
-        if not (np.isfinite(G).all() and np.isfinite(w).all()):
-            raise ValueError("G and w must be finite (a NaN or an infinity was given)")
         self._write_mu(mu)
         out = self.forces if out is None else self._check_out(out)
         self._a[:6] = G
-        np.negative(w, out=self._upper[:6])
-        self._lower[:6] = self._upper[:6]
+        np.negative(w, out=self._upper6)
+        self._lower6[:] = self._upper6
         self._model = None  # a new grasp: the next step sets up a model on it
         raw = self._daqp.solve(self._h, self._q, self._a, self._upper, self._lower, self._cold, **self._settings)
         self._ready = True
-        return self._answer(raw, out)
+        return self._answer(raw, out, (G, w))
 
     def step(self, w: Any, out: np.ndarray | None = None) -> tuple[Status, np.ndarray]:
         if not self._ready:
             self._need_solve()
         if type(w) is not np.ndarray or w.dtype is not _F64 or w.shape != _W_SHAPE:
             w = self._as_wrench(w)
-        if not np.isfinite(w).all():
-            raise ValueError("G and w must be finite (a NaN or an infinity was given)")
         out = self.forces if out is None else self._check_out(out)
-        np.negative(w, out=self._upper[:6])
-        self._lower[:6] = self._upper[:6]
+        np.negative(w, out=self._upper6)
+        self._lower6[:] = self._upper6
         if self._model is None:  # set up once per grasp, warm from the last solve's working set
             sense = self._cold.copy()
             if self._lam is not None:
@@ -126,4 +137,4 @@ class DaqpRealtime(RealtimeSolver):
             self._model.setup(self._h, self._q, self._a, self._upper, self._lower, sense)
         else:
             self._model.update(bupper=self._upper, blower=self._lower)
-        return self._answer(self._model.solve(), out)
+        return self._answer(self._model.solve(), out, (w,))
