@@ -14,7 +14,8 @@ def test_bench_json_lists_every_target(capsys):
     rows = json.loads(capsys.readouterr().out)
     names = " | ".join(r["target"] for r in rows)
     needles = ("harness overhead", "setup", "numba speed-up", "DAQP", "cold", "warm", "batched", "growth",
-               "dual-exact-newton", "qp-osqp solve through graspbench / its bare call", "bare kernel call")
+               "dual-exact-newton", "qp-osqp solve through graspbench / its bare call", "bare kernel call",
+               "real-time whole call", "real-time trajectory step", "Clarabel's whole call, its faster form")
     for needle in needles:
         assert needle in names
     for row in rows:
@@ -22,8 +23,16 @@ def test_bench_json_lists_every_target(capsys):
         assert isinstance(row["met"], bool) and row["measured"] == row["measured"]  # not NaN
 
 
+def test_bench_only_measures_the_groups_asked_for(capsys):
+    assert main(["bench", "--quick", "--json", "--only", "realtime"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows and all(r["target"].startswith("real-time") for r in rows)
+    assert main(["bench", "--only", "realtime,nonesuch"]) == 2
+    assert "unknown bench group 'nonesuch'" in capsys.readouterr().err
+
+
 def test_bench_table_replaces_only_the_generated_part_of_the_readme(tmp_path):
-    from graspbench.runners.commands.bench import README_BEGIN, README_END
+    from graspbench.runners.bench.readme import README_BEGIN, README_END
 
     rows = [
         {"target": "harness overhead", "measured": 0.1, "goal": 1.0, "met": True, "unit": "us", "detail": "null"},

@@ -9,7 +9,7 @@ from graspbench.methods import get_method
 from graspbench.problems import build_formulation
 from graspbench.problems.paper import paper_example
 from graspbench.runners import checking
-from graspbench.runners.commands.bench import random_grasps
+from graspbench.runners.bench.measure import random_grasps
 
 MULTIPLIER_METHODS = ["dual-active-set", "qp-daqp", "qp-osqp", "qp-clarabel", "qp-quadprog", "dual-fista"]
 

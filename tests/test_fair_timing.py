@@ -13,8 +13,8 @@ from graspbench.methods.registry import reload_plugins
 from graspbench.problems import build_formulation
 from graspbench.problems.paper import paper_example
 from graspbench.runners import worker
+from graspbench.runners.bench.measure import random_grasps
 from graspbench.runners.cli import main
-from graspbench.runners.commands.bench import random_grasps
 from graspbench.runners.store import load_results
 from graspbench.runners.timing import BUDGET, COLD, UPDATE, UPDATE_WARM, WARM, timed_solves
 
