@@ -150,6 +150,15 @@ def particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_
         _apply_q(vecs, betas, steps, column)
 
 
+def particular(w, at, vecs, betas, perm, steps, rank, rhs, f_p):  # pragma: no cover - compiled
+    """f_p alone, as :func:`particular_and_basis` makes it: a new wrench on a factorized G (a
+    trajectory step of the real-time solver, whose N stays)."""
+    for i in range(rank):
+        rhs[i] = -w[perm[i]]
+    _lower_solve(at, rank, rhs, f_p)
+    _apply_q(vecs, betas, steps, f_p)
+
+
 def reduce_faces(faces, basis_t, f_p, reduced, offset):  # pragma: no cover - compiled
     """R = F N and b = F f_p, contact by contact (F is block diagonal: n blocks of m x 3), from
     N^T."""
@@ -257,6 +266,7 @@ KERNEL_FUNCTIONS = (
     "_apply_q",
     "_lower_solve",
     "particular_and_basis",
+    "particular",
     "reduce_faces",
     "range_residual",
     "_packed_ends",
@@ -268,12 +278,13 @@ class SetupKernels(NamedTuple):
     """The compiled setup (numba dispatchers): one grasp's null space in a single call
     (``null_space_setup``, what ``build_formulation`` runs), its steps on preallocated arrays for
     a batch loop that sets up grasp after grasp (``methods.compiled.batch_kernel``), and the range
-    check of a trajectory step."""
+    check and f_p of a trajectory step."""
 
     factor_workspace: Callable
     factor: Callable
     numerical_rank: Callable
     particular_and_basis: Callable
+    particular: Callable
     reduce_faces: Callable
     range_residual: Callable
     null_space_setup: Callable

@@ -101,7 +101,8 @@ def finish_grasp(
     its workspace and R^T); and the grasp's forces, code and iteration count. The batch starts
     cold (``warm`` empty, ``kept`` 0); ``kept`` > 0 is a trajectory step of the real-time solver
     (``methods.compiled.realtime_kernel``): the same G and faces as the last solve, whose active
-    set (``kept`` rows) and E's basis (``n_eq`` rows) are still factorized in the workspace.
+    set (``kept`` rows) and E's basis (``n_eq`` rows) are still factorized in the workspace, and
+    R^T in ``dense`` is the last solve's (only b = F f_p is new).
     Returns (k, n_eq): the answer's active rows (active[:k]) and E's basis rows."""
     accuracy, max_iter, dep_tol, range_tol, certificate = settings
     residual, _ = _range_residual(g, w, f_p)
@@ -121,8 +122,11 @@ def finish_grasp(
         )
     else:
         (qt, t, vectors, c, dual, active, is_active), reduced_t = dense
-        # R is kept only as R^T, C-ordered (see givens_core); _reduce writes it through R^T's .T.
-        _reduce(faces, basis_t, f_p, reduced_t.T, offset)
+        if kept == 0:
+            # R is kept only as R^T, C-ordered (see givens_core); _reduce writes it through R^T's .T.
+            _reduce(faces, basis_t, f_p, reduced_t.T, offset)
+        else:  # a trajectory step: R (of G and the faces alone) is the last solve's; b is new
+            _face_offset(faces, f_p, offset)
         k, its, code = _givens_core(
             reduced_t, offset, warm, kept, tol, max_iter, dep_tol, qt, t, vectors, c, dual, active, is_active
         )

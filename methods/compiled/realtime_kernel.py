@@ -33,6 +33,7 @@ _setup = compiled_kernels()
 _factor = _setup.factor
 _rank = _setup.numerical_rank
 _particular_and_basis = _setup.particular_and_basis
+_particular = _setup.particular
 _finish_grasp = _batch.finish_grasp
 _newton_grasp = _cone_batch.newton_grasp
 _fallback_grasp = _cone_batch.fallback_grasp
@@ -140,7 +141,11 @@ def pyramid_call(g_in, w, mu, fwork, iwork, flags, forces, step):
     rank = iwork[I_RANK]
     d = k - rank
     basis_t = basis_flat[: d * k].reshape((d, k))
-    _particular_and_basis(w, at2, vecs, betas, perm, iwork[I_STEPS], rank, rhs, f_p, basis_t)
+    kept = iwork[I_KEPT] if step else 0
+    if kept == 0:
+        _particular_and_basis(w, at2, vecs, betas, perm, iwork[I_STEPS], rank, rhs, f_p, basis_t)
+    else:  # N, and R = F N, are the last call's: only f_p is new
+        _particular(w, at2, vecs, betas, perm, iwork[I_STEPS], rank, rhs, f_p)
     width = max(d, 1)
     dense = (
         (
@@ -169,7 +174,6 @@ def pyramid_call(g_in, w, mu, fwork, iwork, flags, forces, step):
     out = forces.reshape((1, k))
     for j in range(k):
         out[0, j] = np.nan
-    kept = iwork[I_KEPT] if step else 0
     active_rows, n_eq = _finish_grasp(
         0,
         g,
