@@ -77,7 +77,19 @@ def solve(
 
     The forces are scored by the runner and judged by its independent check. With ``verify`` the
     references (``qp-clarabel``, ``socp-clarabel``) are solved too, so an ``||f||`` method's optimum is
-    checked against them and the gaps are filled in; without it such an answer is ``unverified``."""
+    checked against them and the gaps are filled in; without it such an answer is ``unverified``.
+
+    Costs: this is the judged, convenient call, not a control loop's. Each call checks the problem,
+    builds the shared setup (the null space and the formulation), prepares the method and scores
+    and judges the answer: about 1 ms of wall time a call with ``verify=False`` (a 4-contact grasp,
+    m = 8, the median of 300 calls on a shared 2-core machine: dual-active-set 0.98 ms,
+    dual-exact-newton 1.27 ms, qp-daqp 0.59 ms) and about 2 ms with ``verify=True`` (the
+    references' solves); the first call in a process takes over a second (imports and numba's
+    cache; several seconds when that cache is cold). ``Result.solve_time_s`` is the method's whole
+    call on the built formulation only (its build, solve and result: 40-150 us there), not the wall
+    time of this function and not the solve phase the report and the bench quote. A controller
+    that solves every cycle uses ``graspbench.RealtimeSolver`` instead: made once per grasp size,
+    one compiled call from (G, w, mu) to the forces in microseconds."""
     from . import checking
     from .solving import result_record, run_method
 

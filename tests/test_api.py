@@ -31,6 +31,7 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
         worker._state.update(initialized=False, prepared={})
     out = capsys.readouterr().out
     assert "qp-daqp: ||f|| = 12.5732" in out
+    assert "real-time: optimal, ||f|| = 12.5732" in out  # the controller's solver, the same optimum
     assert "\nunverified\n" in out  # no reference solved: the claim is not taken as the verdict
     assert "\noptimal (duality gap " in out  # ... unless the method's multipliers certify it
     times = re.findall(r'^(dual-active-set|qp-daqp|\s+)\s+\{.*"(?:backend|api)":"(\w+)".*\}\s+([\d.]+|nan)$', out, re.M)
