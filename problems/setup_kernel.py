@@ -142,12 +142,25 @@ def particular_and_basis(w, at, vecs, betas, perm, steps, rank, rhs, f_p, basis_
         rhs[i] = -w[perm[i]]
     _lower_solve(at, rank, rhs, f_p)
     _apply_q(vecs, betas, steps, f_p)
-    for c in range(k - rank):
-        column = basis_t[c]
+    d = k - rank
+    for c in range(d):
         for i in range(k):
-            column[i] = 0.0
-        column[rank + c] = 1.0
-        _apply_q(vecs, betas, steps, column)
+            basis_t[c, i] = 0.0
+        basis_t[c, rank + c] = 1.0
+    # Q's reflectors in reverse order on every column at once, as _apply_q on each (the same
+    # arithmetic, column by column) but with 2-D indexing: a row view a column costs numba's
+    # reference counting, which made this loop 1.5 us of a 2 us setup at n = 4.
+    for j in range(steps - 1, -1, -1):
+        beta = betas[j]
+        if beta == 0.0:
+            continue
+        for c in range(d):
+            dot = 0.0
+            for i in range(j, k):
+                dot += vecs[j, i] * basis_t[c, i]
+            dot *= beta
+            for i in range(j, k):
+                basis_t[c, i] -= dot * vecs[j, i]
 
 
 def particular(w, at, vecs, betas, perm, steps, rank, rhs, f_p):  # pragma: no cover - compiled
