@@ -202,31 +202,25 @@ def test_the_daqp_baseline_answers_the_same_problem() -> None:
 
 
 def test_a_call_allocates_nothing() -> None:
-    """A call's compiled code allocates nothing (numba's allocation counters): a solve or a step
-    counts what a call that returns at once (bad data) counts, numba's wrapping of its array
-    arguments; the forces come back in the solver's array or the caller's ``out``."""
+    """A call allocates nothing in compiled code (numba's allocation counters: its entry compiled
+    without reference counting wraps no argument either); the forces come back in the solver's
+    array or the caller's ``out``."""
     from numba.core.runtime import _nrt_python as nrt
 
     solvers = [graspbench.RealtimeSolver("dual-active-set", N, faces=FACES)]
     solvers.append(graspbench.RealtimeSolver("dual-exact-newton", N))
     g, w, mu = grasp_at(0.3), wrench_at(0.3), mu_at(0.3)
-    bad = np.full(6, np.nan)
     out = np.empty((N, 3))
     was = nrt.memsys_stats_enabled()
     nrt.memsys_enable_stats()
     try:
         for s in solvers:
             before = nrt.memsys_get_stats_alloc()
-            with pytest.raises(ValueError):
-                s.solve(g, bad, mu)
-            per_call = nrt.memsys_get_stats_alloc() - before
-            assert per_call <= 8  # one per array argument, freed when the call returns
-            before = nrt.memsys_get_stats_alloc()
             for _ in range(100):
                 s.solve(g, w, mu)
                 s.step(1.1 * w)
                 assert s.solve(g, w, 0.6, out=out)[1] is out
-            assert nrt.memsys_get_stats_alloc() - before == 300 * per_call
+            assert nrt.memsys_get_stats_alloc() == before
         # the counters do count: a batch call allocates its outputs and its workspaces
         from graspbench.methods.native.batched_exact import solve_exact_stacked
 
