@@ -96,7 +96,7 @@ def test_the_scan_covers_the_kernels_and_their_drivers() -> None:
         "methods/native/dual_first_order.py",
         "methods/native/kkt_enum.py",
         "methods/native/socp_ipm.py",
-        "runners/commands/bench.py",
+        "runners/bench/pyramid.py",
     ):
         assert module in scanned
 

@@ -33,7 +33,11 @@ README_END = "<!-- bench:end -->"
 
 
 def targets_json(targets: list[Target]) -> list[dict[str, Any]]:
-    return [{**asdict(t), "goal": None if np.isnan(t.goal) else t.goal} for t in targets]
+    # plain floats and bools: a target computed with numpy may hold numpy scalars, which JSON refuses
+    return [
+        {**asdict(t), "measured": float(t.measured), "met": bool(t.met), "goal": None if np.isnan(t.goal) else t.goal}
+        for t in targets
+    ]
 
 
 def targets_markdown(rows: list[dict[str, Any]], machine: str) -> str:
