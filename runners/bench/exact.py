@@ -23,6 +23,7 @@ from .measure import (
     solver,
 )
 from .pyramid import setup_and_solve_loop
+from .realtime import arrays, clarabel_natural_solver
 
 
 def clarabel_bare_solve(f: Formulation) -> Callable[[], Any]:
@@ -79,7 +80,7 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
     for n in sizes:
         problems = exact_feasible(random_grasps(3 * problems_per_n, n, seed=900 + n), faces)[:problems_per_n]
         per_adapter, per_bare, per_pyramid, per_time, per_solve_time, per_bare_whole = [], [], [], [], [], []
-        per_pyramid_whole, per_ipm = [], []
+        per_pyramid_whole, per_ipm, per_natural = [], [], []
         for problem in problems:
             f = build_formulation(problem, faces)
             result, expected = fast.solve(f, fast_options), clarabel_method.solve(f, clarabel_options)
@@ -92,10 +93,16 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
             per_time.append(fast_time)
             built = fast.build(f, fast_options)
             ours_solve = functools.partial(fast.solve_built, built, fast_options)
-            bare_solve = clarabel_bare_solve(f)
-            ratio, _, solve_time = interleaved_ratio(bare_solve, ours_solve, rounds)
-            per_bare.append(ratio)
+            # Clarabel's bare solve in both forms, its faster one the baseline (the fair-timing rule):
+            # our reduced null-space form, and its natural sparse one (f the variable, G f = -w)
+            reduced_solve = clarabel_bare_solve(f)
+            natural_solve = clarabel_natural_solver(n)(*arrays(problem)).solve
+            ratio, _, solve_time = interleaved_ratio(reduced_solve, ours_solve, rounds)
+            natural_ratio = interleaved_ratio(natural_solve, ours_solve, rounds)[0]
+            per_natural.append(natural_ratio)
+            per_bare.append(min(ratio, natural_ratio))
             per_solve_time.append(solve_time)
+            bare_solve = reduced_solve if ratio <= natural_ratio else natural_solve
             per_bare_whole.append(interleaved_ratio(bare_solve, ours, rounds)[0])
             per_pyramid.append(solve_phase_ratio(FASTEST_EXACT, "dual-active-set", f, max(5, rounds // 3)))
             per_ipm.append(solve_phase_ratio(FASTEST_EXACT, "socp-ipm", f, max(5, rounds // 3)))
@@ -109,7 +116,8 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
             f"n={n}: {FASTEST_EXACT} {np.median(per_time) * 1e6:.1f} us "
             f"(its solve phase {np.median(per_solve_time) * 1e6:.1f} us), "
             f"{adapter[-1]:.1f}x socp-clarabel (spread {min(per_adapter):.1f}-{max(per_adapter):.1f}), solve phase "
-            f"{bare[-1]:.1f}x Clarabel's bare solve ({min(per_bare):.1f}-{max(per_bare):.1f}; whole call "
+            f"{bare[-1]:.1f}x Clarabel's bare solve in its faster form ({min(per_bare):.1f}-{max(per_bare):.1f}; "
+            f"its natural form alone {np.median(per_natural):.1f}x; whole call "
             f"{bare_whole[-1]:.1f}x), solve phase {pyramid[-1]:.2f}x dual-active-set's m={faces} "
             f"({min(per_pyramid):.2f}-{max(per_pyramid):.2f}; whole call {pyramid_whole[-1]:.2f}x), solve phase "
             f"{np.median(per_ipm):.2f}x socp-ipm's; {len(problems)} grasps"
@@ -131,7 +139,9 @@ def target_exact_speed(sizes: tuple[int, ...], repeats: int, problems_per_n: int
         10.0,
         worst_bare >= 10.0 and unverified == 0,
         "x",
-        "the stricter baseline of the fair-timing issue: Clarabel's own solve() with its setup (constructor: "
+        "the stricter baseline of the fair-timing issue, in Clarabel's faster form (graspbench's reduced "
+        "null-space form or its natural sparse one, f the variable with G f = -w: both measured): its own "
+        "solve() with its setup (constructor: "
         f"copy, equilibration, KKT assembly and symbolic factorization) done untimed, against {FASTEST_EXACT}'s "
         "solve_built with its build (data conversion: the buffer, G_i G_i^T, the least-squares dual of f_p) "
         "done untimed; both do every "

@@ -62,10 +62,17 @@ def alternating(first: Callable[[], float], second: Callable[[], float], rounds:
 
 
 def clarabel_natural(n: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], Any]:
-    """Clarabel's whole call in its natural form, from (G, w, mu): f itself the variable, the six
+    """Clarabel's whole call in its natural form, from (G, w, mu): :func:`clarabel_natural_solver`
+    and its ``solve()``."""
+    build = clarabel_natural_solver(n)
+    return lambda g, w, mu: build(g, w, mu).solve()
+
+
+def clarabel_natural_solver(n: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], Any]:
+    """Clarabel set up in its natural form from (G, w, mu): f itself the variable, the six
     equalities as a zero cone and each contact's (mu fn, ft) in a second-order cone, A in CSC built
     from its fixed pattern (scipy's vstack and block_diag cost more than the solve), at the settings
-    of ``socp-clarabel`` (high accuracy)."""
+    of ``socp-clarabel`` (high accuracy); the solver object, not yet solved."""
     import clarabel
     import scipy.sparse as sp
     from graspbench.methods.adapters.clarabel_solver import clarabel_settings
@@ -79,15 +86,15 @@ def clarabel_natural(n: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], A
     settings = clarabel_settings("high", 200)
     q = np.zeros(k)
 
-    def call(g: np.ndarray, w: np.ndarray, mu: np.ndarray) -> Any:
+    def build(g: np.ndarray, w: np.ndarray, mu: Any) -> Any:
         cone = np.full((k, 1), -1.0)
-        cone[0::3, 0] = -mu
+        cone[0::3, 0] = -np.asarray(mu)
         data = np.concatenate([g.T, cone], axis=1).ravel()
         a = sp.csc_matrix((data, indices, indptr), shape=(6 + k, k))
         rhs = np.concatenate([-w, np.zeros(k)])
-        return clarabel.DefaultSolver(hessian, q, a, rhs, cones, settings).solve()
+        return clarabel.DefaultSolver(hessian, q, a, rhs, cones, settings)
 
-    return call
+    return build
 
 
 def target_whole_over_phase(
