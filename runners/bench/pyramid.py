@@ -236,6 +236,7 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
     out: dict[str, Any] = {"cold": [], "allocating": [], "warm": [], "refactoring": [], "ours_s": [], "daqp_s": []}
     out.update(cold_call=[], cold_model=[], warm_call=[], warm_model=[])
     out["disagree"] = 0
+    out["daqp_c_s"] = []  # DAQP's own C solve time (its info["solve_time"]) of its Python call
     solve = kernels.prepared_entry()
     for problem in feasible(random_grasps(3 * grasps, n, seed=7 * n + m), m)[:grasps]:
         f = build_formulation(problem, m)
@@ -262,6 +263,7 @@ def kernel_cell(n: int, m: int, grasps: int, rounds: int) -> dict[str, Any]:
         out["cold_model"].append(model_ratio)
         out["ours_s"].append(ours_s)
         out["daqp_s"].append(daqp_s)
+        out["daqp_c_s"].append(float(np.median([theirs()[3]["solve_time"] for _ in range(5)])))
         out["allocating"].append(interleaved_ratio(allocating, theirs, max(5, rounds // 3), block)[0])
 
         before = build_formulation(problem.with_wrench(problem.wrench * 0.95), m)
@@ -337,6 +339,13 @@ def target_kernel_vs_daqp(cells: list[tuple[int, int]], grasps: int, rounds: int
             + f" (vs daqp.solve {np.median(r[mode + '_call']):.2f}, vs daqp.Model {np.median(r[mode + '_model']):.2f}"
             + (f"; allocating call {np.median(r['allocating']):.2f})" if mode == "cold" else "")
             + (f"; nothing kept {np.median(r['refactoring']):.2f})" if mode == "warm" else "")
+            + (
+                f" [kernel {np.median(r['ours_s']) * 1e6:.2f} us, daqp.solve {np.median(r['daqp_s']) * 1e6:.2f} us,"
+                f" DAQP's own C solve in it {np.median(r['daqp_c_s']) * 1e6:.2f} us: kernel / C solve "
+                f"{np.median(r['ours_s']) / np.median(r['daqp_c_s']):.2f}x]"
+                if mode == "cold"
+                else ""
+            )
             for (n, m), r in results.items()
         )
         yield Target(
@@ -354,6 +363,12 @@ def target_kernel_vs_daqp(cells: list[tuple[int, int]], grasps: int, rounds: int
             + (
                 ", warm from its previous multipliers (daqp.solve) or its kept working set (Model)"
                 if mode == "warm"
+                else ""
+            )
+            + (
+                "; where kernel / C solve is above 1, the win over daqp.solve is DAQP's Python binding, not its"
+                " algorithm"
+                if mode == "cold"
                 else ""
             )
             + f"; {len(next(iter(results.values()))[mode])} grasps a cell; answers that differ: {disagree}",
