@@ -286,3 +286,42 @@ def test_bad_calls_raise_one_line(method: str) -> None:
     assert status in ("optimal", "infeasible")
     with pytest.raises(ValueError, match="finite"):
         solver.step(np.full(6, np.inf))
+
+
+@pytest.mark.parametrize("cone", ["pyramid", "exact"])
+def test_one_grasp_gets_the_batchs_answer(cone: str) -> None:
+    """The real-time call runs the batch's per-grasp code: on random grasps (feasible, infeasible
+    and near the edge, where the Newton method hands over to the interior point) its status and
+    forces are the batch's, a pinch grasp (rank 5) included."""
+    from graspbench.methods.native.batched import solve_stacked, stack_problems
+    from graspbench.methods.native.batched_exact import NEWTON_MAX_STEPS, solve_exact_stacked, stack_exact
+
+    from .grasps import pinch_problem, sphere_problem
+
+    problems = [sphere_problem(seed, n=4, mu=0.3, wrench_scale=scale) for seed in range(60) for scale in (0.2, 1.5)]
+    if cone == "pyramid":
+        batch = solve_stacked(*stack_problems(problems, FACES, "outer"), threads=1)
+        solver = graspbench.RealtimeSolver("dual-active-set", 4, faces=FACES)
+    else:
+        batch = solve_exact_stacked(*stack_exact(problems), threads=1)
+        solver = graspbench.RealtimeSolver("dual-exact-newton", 4)
+    for i, p in enumerate(problems):
+        status, f = solver.solve(p.grasp.grasp_matrix, p.wrench, p.grasp.mu)
+        assert status == batch.statuses[i], i
+        if cone == "pyramid":  # the same arithmetic
+            assert np.array_equal(f.ravel(), batch.forces[i], equal_nan=True), i
+            assert solver.iterations == batch.iterations[i], i
+        else:  # the Newton kernel's fastmath may round differently where it is compiled into another caller
+            assert np.allclose(f.ravel(), batch.forces[i], rtol=1e-9, atol=1e-12, equal_nan=True), i
+    assert {"optimal", "infeasible"} <= set(batch.statuses)
+    if cone == "exact":
+        assert np.any(batch.iterations > NEWTON_MAX_STEPS)  # the interior point answered some
+    pinch = pinch_problem()
+    small = graspbench.RealtimeSolver(solver.method, 2, faces=solver.faces)
+    status, f = small.solve(pinch.grasp.grasp_matrix, pinch.wrench, pinch.grasp.mu)
+    if cone == "pyramid":
+        expected = solve_stacked(*stack_problems([pinch], FACES, "outer"), threads=1)
+    else:
+        expected = solve_exact_stacked(*stack_exact([pinch]), threads=1)
+    assert status == expected.statuses[0] == "optimal"
+    assert np.allclose(f.ravel(), expected.forces[0], rtol=1e-9, atol=1e-12)
