@@ -43,8 +43,9 @@ def _one_line(err: Exception) -> str:
 class RealtimeSolver:
     """``RealtimeSolver(method, n, faces=None, pyramid="outer", accuracy="high")``: see the module text.
 
-    Costs: the constructor compiles (or loads numba's on-disk cache: about a second, several on a
-    cold cache) and solves a sample grasp, so that no call compiles; every call then writes into
+    Costs: the constructor compiles (or loads numba's on-disk cache: 1.5 s for the first in a
+    process, several seconds on a cold cache, milliseconds for the next) and solves a sample grasp,
+    so that no call compiles; every call then writes into
     buffers made there and allocates nothing. ``iterations`` is the last call's count."""
 
     method: str
