@@ -46,7 +46,8 @@ class RealtimeSolver:
     Costs: the constructor compiles (or loads numba's on-disk cache: 1.5 s for the first in a
     process, several seconds on a cold cache, milliseconds for the next) and solves a sample grasp,
     so that no call compiles; every call then writes into
-    buffers made there and allocates nothing. ``iterations`` is the last call's count."""
+    buffers made there and allocates nothing.
+    One solver per thread: the buffers are its state. ``iterations`` is the last call's count."""
 
     method: str
     n: int
