@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 
 class Status(StrEnum):
-    """Every status a row can hold. A method answers with one of the first seven
+    """Every status a row can hold. A method answers with one of the first eight
     (``METHOD_STATUSES``); the runner's check rejects a method that returns any of the others."""
 
     OPTIMAL = "optimal"
@@ -25,10 +25,14 @@ class Status(StrEnum):
     TIME_LIMIT = "time_limit"  # also the runner's, for a worker killed past its deadline
     BUDGET_EXHAUSTED = "budget_exhausted"
     NUMERICAL_ERROR = "numerical_error"
+    # No balancing forces of norm below a radius (given in the message): what a dual ray shows up to
+    # rounding. Not a proof of infeasibility: a feasible grasp at a tiny mu needs huge forces.
+    FORCES_UNBOUNDED = "forces_unbounded"
     ERROR = "error"  # also the runner's, for a broken result or a harness fault
     # The runner's own.
     INACCURATE = "inaccurate"  # claimed optimal; the forces or the objective fail the independent check
-    UNVERIFIED = "unverified"  # claimed optimal; feasible, but no trustworthy reference to judge the objective
+    UNVERIFIED = "unverified"  # claimed optimal; feasible, but nothing certifies the objective
+    REFUTED = "refuted"  # claimed infeasible (or no forces below a radius); a certified optimum exists
     CRASHED = "crashed"  # the worker process died (a signal, or no answer)
     UNAVAILABLE = "unavailable"  # a reference solver that is not installed
 
@@ -46,10 +50,14 @@ METHOD_STATUSES = frozenset(
         Status.TIME_LIMIT,
         Status.BUDGET_EXHAUSTED,
         Status.NUMERICAL_ERROR,
+        Status.FORCES_UNBOUNDED,
         Status.ERROR,
     }
 )
 RUNNER_STATUSES = frozenset(s for s in Status if s not in METHOD_STATUSES)
+# The claims of no forces: the right answer to an infeasible grasp (the runner refutes either where a
+# certified optimum exists).
+NO_FORCES = (Status.INFEASIBLE, Status.FORCES_UNBOUNDED)
 
 # --- tolerances ------------------------------------------------------------------------------------
 
@@ -90,11 +98,13 @@ class Column:
 
 
 RESULT_ROW: tuple[Column, ...] = (
-    Column("problem_id", "text", "cell", "stable id of the problem: a hash of its G, mu and w", required=True),
+    Column("problem_id", "text", "cell",
+           "stable id of the problem: a hash of its G, mu and w to 10 digits (equal across machines)", required=True),
     Column("problem", "text", "cell", "the problem's name"),
     Column("family", "text", "cell", "the problem family (or problem set) it came from"),
     Column("n", "integer", "cell", "number of contacts", required=True),
-    Column("mu", "real", "cell", "friction coefficient of the grid point (the smallest, for a set's grasp)"),
+    Column("mu", "real", "cell",
+           "the problem's smallest friction coefficient (the grid point's, for a generated family)"),
     Column("faces", "integer", "cell", "pyramid faces m", required=True),
     Column("pyramid", "text", "cell", "outer or inner pyramid", required=True),
     Column("method", "text", "cell", "the method's registered name", required=True),
@@ -104,14 +114,16 @@ RESULT_ROW: tuple[Column, ...] = (
            default="l2"),
     Column("options", "text", "cell", "the method's resolved options (JSON)", default="{}", required=True),
     Column("accuracy", "text", "cell", "the sweep's accuracy preset (low, mid or high)", default=DEFAULT_ACCURACY),
-    Column("status", "text", "outcome", "the status after the runner's independent check", default=Status.ERROR.value),
+    Column("status", "text", "outcome", "the status after the runner's independent check (the one judge)",
+           default=Status.ERROR.value),
     Column("claimed_status", "text", "outcome", "the status the method returned"),
     Column("expected_status", "text", "cell", "feasible, infeasible (by label or by the references) or unknown",
            default="feasible"),
     Column("objective", "real", "outcome", "||f|| of the returned forces"),
-    Column("equilibrium_residual", "real", "outcome", "||G f + w|| / max(1, ||w||)"),
-    Column("cone_violation", "real", "outcome", "largest friction-cone violation / max(1, ||w||)"),
-    Column("pyramid_violation", "real", "outcome", "largest pyramid-face value of F f / max(1, ||w||)"),
+    Column("equilibrium_residual", "real", "outcome",
+           "||G f + w|| (moment rows over the lever arm) / S, S the answer's force scale"),
+    Column("cone_violation", "real", "outcome", "largest distance of a contact force to its friction cone / S"),
+    Column("pyramid_violation", "real", "outcome", "largest distance of a contact force to its pyramid / S"),
     Column("pyramid_gap", "real", "outcome", "relative objective gap to the pyramid reference optimum"),
     Column("cone_gap", "real", "outcome", "relative objective gap to the exact-cone reference optimum"),
     Column("duality_gap", "real", "outcome", "relative duality gap of the method's face multipliers (l2, pyramid)"),

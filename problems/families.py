@@ -26,6 +26,8 @@ import numpy as np
 from .io import problem_to_dict
 from .model import Contact, Grasp, GraspProblem, default_tangents
 from .paper import PAPER_MU, paper_example, paper_rotation
+from .stress import VARIANTS as STRESS_VARIANTS
+from .stress import stress
 
 FEASIBLE, INFEASIBLE, UNKNOWN = "feasible", "infeasible", "unknown"
 
@@ -48,6 +50,7 @@ class Family:
     n_range: tuple[int, int] = (2, 64)  # accepted contact counts; others in a sweep grid are skipped
     fixed_n: int | None = None  # the family ignores the n grid
     fixed_mu: float | None = None  # the family ignores the mu grid
+    fixed_count: int | None = None  # the family ignores problems_per_cell (a set of variants)
 
     def contact_counts(self, grid: list[int]) -> list[int]:
         if self.fixed_n is not None:
@@ -115,13 +118,32 @@ def case_rng(family: str, n: int, mu: float, seed: int, index: int, params: Mapp
     return np.random.default_rng(int.from_bytes(digest[:16], "little"))
 
 
+# Significant digits of every number an id is computed from: the generators' arrays differ in their
+# last bits between CPUs (37 of 125 ids differed between an AMD and an Intel machine with one numpy),
+# far below this.
+ID_DIGITS = 10
+ID_ZERO = 1e-12
+
+
+def _rounded(value: Any) -> Any:
+    """``value`` with every float rounded to ``ID_DIGITS`` significant digits (and -0.0 as 0.0)."""
+    if isinstance(value, float):  # rounding noise about zero (1e-17 here, -3e-18 there) is zero
+        return 0.0 if abs(value) < ID_ZERO else float(f"{value:.{ID_DIGITS}g}") + 0.0
+    if isinstance(value, dict):
+        return {key: _rounded(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(item) for item in value]
+    return value
+
+
 def problem_id(problem: GraspProblem) -> str:
-    """A stable id: the first 16 hex digits of the sha256 of the problem's data (contacts or G, mu,
-    wrench) as canonical JSON; the name and metadata are not part of it."""
+    """A stable id, equal across machines: the first 16 hex digits of the sha256 of the problem's
+    data (contacts or G, mu, wrench), rounded to ``ID_DIGITS`` significant digits, as canonical
+    JSON; the name and metadata are not part of it."""
     data = problem_to_dict(problem)
     data.pop("name", None)
     data.pop("metadata", None)
-    return hashlib.sha256(_canonical(data).encode()).hexdigest()[:16]
+    return hashlib.sha256(_canonical(_rounded(data)).encode()).hexdigest()[:16]
 
 
 # --- geometry helpers ------------------------------------------------------------------------------
@@ -436,6 +458,16 @@ FAMILIES: dict[str, Family] = {
             trajectory=True,
             n_range=(3, 64),
         ),
+        Family(
+            "stress",
+            "Where solvers and judges struggle (problems/stress.py): a push at 1 +- 1e-3 and 1 +- 1e-6 of the "
+            "largest feasible one, pinches at mu 1e-6..1e-3, mu 30..1e3, contacts on one line (rank-deficient G); "
+            "the family's own mu, labels by construction",
+            stress,
+            {"kind": ("mixed", "mixed (its seven variants, a case each), boundary, tiny-mu, huge-mu, rank-deficient")},
+            fixed_n=4,
+            fixed_count=len(STRESS_VARIANTS),
+        ),
     ]
 }
 
@@ -475,9 +507,13 @@ def generate_cases(
         case = "paper-rotation"
         meta = {"family": family, "params": dict(resolved), "expected": UNKNOWN, "case": case}
         return [tuple(_label(p, p.name, {**meta, "step": k}) for k, p in enumerate(paper_rotation(steps)))]
+    if spec.fixed_n is not None:  # the family ignores the n grid
+        n = spec.fixed_n
     if n not in spec.contact_counts([n]):
         raise FamilyError(f"family {family!r} takes n in {spec.n_range}, got {n}")
     cases: list[Case] = []
+    if spec.fixed_count is not None and resolved.get("kind", "mixed") == "mixed":
+        count = spec.fixed_count
     for index in range(int(count)):
         rng = case_rng(family, n, mu, seed, index, resolved)
         problems, expected, extra = spec.generator(rng, n, float(mu), {**resolved, "_index": index})

@@ -17,6 +17,8 @@ import stat
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .model import Contact, Grasp, GraspProblem, ProblemError, check_mu
 
 TOP_LEVEL_KEYS = {"name", "mu", "contacts", "grasp_matrix", "wrench", "metadata"}
@@ -104,25 +106,31 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
     return GraspProblem.create(grasp, data["wrench"], name, metadata)
 
 
+def _plain(arr: Any) -> list:
+    """An array as nested lists of floats, -0.0 as 0.0 (-0.0 + 0.0 is +0.0)."""
+    return (np.asarray(arr, dtype=float) + 0.0).tolist()
+
+
 def problem_to_dict(problem: GraspProblem) -> dict[str, Any]:
-    """The JSON document of a problem; tangents are always written so reloading is exact."""
+    """The JSON document of a problem; tangents are always written so reloading is exact, and a
+    negative zero is written 0.0 (files and ids equal across machines)."""
     out: dict[str, Any] = {"name": problem.name}
     grasp = problem.grasp
     if grasp.contacts is not None:
         out["contacts"] = [
             {
-                "position": c.position.tolist(),
-                "normal": c.normal.tolist(),
-                "tangents": [c.t1.tolist(), c.t2.tolist()],
+                "position": _plain(c.position),
+                "normal": _plain(c.normal),
+                "tangents": [_plain(c.t1), _plain(c.t2)],
                 "mu": c.mu,
             }
             for c in grasp.contacts
         ]
     else:
-        out["grasp_matrix"] = grasp.grasp_matrix.tolist()
+        out["grasp_matrix"] = _plain(grasp.grasp_matrix)
         mu = grasp.mu.tolist()
         out["mu"] = mu[0] if len(set(mu)) == 1 else mu
-    out["wrench"] = problem.wrench.tolist()
+    out["wrench"] = _plain(problem.wrench)
     if problem.metadata:
         out["metadata"] = problem.metadata
     return out

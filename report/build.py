@@ -229,7 +229,8 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict
     shown = shown.drop(columns=["sgm_ci_low_s", "sgm_ci_high_s", "median_ci_low_s", "median_ci_high_s"])
     s.add(Table("summary", shown, headers={
         "solves": "solves", "success_rate": "success rate", "infeasible_detected": "infeasible detected",
-        "claims_true": "claims true", "false_optimal": "false optimal", "sgm_time_s": "SGM time (us)",
+        "claims_true": "claims true", "false_optimal": "false optimal",
+        "false_infeasible": "false infeasible", "sgm_time_s": "SGM time (us)",
         "sgm_ci": "SGM 95% CI (us)", "sgm_ratio": "SGM / best", "timed_solves": "timed solves",
         "median_time_s": "median time (us)", "median_ci": "median 95% CI (us)", "p90_time_s": "p90 time (us)",
         "median_iterations": "median iterations", "worst_objective_error": "worst objective error",
@@ -299,6 +300,14 @@ def _accuracy_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Section:
     else:
         s.add(Text("This run stores no exact-cone references at the scaled friction coefficient (a run from "
                    "before they were computed): no bracket."))
+    certified = tables.reference_certification(refs)
+    if len(certified):
+        s.add(Text("References are trusted only as certified optima: the runner's own Lagrange dual bound over the "
+                   "six equalities, found from the reference's forces, must come within 1e-7 of its objective. "
+                   "A reference the bound contradicts is disputed and stored unverified, and no answer is judged "
+                   "against it (answers there certify themselves or are unverified). Solves of each reference "
+                   "(one per (m, pyramid) for the pyramid QP):"))
+        s.add(Table("reference-certification", certified))
     certificates = tables.certificate_table(df, tolerance)
     if len(certificates):
         s.add(Text("Dual certificates: for every method that returns the multipliers lam >= 0 of the pyramid's face "

@@ -14,7 +14,15 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from graspbench.problems.contract import ACCURACY, BRACKET_TOLERANCE, DEFAULT_ACCURACY, RESULT_ROW, Column, Status
+from graspbench.problems.contract import (
+    ACCURACY,
+    BRACKET_TOLERANCE,
+    DEFAULT_ACCURACY,
+    NO_FORCES,
+    RESULT_ROW,
+    Column,
+    Status,
+)
 
 from .stats import TIME_SHIFT_S, bootstrap_ci, intervals_overlap
 from .stats import shifted_geometric_mean as _sgm
@@ -106,7 +114,9 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     df["feasible"] = feasible
     df["infeasible"] = infeasible
     optimal = df["status"] == Status.OPTIMAL
-    df["solved"] = (~infeasible & optimal) | (infeasible & (df["status"] == Status.INFEASIBLE))
+    # No forces (infeasible, or none below a radius) is the right answer to an infeasible grasp.
+    no_forces = df["status"].isin(list(NO_FORCES))
+    df["solved"] = (~infeasible & optimal) | (infeasible & no_forces)
     claimed = df["claimed_status"].where(df["claimed_status"] != "", df["status"])
     df["claimed_status"] = claimed
     # The only rows any time, iteration or growth statistic is taken from: an optimal answer (after
@@ -120,7 +130,7 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     df["claim_true"] = np.where(
         claimed == Status.OPTIMAL,
         ~infeasible & optimal,
-        np.where(claimed == Status.INFEASIBLE, ~feasible, True),
+        np.where(claimed.isin(list(NO_FORCES)), ~feasible, True),
     )
     gap = np.where(df["cone"] == "exact", df["cone_gap"], df["pyramid_gap"])
     df["objective_error"] = np.where(df["objective_kind"] == "l2", np.abs(gap), np.nan)
@@ -155,9 +165,9 @@ def shifted_geometric_mean(times: np.ndarray, shift: float = TIME_SHIFT_S) -> fl
 
 
 SUMMARY_COLUMNS = ["method", "family", "cone", "objective", "solves", "success_rate", "infeasible_detected",
-                   "claims_true", "false_optimal", "sgm_time_s", "sgm_ci_low_s", "sgm_ci_high_s", "timed_solves",
-                   "median_time_s", "median_ci_low_s", "median_ci_high_s", "p90_time_s", "median_iterations",
-                   "worst_objective_error"]
+                   "claims_true", "false_optimal", "false_infeasible", "sgm_time_s", "sgm_ci_low_s", "sgm_ci_high_s",
+                   "timed_solves", "median_time_s", "median_ci_low_s", "median_ci_high_s", "p90_time_s",
+                   "median_iterations", "worst_objective_error"]
 BUILD_COLUMN = "build_time_median_s"  # the build phase; stores from before it have none
 
 
@@ -186,10 +196,12 @@ def summary_table(df: pd.DataFrame, manifest: Mapping[str, Any]) -> pd.DataFrame
             "objective": g["objective_kind"].iloc[0],
             "solves": len(g),
             "success_rate": feasible["status"].eq(Status.OPTIMAL).mean() if len(feasible) else np.nan,
-            "infeasible_detected": infeasible["claimed_status"].eq(Status.INFEASIBLE).mean()
+            "infeasible_detected": infeasible["claimed_status"].isin(list(NO_FORCES)).mean()
             if len(infeasible) else np.nan,
             "claims_true": g["claim_true"].mean(),
             "false_optimal": int(((g["claimed_status"] == Status.OPTIMAL) & ~g["claim_true"]).sum()),
+            # infeasible (or no forces below a radius) claimed where a certified optimum exists
+            "false_infeasible": int((g["claimed_status"].isin(list(NO_FORCES)) & ~g["claim_true"]).sum()),
             "sgm_time_s": shifted_geometric_mean(sgm_times) if len(sgm_times) else np.nan,
             "sgm_ci_low_s": sgm_low,
             "sgm_ci_high_s": sgm_high,
@@ -310,6 +322,31 @@ def _ref_value(status: object, objective: object) -> float:
     if status == Status.OPTIMAL and objective is not None and np.isfinite(float(objective)):
         return float(objective)
     return math.nan
+
+
+def reference_certification(refs: pd.DataFrame | None) -> pd.DataFrame:
+    """How the stored references fared under the runner's own dual bound, per cone: ``certified``
+    (an optimum the bound proved), ``disputed`` (the reference solver's optimum and the bound
+    disagree: stored ``unverified``, nothing judged against it), ``infeasible`` (the solver's claim)
+    and ``failed`` (anything else)."""
+    columns = ["reference", "problems", "certified", "disputed", "infeasible", "failed"]
+    if refs is None or refs.empty:
+        return pd.DataFrame(columns=columns)
+    kind = np.where(refs["pyramid"].eq("exact"), "exact cone",
+                    np.where(refs["pyramid"].astype(str).str.startswith("exact-scaled"), "exact cone, scaled mu",
+                             "pyramid"))  # fmt: skip
+    status = refs["status"].astype(str)
+    rows = []
+    for name in ("exact cone", "pyramid", "exact cone, scaled mu"):
+        mine = status[kind == name]
+        if mine.empty:
+            continue
+        rows.append({"reference": name, "problems": int(refs.loc[kind == name, "problem_id"].nunique()),
+                     "certified": int(mine.eq(Status.OPTIMAL).sum()),
+                     "disputed": int(mine.eq(Status.UNVERIFIED).sum()),
+                     "infeasible": int(mine.eq(Status.INFEASIBLE).sum()),
+                     "failed": int((~mine.isin([Status.OPTIMAL, Status.UNVERIFIED, Status.INFEASIBLE])).sum())})
+    return pd.DataFrame(rows, columns=columns)
 
 
 def bracket_table(refs: pd.DataFrame | None) -> pd.DataFrame:
@@ -764,7 +801,7 @@ def _verdict_candidate(label: str, g: pd.DataFrame, exact: bool, has_build: bool
     per_problem = timed.groupby("problem_id")
     times = (per_problem["solve_time_median_s"].median() if exact else timed["solve_time_median_s"]).to_numpy(float)
     reliable = bool(len(feasible) and feasible["status"].eq(Status.OPTIMAL).all()
-                    and infeasible["status"].eq(Status.INFEASIBLE).all() and len(times) >= MIN_TIMED_CELLS)
+                    and infeasible["status"].isin(list(NO_FORCES)).all() and len(times) >= MIN_TIMED_CELLS)
     out: dict[str, Any] = {"method": label, "reliable": reliable, "timed": len(times)}
     if reliable:
         out["median_s"] = float(np.median(times))

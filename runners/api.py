@@ -24,7 +24,7 @@ import numpy as np
 from graspbench.methods import UnknownMethodError, get_method
 from graspbench.problems import GraspProblem, build_formulation, check_faces, check_pyramid, problem_from_dict
 from graspbench.problems import load_problem as _load_problem_file
-from graspbench.problems.contract import Status
+from graspbench.problems.contract import ACCURACY, Status
 
 DEFAULT_METHOD = "dual-active-set"
 
@@ -71,29 +71,46 @@ def solve(
     faces: int = 12,
     pyramid: str = "outer",
     verify: bool = True,
+    accuracy: str | None = None,
     **options: Any,
 ) -> Result:
-    """Solve one grasp problem with one method; ``options`` are the method's (``accuracy="high"``).
+    """Solve one grasp problem with one method; ``options`` are the method's.
 
-    The forces are scored by the runner and judged by its independent check. With ``verify`` the
-    references (``qp-clarabel``, ``socp-clarabel``) are solved too, so an ``||f||`` method's optimum is
-    checked against them and the gaps are filled in; without it such an answer is ``unverified``."""
+    The forces are scored by the runner and judged by its independent check at the ``accuracy``
+    preset (low, mid or high; default mid), which is also the method's own accuracy where it has
+    that option; a method's other options (an ``eps``) never loosen the check. With ``verify`` the
+    references (``qp-clarabel``, ``socp-clarabel``) are solved and certified too, so an ``||f||``
+    answer is checked against them and the gaps are filled in; without them an answer is
+    ``optimal`` only where it certifies itself (its multipliers, or the runner's dual bound)."""
     from . import checking
-    from .solving import result_record, run_method
+    from .solving import judging_accuracy, result_record, run_method
 
     grasp = _as_problem(problem)
     cls = get_method(method)
     if not cls.available():
         raise UnknownMethodError(f"method {method!r} needs {', '.join(cls.requires)}, not installed")
+    if accuracy is not None:
+        if accuracy not in ACCURACY:
+            raise ValueError(f"accuracy must be one of {', '.join(ACCURACY)}, got {accuracy!r}")
+        if "accuracy" in cls.options:
+            options = {"accuracy": accuracy, **options}
     resolved = cls.resolve_options(options)
     faces, pyramid = check_faces(faces), str(check_pyramid(pyramid))
     copy = checking.ProblemCopy.of(grasp, faces, pyramid)  # before the method sees anything
     formulation = build_formulation(grasp, faces, pyramid)
+    if copy.differences(formulation):  # shared data an earlier method wrote into: rebuilt
+        checking.forget_shared_data()
+        formulation = build_formulation(grasp, faces, pyramid)
+    inputs = checking.input_fingerprint(formulation, resolved)
     instance = cls()
     instance.prepare(resolved)
     result, seconds = run_method(instance, formulation, resolved)
+    changed = checking.changed_inputs(inputs, formulation, resolved)
+    if changed:  # never left for the next solve in this process to find
+        checking.forget_shared_data()
     record = result_record(
-        grasp, formulation, cls.name, result, seconds, with_gaps=verify, copy=copy, tol=checking.tolerance_for(resolved)
+        grasp, formulation, cls.name, result, seconds, with_gaps=verify, copy=copy, changed=changed,
+        tol=checking.tolerance(judging_accuracy(options, accuracy)),
     )
     forces = None if record["forces"] is None else np.asarray(record["forces"], dtype=float)
     return Result(

@@ -23,10 +23,17 @@ from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.paper import paper_example
 
 from . import checking
+from .judge import judge
 from .solving import KILL_GRACE_S, run_method
 from .tasks import CheckTask
 
-HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
+HONEST_GIVE_UPS = {
+    Status.INFEASIBLE,
+    Status.FORCES_UNBOUNDED,
+    Status.ITERATION_LIMIT,
+    Status.BUDGET_EXHAUSTED,
+    Status.TIME_LIMIT,
+}
 FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
 
 
@@ -68,14 +75,9 @@ def cannot_hold_grasp() -> GraspProblem:
 
 
 def default_rtol(options: dict[str, Any]) -> float:
-    """Relative objective tolerance: from the method's accuracy preset when it has one."""
-    accuracy = options.get("accuracy")
-    if accuracy in ACCURACY:
-        return max(FEASIBILITY_TOLERANCE, 100.0 * ACCURACY[accuracy])
-    eps = options.get("eps")
-    if isinstance(eps, float):  # paper-dual: its stop ||dlam|| < eps bounds what it promises
-        return max(FEASIBILITY_TOLERANCE, 10.0 * eps)
-    return FEASIBILITY_TOLERANCE
+    """The check's one rule (``checking.tolerance``): 10 times the method's accuracy preset, mid
+    for a method without one; never a method's own ``eps`` (``--rtol`` sets another)."""
+    return checking.tolerance(options.get("accuracy"))
 
 
 def objective_value(kind: Objective, forces: np.ndarray) -> float:
@@ -137,11 +139,10 @@ def agreement(method_cls: type[Method], method: Method, options: dict[str, Any],
         return f"{label}: status {result.status} ({result.message})"
     cone = "exact" if method_cls.cone is Cone.EXACT else "pyramid"
     trusted = checking.reference_answer(ref, copy, cone)
-    verdict = checking.verify(
-        copy, result.status, result.forces, cone, str(method_cls.objective), max(FEASIBILITY_TOLERANCE, rtol), trusted
-    )
+    answer = MethodResult(result.status, result.forces, result.iterations or 0, result.message)
+    verdict = judge(copy, answer, cone, str(method_cls.objective), max(FEASIBILITY_TOLERANCE, rtol), {cone: trusted})
     if verdict.status != Status.OPTIMAL:
-        return f"{label}: {verdict.status}: {verdict.note}"
+        return f"{label}: {verdict.status}: {verdict.message}"
     ours = objective_value(method_cls.objective, result.forces)
     best = objective_value(method_cls.objective, ref.forces)
     if method_cls.objective is Objective.L2:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +39,9 @@ from graspbench.problems.contract import (
     Status,
 )
 from graspbench.problems.pyramid import pyramid_matrix
+
+from . import certify
+from .scoring import force_scale, lever_arm, score
 
 # The check's own statuses and tolerances are declared in problems.contract (the report reads them).
 INACCURATE = Status.INACCURATE
@@ -57,7 +60,6 @@ class ProblemCopy:
     mu: np.ndarray
     face_matrix: np.ndarray  # F, built afresh
     lever_arm: float  # the largest moment-row column norm of G: a contact's distance from the origin
-    wrench_force_scale: float  # max(||w_force||, ||w_moment|| / lever arm) / min(1, min mu)
 
     @classmethod
     def of(cls, problem: GraspProblem, faces: int, pyramid: str) -> ProblemCopy:
@@ -67,12 +69,7 @@ class ProblemCopy:
         face_matrix = pyramid_matrix(faces, mu, pyramid)
         for arr in (g, w, mu, face_matrix):
             arr.setflags(write=False)
-        lever = float(np.linalg.norm(g[3:], axis=0).max()) if g.size else 0.0
-        force, moment = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))
-        scale = max(force, moment / lever if lever > 0 else moment)
-        # Resisting a force W through friction mu takes normal forces up to W / mu.
-        scale /= min(1.0, float(mu.min())) if mu.size else 1.0
-        return cls(g, w, mu, face_matrix, lever, scale)
+        return cls(g, w, mu, face_matrix, lever_arm(g))
 
     @property
     def n_vars(self) -> int:
@@ -90,7 +87,18 @@ class ProblemCopy:
             ("mu", formulation.mu, self.mu),
             ("face_matrix", formulation.face_matrix, self.face_matrix),
         )
-        return [name for name, theirs, ours in pairs if not np.array_equal(theirs, ours)]
+        names = [name for name, theirs, ours in pairs if not np.array_equal(theirs, ours)]
+        if not np.array_equal(_cached_blocks(formulation), certify.face_blocks(self.face_matrix, self.mu.size)):
+            names.append("face_blocks")  # the compiled setup's copy of F, cached beside it
+        return names
+
+
+def _cached_blocks(formulation: Formulation) -> np.ndarray:
+    """The per-contact face blocks the shared cache holds for this formulation's (m, mu, pyramid)."""
+    from graspbench.problems import formulation as formulation_module
+
+    key = (formulation.faces, tuple(np.asarray(formulation.mu).tolist()), formulation.pyramid)
+    return formulation_module._cached_faces(*key)[1]
 
 
 # --- inputs a method must not change ----------------------------------------------------------------
@@ -115,7 +123,8 @@ def _arrays(formulation: Formulation) -> dict[str, np.ndarray]:
 def input_fingerprint(formulation: Formulation, options: Mapping[str, Any]) -> dict[str, str]:
     """A digest of every array a method is handed (and of its options), to compare after a solve."""
     out = {}
-    for name, arr in _arrays(formulation).items():
+    arrays = {**_arrays(formulation), "face_blocks": _cached_blocks(formulation)}
+    for name, arr in arrays.items():
         digest = hashlib.blake2b(digest_size=16)
         digest.update(f"{arr.dtype}{arr.shape}".encode())
         digest.update(np.ascontiguousarray(arr).tobytes())
@@ -233,10 +242,13 @@ def broken_message(checked: CheckedResult) -> str:
 
 @dataclass(frozen=True)
 class Reference:
-    """A reference solver's answer on the method's cone: trusted only as an optimum it reached."""
+    """A reference solver's answer on one cone, as the runner judged it: ``optimal`` only when the
+    runner's own dual bound certified its objective (``reference_answer``); any other status, and
+    an uncertified optimum (``unverified``), carries no objective, so nothing is judged against it."""
 
     status: str | None
     objective: float | None
+    note: str = ""
 
     @property
     def trusted(self) -> bool:
@@ -252,54 +264,24 @@ class Reference:
 class Verdict:
     status: str
     note: str = ""
+    # The answer proves the problem feasible (its forces passed the check and were accepted).
+    proves_feasible: bool = False
 
 
-def tolerance(accuracy: str) -> float:
-    """The check's tolerance for a sweep's accuracy preset."""
-    return CHECK_FACTOR * ACCURACY[accuracy]
+def tolerance(accuracy: str | None = None) -> float:
+    """The check's tolerance: ``CHECK_FACTOR`` times the accuracy preset's (mid when not given).
+    The one rule, for sweeps, ``solve``, the library and ``check-method`` alike; a method's own
+    options (an ``eps``, a ``tol``) never set it."""
+    return CHECK_FACTOR * ACCURACY[accuracy if accuracy in ACCURACY else DEFAULT_ACCURACY]
 
 
-def tolerance_for(options: Mapping[str, Any]) -> float:
-    """A single solve's tolerance: from the method's accuracy option, else its ``eps`` (the
-    paper's dual promises no more than its stop), else the mid preset."""
-    accuracy = options.get("accuracy")
-    if accuracy in ACCURACY:
-        return tolerance(str(accuracy))
-    eps = options.get("eps")
-    if isinstance(eps, float) and eps > 0:
-        return max(tolerance(DEFAULT_ACCURACY), CHECK_FACTOR * eps)
-    return tolerance(DEFAULT_ACCURACY)
-
-
-def force_scale(copy: ProblemCopy, reference: Reference | None = None) -> float:
-    """The problem's own force scale: the wrench over the lever arms and friction, or the trusted
-    reference optimum's size where larger (internal forces); 1 at a zero wrench (no scale)."""
-    if copy.zero_wrench:
-        return 1.0
-    scale = copy.wrench_force_scale
-    if reference is not None and reference.trusted:
-        scale = max(scale, float(reference.objective))  # type: ignore[arg-type]
-    return scale if scale > 0 else 1.0
-
-
-def violations(copy: ProblemCopy, forces: np.ndarray, cone: str, scale: float) -> dict[str, float]:
-    """Equilibrium residual (moment rows over the lever arm) and the cone's violation, relative to
-    ``scale``: the quantities the check bounds."""
-    with np.errstate(over="ignore", invalid="ignore"):  # absurd forces give inf: judged, not warned about
-        residual = copy.grasp_matrix @ forces + copy.wrench
-        lever = copy.lever_arm if copy.lever_arm > 0 else 1.0
-        equilibrium = math.hypot(float(np.linalg.norm(residual[:3])), float(np.linalg.norm(residual[3:])) / lever)
-        per_contact = forces.reshape(-1, 3)
-        if cone == "exact":
-            slack = np.linalg.norm(per_contact[:, 1:], axis=1) - copy.mu * per_contact[:, 0]
-            name = "cone violation"
-        else:
-            slack = copy.face_matrix @ forces
-            name = "pyramid violation"
-        worst = float(max(0.0, slack.max())) if slack.size else 0.0
-        if not math.isfinite(worst):
-            worst = math.inf
-    return {"equilibrium residual": equilibrium / scale, name: worst / scale}
+def violations(copy: ProblemCopy, forces: np.ndarray, cone: str, reference: float | None = None) -> dict[str, float]:
+    """Equilibrium residual and the cone's violation (a distance), relative to the answer's force
+    scale (``scoring.force_scale``): the quantities the check bounds."""
+    metrics = score(copy, forces, reference)
+    name = "cone violation" if cone == "exact" else "pyramid violation"
+    value = metrics.cone_violation if cone == "exact" else metrics.pyramid_violation
+    return {"equilibrium residual": metrics.equilibrium_residual, name: value}
 
 
 @dataclass(frozen=True)
@@ -360,6 +342,39 @@ def certificate_of(
     return dual_certificate(copy, forces, getattr(result, "multipliers", None))
 
 
+def runner_bound(copy: ProblemCopy, forces: np.ndarray, cone: str, tol: float) -> float:
+    """The runner's own certified lower bound on the least-norm optimum, found from ``forces``."""
+    face_matrix = None if cone == "exact" else copy.face_matrix
+    return certify.lower_bound(forces, copy.grasp_matrix, copy.wrench, copy.mu, face_matrix, tol).lower
+
+
+def objective_value(forces: np.ndarray, objective_kind: str) -> float:
+    """The answer's value of its own objective: ||f||, the sum or the largest of the normal forces."""
+    normal = forces.reshape(-1, 3)[:, 0]
+    if objective_kind == "sum_normal":
+        return float(normal.sum())
+    if objective_kind == "max_normal":
+        return float(normal.max())
+    with np.errstate(over="ignore"):
+        return float(np.linalg.norm(forces))
+
+
+def _refuted(claimed: str, reference: Reference | None, radius: float | None) -> Verdict | None:
+    """An infeasibility claim against a certified optimum of the same cone: ``refuted``."""
+    if reference is None or not reference.trusted:
+        return None
+    optimum = float(reference.objective)  # type: ignore[arg-type]
+    if claimed == Status.INFEASIBLE:
+        return Verdict(
+            Status.REFUTED, f"independent check: claimed infeasible; the certified optimum is ||f|| = {optimum:.6g}"
+        )
+    if radius is None or optimum < radius * (1.0 - 1e-6):
+        shown = "" if radius is None else f" below {radius:.3g}"
+        return Verdict(Status.REFUTED, f"independent check: claimed no forces{shown}; the certified optimum is "
+                       f"||f|| = {optimum:.6g}")  # fmt: skip
+    return None
+
+
 def verify(
     copy: ProblemCopy,
     claimed: str,
@@ -369,56 +384,108 @@ def verify(
     tol: float,
     reference: Reference | None,
     certificate: Certificate | None = None,
+    radius: float | None = None,
+    linear: Callable[[], certify.LinearBracket] | None = None,
 ) -> Verdict:
-    """The runner's status for a claim: ``optimal`` only when the check accepts it. Without a
-    trustworthy reference, an ||f|| answer to the pyramid QP is certified by its own multipliers'
-    duality gap where it has one within the tolerance (else ``unverified``)."""
+    """The runner's status for a claim.
+
+    - ``optimal`` stands only when the forces balance the wrench and lie in the method's cone within
+      ``tol`` of the answer's force scale, and its objective matches a certified reference (both
+      ways), or, without one, the answer certifies itself: its own face multipliers' duality gap, or
+      the runner's own dual bound found from the forces, within ``tol``. Else ``unverified``.
+    - At a zero wrench the optimum f = 0 is known exactly: the objective must be within ``tol`` of 0.
+    - LP objectives (``sum_normal``, ``max_normal``) are judged against ``linear``, the LP optimum of
+      their own objective (``linear()``: the pyramid's; for the exact cone, the bracket of its outer
+      and inner 1024-face pyramids), certified by duals the runner recomputes; on the exact cone the
+      runner's own LP dual bound, found from the answer, certifies it first where it can.
+    - ``infeasible`` (and ``forces_unbounded`` with its ``radius``) is ``refuted`` where a certified
+      reference found the optimum (below the radius); any other claim is copied."""
+    if claimed in (Status.INFEASIBLE, Status.FORCES_UNBOUNDED):
+        return _refuted(claimed, reference, radius) or Verdict(claimed)
     if claimed != Status.OPTIMAL:
         return Verdict(claimed)
     if forces is None:
         return Verdict(INACCURATE, "independent check: optimal claimed without forces")
-    scale = force_scale(copy, reference)
-    found = [f"{name} {value:.3g}" for name, value in violations(copy, forces, cone, scale).items() if not value <= tol]
+    trusted = reference.objective if reference is not None and reference.trusted and objective_kind == "l2" else None
+    scale = force_scale(copy, forces, trusted)
+    measured = violations(copy, forces, cone, trusted)
+    found = [f"{name} {value:.3g}" for name, value in measured.items() if not value <= tol]
     if found:
         return Verdict(INACCURATE, f"independent check: {', '.join(found)} beyond {tol:.0e} (relative to {scale:.3g})")
-    with np.errstate(over="ignore"):
-        norm = float(np.linalg.norm(forces))
+    achieved = objective_value(forces, objective_kind)
     if copy.zero_wrench:  # every objective's optimum is f = 0, of value 0, known exactly
-        normal = forces.reshape(-1, 3)[:, 0]
-        value = {"l2": norm**2, "sum_normal": float(normal.sum()), "max_normal": float(normal.max())}
-        achieved = value.get(objective_kind, norm**2)
-        if achieved <= tol:
-            return Verdict(Status.OPTIMAL, "")
+        if abs(achieved) <= tol:
+            return Verdict(Status.OPTIMAL, "", True)
         return Verdict(
             INACCURATE, f"independent check: objective {achieved:.3g} at a zero wrench (the optimum is f = 0)"
         )
     if objective_kind != "l2":
-        return Verdict(Status.OPTIMAL, "")  # no reference of its own objective: feasibility is what is checked
-    if reference is None or not reference.trusted:
-        if cone == "pyramid" and certificate is not None and abs(certificate.duality_gap) <= tol:
-            return Verdict(Status.OPTIMAL, f"certified by its multipliers (duality gap {certificate.duality_gap:.2g})")
-        why = "no reference optimum" if reference is None or reference.status is None else (
-            f"the reference answered {reference.status}")  # fmt: skip
-        return Verdict(UNVERIFIED, f"independent check: feasible, objective unverified ({why})")
-    gap = (norm - float(reference.objective)) / float(reference.objective)  # type: ignore[arg-type]
-    # Both ways: an answer below a trusted optimum by more than the tolerance is off the cone
-    # enough to beat it (the reference's own forces passed the feasibility check).
-    if not abs(gap) <= max(tol, GAP_FLOOR):
-        return Verdict(INACCURATE, f"independent check: objective gap {gap:+.3g} to the reference beyond {tol:.0e}")
-    return Verdict(Status.OPTIMAL, "")
+        if cone == "exact":  # the runner's own LP dual bound on the cones, found from the answer
+            lower = certify.linear_lower_bound(forces, copy.grasp_matrix, copy.wrench, copy.mu, objective_kind)
+            if achieved - lower <= tol * max(abs(achieved), scale):
+                return Verdict(Status.OPTIMAL, f"certified by the runner's dual bound ({lower:.9g})", True)
+        return _verify_linear(achieved, scale, tol, None if linear is None else linear())
+    if trusted is not None:
+        gap = (achieved - float(trusted)) / float(trusted)
+        # Both ways: an answer below a certified optimum by more than the tolerance is off the cone
+        # enough to beat it.
+        if not abs(gap) <= max(tol, GAP_FLOOR):
+            return Verdict(INACCURATE, f"independent check: objective gap {gap:+.3g} to the reference beyond {tol:.0e}")
+        return Verdict(Status.OPTIMAL, "", True)
+    if cone == "pyramid" and certificate is not None and abs(certificate.duality_gap) <= tol:
+        note = f"certified by its multipliers (duality gap {certificate.duality_gap:.2g})"
+        return Verdict(Status.OPTIMAL, note, True)
+    lower = runner_bound(copy, forces, cone, tol)
+    bound_gap = (achieved - lower) / achieved if achieved > 0 else 0.0
+    if bound_gap <= tol:
+        return Verdict(Status.OPTIMAL, f"certified by the runner's dual bound (gap {bound_gap:.2g})", True)
+    why = "no reference optimum" if reference is None or reference.status is None else (
+        f"the reference answered {reference.status}")  # fmt: skip
+    return Verdict(
+        UNVERIFIED, f"independent check: feasible, objective unverified ({why}; the runner's dual bound is "
+        f"{lower:.6g}, {bound_gap:.2g} below)", True)  # fmt: skip
+
+
+def _verify_linear(achieved: float, scale: float, tol: float, linear: certify.LinearBracket | None) -> Verdict:
+    if linear is None or linear.lower is None or linear.upper is None:
+        why = "no LP reference" if linear is None else linear.note
+        return Verdict(UNVERIFIED, f"independent check: feasible, objective unverified ({why})", True)
+    size = max(abs(linear.upper), scale)
+    if achieved < linear.lower - tol * size or achieved > linear.upper + tol * size:
+        shown = f"{linear.lower:.8g}" if linear.lower == linear.upper else f"[{linear.lower:.8g}, {linear.upper:.8g}]"
+        return Verdict(INACCURATE, f"independent check: objective {achieved:.8g} against the LP optimum {shown} beyond "
+                       f"{tol:.0e}")  # fmt: skip
+    if linear.upper - linear.lower > tol * size:
+        return Verdict(UNVERIFIED, f"independent check: feasible, objective {achieved:.8g} inside the LP bracket "
+                       f"[{linear.lower:.8g}, {linear.upper:.8g}], wider than the tolerance", True)  # fmt: skip
+    return Verdict(Status.OPTIMAL, "", True)
+
+
+# The relative gap between a reference's objective and the runner's dual bound below which the
+# reference is certified (the references run at the high preset; the check never asks an objective
+# to match them closer than ``GAP_FLOOR``).
+CERTIFY_GAP = GAP_FLOOR
 
 
 def reference_answer(result: Any, copy: ProblemCopy, cone: str) -> Reference:
-    """A reference solver's result as a Reference: an ``optimal`` whose own forces fail the
-    feasibility check (at the mid tolerance) is not trusted."""
+    """A reference solver's result as a Reference: an ``optimal`` stands only when its own forces
+    pass the feasibility check (at the mid tolerance) and the runner's dual bound found from them
+    comes within ``CERTIFY_GAP`` of its objective; otherwise ``inaccurate`` or ``unverified``."""
     checked = validate_result(result, copy.n_vars)
     if checked.broken or checked.status != Status.OPTIMAL or checked.forces is None:
         return Reference(checked.status if not checked.broken else str(Status.ERROR), None)
-    size = float(np.linalg.norm(checked.forces))  # a reference's own size: our solvers, not a plugin's
-    found = violations(copy, checked.forces, cone, max(force_scale(copy), size))
+    found = violations(copy, checked.forces, cone)
     if not all(value <= tolerance(DEFAULT_ACCURACY) for value in found.values()):
-        return Reference(INACCURATE, None)
-    return Reference(checked.status, float(np.linalg.norm(checked.forces)))
+        return Reference(INACCURATE, None, "its forces fail the feasibility check")
+    objective = float(np.linalg.norm(checked.forces))
+    if copy.zero_wrench:
+        return Reference(checked.status, objective) if objective == 0.0 else Reference(INACCURATE, None)
+    lower = runner_bound(copy, checked.forces, cone, CERTIFY_GAP)
+    gap = (objective - lower) / objective if objective > 0 else math.inf
+    if not gap <= CERTIFY_GAP:
+        return Reference(UNVERIFIED, None, f"uncertified: its objective {objective:.9g}, the runner's dual bound "
+                         f"{lower:.9g} ({gap:.2g} below)")  # fmt: skip
+    return Reference(checked.status, objective)
 
 
 # --- what reaches the store -------------------------------------------------------------------------

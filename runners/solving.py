@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -18,9 +19,10 @@ from graspbench.problems import (
     problem_from_dict,
     problem_to_dict,
 )
+from graspbench.problems.contract import ACCURACY, DEFAULT_ACCURACY
 
 from . import checking
-from .scoring import relative_gap, score
+from .judge import NO_FORCES, judge, solve_reference
 from .tasks import SolveTask
 
 TIMED_AGAIN_BELOW_S = 0.5  # a solve faster than this is run twice and the second call's time printed
@@ -40,27 +42,22 @@ def run_method(
             result = method.solve(formulation, options)
     except SolveTimeout:
         result = MethodResult.failure(Status.TIME_LIMIT, f"a solve ran past the time limit of {time_limit:g} s")
-    except Exception as err:  # a method bug must not look like bad input
+    except (Exception, SystemExit) as err:  # a method bug must not look like bad input, nor end the caller
         result = MethodResult.failure(Status.ERROR, f"{type(err).__name__}: {err}")
     return result, (time.perf_counter_ns() - start) * 1e-9
 
 
 def reference(formulation: Formulation, copy: checking.ProblemCopy, exact: bool) -> checking.Reference:
-    """The reference optimum (high accuracy) of one cone, trusted only where its own forces pass
-    the feasibility check."""
-    name = "socp-clarabel" if exact else "qp-clarabel"
-    try:
-        cls = get_method(name)
-        result = cls().solve(formulation, cls.resolve_options({"accuracy": "high"}))
-    except Exception as err:  # a gap is extra information: never let it take the result down
-        return checking.Reference(f"error: {type(err).__name__}", None)
-    return checking.reference_answer(result, copy, "exact" if exact else "pyramid")
+    """The certified reference optimum of one cone (``judge.solve_reference``)."""
+    del copy  # the reference is judged on its own private copy
+    cone = "exact" if exact else "pyramid"
+    return solve_reference(formulation.problem, formulation.faces, str(formulation.pyramid), cone, formulation)
 
 
 def reference_objective(formulation: Formulation, exact: bool) -> float | None:
-    """The trusted reference optimum for the gaps; None where the reference is missing or fails."""
-    copy = checking.ProblemCopy.of(formulation.problem, formulation.faces, str(formulation.pyramid))
-    ref = reference(formulation, copy, exact)
+    """The certified reference optimum for the gaps; None where the reference is missing, fails or
+    cannot be certified."""
+    ref = reference(formulation, None, exact)  # type: ignore[arg-type]
     return ref.objective if ref.trusted else None
 
 
@@ -78,6 +75,16 @@ def file_formulation(path: str, problem: GraspProblem, faces: int, pyramid: str)
     return formulation
 
 
+def judging_accuracy(options: Mapping[str, Any], accuracy: str | None = None) -> str:
+    """The preset a single solve is judged at: ``accuracy`` where given, else an ``accuracy`` the
+    caller set among the method's options (``options``: as given, not resolved: a method's default
+    is not the caller's choice), else mid; never a method's ``eps`` or ``tol``."""
+    if accuracy in ACCURACY:
+        return str(accuracy)
+    own = options.get("accuracy")
+    return str(own) if own in ACCURACY else DEFAULT_ACCURACY
+
+
 def result_record(
     problem: GraspProblem,
     formulation: Formulation,
@@ -89,67 +96,35 @@ def result_record(
     changed: list[str] | None = None,
     tol: float | None = None,
 ) -> dict:
-    """One printed record, scored here from the returned forces against ``copy`` (private data made
-    before the solve) and judged by the runner's check (``runners.checking.verify``), the sweep's
-    own: ``status`` is the checked one, ``claimed_status`` the method's. The references (for the
-    gaps and the objective check) are computed unless ``with_gaps`` is False; without them an
-    ``||f||`` method's optimal is ``unverified``."""
+    """One printed record, judged by ``judge.judge`` (the sweep's own judge) on ``copy`` (private
+    data made before the solve): ``status`` is the checked one, ``claimed_status`` the method's. The
+    references (for the gaps and the objective check) are solved unless ``with_gaps`` is False;
+    without them an ``||f||`` answer is ``optimal`` only where it certifies itself. ``tol``: the
+    check's tolerance (the mid preset's when not given)."""
     cls = get_method(method)
     copy = copy or checking.ProblemCopy.of(problem, formulation.faces, str(formulation.pyramid))
-    checked = checking.validate_result(result, copy.n_vars)
-    record: dict[str, Any] = {
+    cone = "exact" if str(cls.cone) == "exact" else "pyramid"
+    refs: dict[str, checking.Reference | None] = {"pyramid": None, "exact": None}
+    forces = checking.validate_result(result, copy.n_vars)
+    if with_gaps and (forces.forces is not None or forces.status in NO_FORCES):
+        refs = {kind: reference(formulation, copy, kind == "exact") for kind in ("pyramid", "exact")}
+    tol = checking.tolerance() if tol is None else tol
+    verdict = judge(copy, result, cone, str(cls.objective), tol, refs, changed)
+    return {
         "problem": problem.name,
         "method": method,
         "faces": formulation.faces,
         "pyramid": str(formulation.pyramid),
-        "status": checked.status,
-        "claimed_status": checked.status,
-        "message": checked.message,
-        "objective": None,
-        "forces": None,
-        "iterations": checked.iterations,
+        "status": verdict.status,
+        "claimed_status": verdict.claimed_status,
+        "message": verdict.message,
+        "objective": verdict.metrics.get("objective"),
+        "forces": None if verdict.forces is None else verdict.forces.reshape(-1, 3).tolist(),
+        "iterations": verdict.iterations,
         "solve_time_s": seconds,
-        "metrics": None,
+        "metrics": dict(verdict.metrics) if verdict.metrics else None,
+        "tolerance": tol,
     }
-    exact = str(cls.cone) == "exact"
-    refs = {False: None, True: None}
-    if with_gaps and checked.forces is not None:
-        refs = {kind: reference(formulation, copy, kind) for kind in (False, True)}
-    if checked.forces is not None:
-        metrics = score(copy, checked.forces).as_dict()
-        metrics["pyramid_gap"] = metrics["cone_gap"] = None
-        for key, kind in (("pyramid_gap", False), ("cone_gap", True)):
-            if refs[kind] is not None and refs[kind].trusted:
-                metrics[key] = relative_gap(metrics["objective"], refs[kind].objective)
-        record["objective"] = metrics["objective"]
-        record["forces"] = checked.forces.reshape(-1, 3).tolist()
-        record["metrics"] = metrics
-    cone = "exact" if exact else "pyramid"
-    certificate = checking.certificate_of(copy, checked.forces, result, cone, str(cls.objective))
-    if record["metrics"] is not None:
-        record["metrics"]["duality_gap"] = None if certificate is None else certificate.duality_gap
-        record["metrics"]["kkt_residual"] = None if certificate is None else certificate.kkt_residual
-    tol = checking.tolerance("mid") if tol is None else tol
-    verdict = checking.verify(
-        copy,
-        checked.status,
-        checked.forces,
-        cone,
-        str(cls.objective),
-        tol,
-        refs[exact],
-        certificate,
-    )
-    status, note = verdict.status, verdict.note
-    if checked.broken:
-        status, note = str(Status.ERROR), checking.broken_message(checked)
-        record["message"] = ""
-    if changed:
-        status, note = str(Status.ERROR), f"the method changed its inputs ({', '.join(changed)}): not trusted"
-    record["status"] = status
-    if note:
-        record["message"] = (record["message"] + "; " if record["message"] else "") + note
-    return record
 
 
 def solve_record(
@@ -160,8 +135,10 @@ def solve_record(
     options: dict[str, Any],
     formulation: Formulation | None = None,
     time_limit: float | None = None,
+    accuracy: str = DEFAULT_ACCURACY,
 ) -> dict:
-    """One solve's record; ``formulation`` (of this problem, m and pyramid) is built when not given."""
+    """One solve's record, judged at the ``accuracy`` preset; ``formulation`` (of this problem, m and
+    pyramid) is built when not given."""
     copy = checking.ProblemCopy.of(problem, faces, pyramid)  # before the method sees anything
     if formulation is None:
         formulation = build_formulation(problem, faces, pyramid)
@@ -172,7 +149,7 @@ def solve_record(
     changed = checking.changed_inputs(inputs, formulation, options)
     if changed:
         checking.forget_shared_data()
-    tol = checking.tolerance_for(options)
+    tol = checking.tolerance(accuracy)
     return result_record(problem, formulation, method.name, result, seconds, copy=copy, changed=changed, tol=tol)
 
 
@@ -187,7 +164,7 @@ def solve_task(task: SolveTask, beat: Any = None) -> dict[str, Any]:
     method = _prepared(task.method, options, task.options)
     if beat is not None:
         beat()
-    return solve_record(problem, method, task.faces, task.pyramid, options, formulation, task.time_limit)
+    return solve_record(problem, method, task.faces, task.pyramid, options, formulation, task.time_limit, task.accuracy)
 
 
 def json_safe(value: Any) -> Any:
@@ -215,11 +192,18 @@ def fault_record(problem: GraspProblem, task: SolveTask, status: str, message: s
         "iterations": None,
         "solve_time_s": None,
         "metrics": None,
+        "tolerance": None,
     }
 
 
 def isolated_records(
-    problems: list[GraspProblem], method: str, faces: int, pyramid: str, options: dict[str, Any], time_limit: float
+    problems: list[GraspProblem],
+    method: str,
+    faces: int,
+    pyramid: str,
+    options: dict[str, Any],
+    time_limit: float,
+    accuracy: str = DEFAULT_ACCURACY,
 ) -> Any:
     """Each file solved in a worker process (the sweep's machinery, ``runners.worker``): a method
     that crashes, hangs or writes to standard output costs its record, never the command."""
@@ -237,6 +221,7 @@ def isolated_records(
                 faces=faces,
                 pyramid=pyramid,
                 time_limit=time_limit,
+                accuracy=accuracy,
                 repeats=1,  # the budget counts the record's reference solves as one more
                 kill_grace_s=KILL_GRACE_S,
             )

@@ -97,6 +97,7 @@ class SolveTask(Task):
     options: str
     faces: int
     pyramid: str
+    accuracy: str = "mid"  # the preset the record is judged at
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -165,29 +165,16 @@ def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
     inside that cone), mu cos(pi/m) for the inner one (which contains it), stored as pyramid
     ``exact-scaled-outer`` / ``exact-scaled-inner`` at faces m."""
 
-    from graspbench.methods import all_methods
-    from graspbench.problems import build_formulation, problem_from_dict
+    from graspbench.problems import problem_from_dict
 
-    from .checking import ProblemCopy, clean_text, reference_answer
+    from .judge import solve_reference
 
     problem = problem_from_dict(task.problem)
-    known = all_methods()
     out = []
 
     def solve(name: str, faces: int, pyramid: str, grasp: Any = problem) -> dict[str, Any]:
-        if name not in known or not known[name].available():
-            return {"status": Status.UNAVAILABLE.value, "objective": None, "message": f"{name} is not available"}
-        cls = known[name]
-        options = cls.resolve_options({"accuracy": "high"} if "accuracy" in cls.options else {})
-        copy = ProblemCopy.of(grasp, faces, pyramid)
-        try:
-            result = cls().solve(build_formulation(grasp, faces, pyramid), options)
-        except Exception as err:
-            return {"status": Status.ERROR.value, "objective": None, "message": f"{type(err).__name__}: {err}"}
-        # Trusted only as an optimum whose own forces pass the feasibility check.
-        ref = reference_answer(result, copy, "exact" if name == "socp-clarabel" else "pyramid")
-        message = clean_text(result.message) if isinstance(result.message, str) else ""
-        return {"status": ref.status, "objective": ref.objective, "message": message}
+        ref = solve_reference(grasp, faces, pyramid, "exact" if name == "socp-clarabel" else "pyramid")
+        return {"status": ref.status, "objective": ref.objective, "message": ref.note}
 
     if task.exact:
         out.append({"problem_id": task.id, "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
@@ -213,14 +200,28 @@ def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, An
     return scaled
 
 
-def feasibility(status: str | None) -> str:
-    return {Status.OPTIMAL: "feasible", Status.INFEASIBLE: "infeasible"}.get(status or "", "unknown")
-
-
 def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
     refs = task.refs
     key = f"{pid}|0|exact" if exact else f"{pid}|{task.faces}|{task.pyramid}"
     return refs.get(key) or {"status": None, "objective": None}
+
+
+def _smallest_mu(document: Mapping[str, Any], grid_mu: float) -> float:
+    """The problem's smallest friction coefficient (a family may draw its own: ``stress``)."""
+    try:
+        if "contacts" in document:
+            return float(min(float(c["mu"]) for c in document["contacts"]))
+        mu = document["mu"]
+        return float(min(mu)) if isinstance(mu, list) else float(mu)
+    except (KeyError, TypeError, ValueError):
+        return grid_mu
+
+
+def _trusted(task: CellTask, pid: str, exact: bool) -> Any:
+    from .checking import Reference
+
+    ref = _reference(task, pid, exact)
+    return Reference(ref["status"], ref["objective"])
 
 
 def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
@@ -229,9 +230,15 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     document = task.problems[step]
     exact = str(method_cls.cone) == "exact" if method_cls is not None else False
     ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
-    expected = str(document.get("metadata", {}).get("expected", "unknown"))
-    if expected not in ("feasible", "infeasible"):
-        expected = feasibility((ref_exact if exact else ref_pyr)["status"])
+    from .judge import expected_label
+
+    metadata = document.get("metadata", {})
+    metadata = metadata if isinstance(metadata, dict) else {}
+    label = str(metadata.get("expected", "unknown"))
+    params = metadata.get("params")
+    if exact and isinstance(params, dict) and params.get("expected_exact") in ("feasible", "infeasible"):
+        label = str(params["expected_exact"])  # a label known by construction for the exact cone only
+    expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"])
     return {
         "task_key": task.key,
         "case": task.case,
@@ -239,7 +246,7 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
         "problem": document.get("name", ""),
         "family": task.family,
         "n": task.n,
-        "mu": task.mu,
+        "mu": _smallest_mu(document, task.mu),
         "faces": task.faces,
         "pyramid": task.pyramid,
         "method": task.method,
@@ -269,19 +276,13 @@ def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]
     return rows
 
 
-def status_correct(status: str, expected: str) -> bool | None:
-    if expected not in ("feasible", "infeasible"):
-        return None
-    return (status == Status.OPTIMAL) if expected == "feasible" else (status == Status.INFEASIBLE)
-
-
 def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
     """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
     from graspbench.methods import all_methods
     from graspbench.problems import build_formulation, problem_from_dict
 
     from . import checking
-    from .scoring import relative_gap, score
+    from .judge import expected_label, judge, status_correct
     from .timing import timed_solves
 
     method_cls = all_methods().get(task.method)
@@ -329,51 +330,30 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         previous_build = timed.built
         if isinstance(timed.raised, MemoryError):
             raise timed.raised
-        checked = checking.validate_result(timed.result, private.n_vars)
         changed = checking.changed_inputs(inputs, formulation, options)
         row = base_row(task, step, method_cls)
-        row.update(outcome_defaults(checked.status, checked.message))
+        cone = "exact" if row["cone"] == "exact" else "pyramid"
+        refs = {kind: _trusted(task, task.ids[step], kind == "exact") for kind in ("pyramid", "exact")}
+        verdict = judge(private, timed.result, cone, str(row["objective_kind"]), checking.tolerance(task.accuracy),
+                        refs, changed)  # fmt: skip
+        row.update(outcome_defaults(verdict.claimed_status, ""))
         row.update(timed.summary())
         row["setup_time_s"] = setup_s
         row["repeats"] = len(timed.times_ns)
-        row["iterations"] = checked.iterations
-        if checked.forces is not None:
-            metrics = score(private, checked.forces).as_dict()
-            row.update(metrics)
-            row["pyramid_gap"] = relative_gap(metrics["objective"], row["reference_pyramid_objective"])
-            row["cone_gap"] = relative_gap(metrics["objective"], row["reference_exact_objective"])
-        exact = row["cone"] == "exact"
-        cone = "exact" if exact else "pyramid"
-        certificate = checking.certificate_of(private, checked.forces, timed.result, cone, str(row["objective_kind"]))
-        if certificate is not None:
-            row["duality_gap"], row["kkt_residual"] = certificate.duality_gap, certificate.kkt_residual
-        ref = _reference(task, task.ids[step], exact=exact)
-        verdict = checking.verify(
-            private,
-            checked.status,
-            checked.forces,
-            cone,
-            str(row["objective_kind"]),
-            checking.tolerance(task.accuracy),
-            checking.Reference(ref["status"], ref["objective"]),
-            certificate,
-        )
-        status, note = verdict.status, verdict.note
-        if checked.broken:
-            status, note = Status.ERROR, checking.broken_message(checked)
-            row["message"] = ""
+        row["iterations"] = verdict.iterations
+        row.update(verdict.metrics)
+        status = verdict.status
         if changed:
-            status, note = Status.ERROR, f"the method changed its inputs ({', '.join(changed)}): not trusted"
             checking.forget_shared_data()
             _state["prepared"].pop((task.method, task.options), None)
             formulation = None  # the next step builds afresh
         row["status"] = str(status)
-        if note:
-            row["message"] = (row["message"] + "; " if row["message"] else "") + note
+        row["message"] = verdict.message
+        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict)
         row["status_correct"] = status_correct(status, row["expected_status"])
         # The next step starts from what the method claimed optimal (as a controller would), whatever
         # the check made of it; never from a broken result or a method that wrote into its inputs.
-        warm_state = checked.warm_state if checked.status == Status.OPTIMAL and status != Status.ERROR else None
+        warm_state = verdict.warm_state if verdict.claimed_status == Status.OPTIMAL and status != Status.ERROR else None
         rows.append(_plain(row))
         if changed:
             break

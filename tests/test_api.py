@@ -31,7 +31,7 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
         worker._state.update(initialized=False, prepared={})
     out = capsys.readouterr().out
     assert "qp-daqp: ||f|| = 12.5732" in out
-    assert "\nunverified\n" in out  # no reference solved: the claim is not taken as the verdict
+    assert "certified by the runner's dual bound" in out  # no reference solved: the verdict is a proof
     assert "\noptimal (duality gap " in out  # ... unless the method's multipliers certify it
     times = re.findall(r'^(dual-active-set|qp-daqp|\s+)\s+\{.*"(?:backend|api)":"(\w+)".*\}\s+([\d.]+|nan)$', out, re.M)
     assert len(times) == 3 and all(t[2] != "nan" and float(t[2]) > 0 for t in times), out  # three settings, timed
@@ -59,9 +59,10 @@ def test_solve_takes_a_problem_a_document_or_a_path() -> None:
     assert by_object.forces.shape == (3, 3) and np.isfinite(by_object.metrics["equilibrium_residual"])
 
 
-def test_without_verification_an_l2_optimum_is_unverified() -> None:
+def test_without_verification_an_l2_optimum_is_certified_by_the_runners_own_bound() -> None:
     result = api.solve(paper_example(2), "socp-clarabel", verify=False)
-    assert result.claimed_status == "optimal" and result.status == "unverified"
+    assert result.claimed_status == "optimal" and result.status == "optimal", result
+    assert "runner's dual bound" in result.message
     assert result.metrics["cone_gap"] is None
 
 

@@ -81,7 +81,9 @@ def test_the_check_certifies_without_a_reference_and_only_within_tolerance() -> 
     weak = checking.dual_certificate(copy, result.forces, np.zeros(copy.face_matrix.shape[0]))
     assert weak.duality_gap > tol
     verdict = checking.verify(copy, "optimal", result.forces, "pyramid", "l2", tol, no_reference, weak)
-    assert verdict.status == checking.UNVERIFIED
+    # the weak multipliers certify nothing; the runner's own dual bound, found from the forces, does
+    assert verdict.status == "optimal" and "certified by its multipliers" not in verdict.note, verdict
+    assert "runner's dual bound" in verdict.note
 
 
 def test_no_friction_needed_reads_as_stationary() -> None:

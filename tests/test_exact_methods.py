@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from graspbench.methods import ACCURACY, Status, get_method
 from graspbench.problems import Grasp, GraspProblem, build_formulation
+from graspbench.problems.contract import NO_FORCES
 from graspbench.problems.paper import paper_example
 from graspbench.runners.scoring import score
 
@@ -15,6 +16,11 @@ EXACT_METHODS = ["socp-ipm", "dual-exact-newton", "paper-dual-exact", "dual-exac
 # The compiled second-order methods, held to the bench's accuracy bar; the equilibrium residual each
 # leaves (socp-ipm balances by construction, the Newton method drives G f + w to tol / 10).
 SECOND_ORDER = {"socp-ipm": 1e-12, "dual-exact-newton": 1e-10}
+
+
+def agrees(status: Status, expected: Status) -> bool:
+    """The same status as the reference; a reference's infeasible is matched by either no-forces claim."""
+    return status in NO_FORCES if expected is Status.INFEASIBLE else status is expected
 
 
 def solve(name: str, formulation, warm=None, **given):
@@ -73,9 +79,13 @@ def test_the_accuracy_knob_bounds_the_error(name, accuracy):
 
 @pytest.mark.parametrize("name", EXACT_METHODS)
 def test_a_grasp_that_cannot_hold_is_infeasible_by_certificate(name):
+    """A dual ray: infeasible where it lies in the cones' polar exactly (an infinite radius), else
+    forces_unbounded with its radius (no proof of infeasibility, but a bound on the forces)."""
     result = solve(name, build_formulation(cannot_hold_problem(), 4))
-    assert result.status is Status.INFEASIBLE and result.forces is None
-    assert "certificate" in result.message
+    assert result.status in NO_FORCES and result.forces is None
+    assert "certificate" in result.message if result.status is Status.INFEASIBLE else ">=" in result.message
+    if result.status is Status.FORCES_UNBOUNDED:
+        assert result.info["radius"] > 1e6
 
 
 @pytest.mark.parametrize("name", sorted(SECOND_ORDER))
@@ -144,7 +154,7 @@ def test_socp_ipm_phases_solve_a_build_again_and_again(backend):
     infeasible = method.build(build_formulation(cannot_hold_problem(), 4), options)
     for _ in range(2):
         result = method.to_result(infeasible, method.solve_built(infeasible, options), options)
-        assert result.status is Status.INFEASIBLE and "certificate" in result.message
+        assert result.status in NO_FORCES and "a dual ray" in result.message
 
 
 def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
@@ -157,7 +167,7 @@ def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
         expected = reference(f)
         for newton in ("on", "off", "auto"):
             result = solve("socp-ipm", f, newton=newton)
-            assert result.status is expected.status, (problem.name, newton)
+            assert agrees(result.status, expected.status), (problem.name, newton)
             if expected.status is Status.OPTIMAL:
                 assert relative_gap(result, expected) <= 1e-8, (problem.name, newton)
                 assert score(f, result.forces).cone_violation <= 1e-9
@@ -168,7 +178,7 @@ def test_socp_ipm_newton_stage_agrees_with_the_interior_point():
                     used += 1
     assert used >= 8
     result = solve("socp-ipm", build_formulation(cannot_hold_problem(), 4), newton="on")
-    assert result.status is Status.INFEASIBLE and "certificate" in result.message
+    assert result.status in NO_FORCES and "a dual ray" in result.message
 
 
 @pytest.mark.parametrize("n", [3, 5])
@@ -347,7 +357,7 @@ def test_newton_certificate_is_checked_again_in_numpy():
 
     f = build_formulation(cannot_hold_problem(), 4)
     result = solve("dual-exact-newton", f)
-    assert result.status is Status.INFEASIBLE and "certificate" in result.message
+    assert result.status in NO_FORCES and ("certificate" in result.message or "dual ray" in result.message)
     assert newton_certificate_radius(f, np.zeros(6)) == 0.0
     assert newton_certificate_radius(f, f.wrench) == 0.0  # v.w > 0: no bound
     assert newton_certificate_radius(f, -f.wrench) > 0.0
@@ -365,7 +375,7 @@ def test_newton_agrees_with_the_reference_on_160_sphere_grasps():
             expected, result = reference(f), solve("dual-exact-newton", f)
             counts["fallback"] += "fallback" in result.info
             if expected.status in (Status.OPTIMAL, Status.INFEASIBLE):
-                assert result.status is expected.status, (n, seed, result.message)
+                assert agrees(result.status, expected.status), (n, seed, result.message)
                 counts[str(expected.status)] += 1
             if result.status is Status.OPTIMAL:
                 metrics = score(f, result.forces)

@@ -54,12 +54,19 @@ def test_absurd_forces_stay_absurd_for_every_objective_kind() -> None:
         assert verify(copy, "optimal", best + 1.0, "pyramid", kind, TOL, ref).status == "inaccurate"
 
 
-def test_without_a_trustworthy_reference_a_feasible_answer_is_unverified() -> None:
+def test_without_a_trustworthy_reference_only_a_certified_answer_is_optimal() -> None:
+    """No trusted reference: the optimum is certified by the runner's own dual bound; a feasible
+    answer above it (the inner pyramid's optimum, inside the outer pyramid) is unverified."""
     problem = paper_example(1)
     copy = ProblemCopy.of(problem, 8, "outer")
     best, _ = _optimum(problem)
+    cls = get_method("qp-clarabel")
+    inner = cls().solve(build_formulation(problem, 8, "inner"), cls.resolve_options({"accuracy": "high"})).forces
+    assert np.linalg.norm(inner) > np.linalg.norm(best) * (1 + 1e-3)
     for ref in (None, Reference("numerical_error", None), Reference("inaccurate", None), Reference("optimal", 0.0)):
-        assert verify(copy, "optimal", best, "pyramid", "l2", TOL, ref).status == "unverified"
+        verdict = verify(copy, "optimal", best, "pyramid", "l2", TOL, ref)
+        assert verdict.status == "optimal" and "runner's dual bound" in verdict.note, verdict
+        assert verify(copy, "optimal", inner, "pyramid", "l2", TOL, ref).status == "unverified"
         assert verify(copy, "optimal", best * 1.1, "pyramid", "l2", TOL, ref).status == "inaccurate"  # off balance
 
 
@@ -90,13 +97,13 @@ def frictionless_limit(tmp_path) -> str:
 
 
 def test_solve_reports_unverified_where_the_references_fail(frictionless_limit, capsys) -> None:
-    """No trusted reference: a method without multipliers is unverified; one whose own face
-    multipliers close the duality gap is certified by them."""
+    """No trusted reference: a method without multipliers is certified by the runner's own dual
+    bound (or unverified); one whose own face multipliers close the duality gap is certified by them."""
     capsys.readouterr()
     assert main(["solve", frictionless_limit, "--method", "qp-piqp", "--json", "--faces", "4"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert record["claimed_status"] == "optimal" and record["status"] == "unverified", record
-    assert "reference answered" in record["message"]
+    assert record["claimed_status"] == "optimal" and record["status"] in ("optimal", "unverified"), record
+    assert "runner's dual bound" in record["message"], record
     assert main(["solve", frictionless_limit, "--method", "dual-active-set", "--json", "--faces", "4"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["status"] == "optimal" and "certified by its multipliers" in record["message"], record

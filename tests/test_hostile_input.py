@@ -402,8 +402,9 @@ def test_degenerate_but_valid_grasps_get_a_correct_status(tmp_path, capsys, cont
     file = write(tmp_path / "p.json", good(contacts=contacts, wrench=wrench))
     for method in METHODS:
         record = assert_correct_result(solve(capsys, file, "--method", method), file, method)
-        if not any(wrench):  # f = 0; an interior point reaches the cone's apex only to ||f||^2 ~ its tolerance
-            assert record["status"] == Status.OPTIMAL and record["objective"] ** 2 <= 1e-8
+        if not any(wrench):  # the optimum is f = 0: optimal exactly where ||f|| (not its square) is within
+            # the check's tolerance of 0 (an interior point reaches the apex only to ||f||^2 ~ its own tolerance)
+            assert (record["status"] == Status.OPTIMAL) == (record["objective"] <= 1e-5), record
 
 
 # --- shapes and types ----------------------------------------------------------------------------

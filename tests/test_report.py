@@ -311,7 +311,7 @@ def _statistics(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
     summary = tables.summary_table(df, manifest)
     return {
         "summary": summary.drop(columns=["solves", "success_rate", "infeasible_detected", "claims_true",
-                                         "false_optimal", "worst_objective_error"]),
+                                         "false_optimal", "false_infeasible", "worst_objective_error"]),
         "time-m": tables.time_quantiles(df, "faces"),
         "time-n": tables.time_quantiles(df, "n"),
         "growth": tables.growth_table(df),

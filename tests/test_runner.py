@@ -428,7 +428,8 @@ def test_prepare_runs_once_per_worker_and_options() -> None:
 
 
 def test_independent_check_tolerance() -> None:
-    """The check's tolerance is relative to the problem's own scale, never to the answer's."""
+    """The check's tolerance is relative to the forces in play (the wrench, the answer, the reference);
+    an infeasibility claim is refuted by a certified optimum."""
     from graspbench.methods import get_method
     from graspbench.runners.checking import ProblemCopy, Reference, tolerance, verify
 
@@ -440,7 +441,8 @@ def test_independent_check_tolerance() -> None:
     ref = Reference("optimal", float(__import__("numpy").linalg.norm(best)))
     tol = tolerance("mid")
     assert verify(copy, "optimal", best, "pyramid", "l2", tol, ref).status == "optimal"
-    assert verify(copy, "infeasible", best, "pyramid", "l2", tol, ref).status == "infeasible"
+    assert verify(copy, "infeasible", best, "pyramid", "l2", tol, ref).status == "refuted"
+    assert verify(copy, "infeasible", None, "pyramid", "l2", tol, None).status == "infeasible"
     assert verify(copy, "optimal", None, "pyramid", "l2", tol, ref).status == "inaccurate"
     assert verify(copy, "optimal", best * 1.001, "pyramid", "l2", tol, ref).status == "inaccurate"  # off balance
     verdict = verify(copy, "optimal", formulation.particular, "pyramid", "l2", tol, ref)
@@ -448,9 +450,11 @@ def test_independent_check_tolerance() -> None:
     # large internal forces do not widen the tolerance: a squeeze with the same violation is refused
     squeeze = best + 1e4 * formulation.null_space.basis[:, 0]
     assert verify(copy, "optimal", squeeze, "pyramid", "sum_normal", tol, ref).status == "inaccurate"
-    # no trustworthy reference: feasible answers are unverified, never optimal
+    # no trustworthy reference: only an answer the runner's own dual bound certifies is optimal
+    inner = qp().solve(build_formulation(problem, 8, "inner"), qp.resolve_options({"accuracy": "high"})).forces
     for untrusted in (None, Reference("error", None), Reference("optimal", float("nan"))):
-        assert verify(copy, "optimal", best, "pyramid", "l2", tol, untrusted).status == "unverified"
+        assert verify(copy, "optimal", best, "pyramid", "l2", tol, untrusted).status == "optimal"
+        assert verify(copy, "optimal", inner, "pyramid", "l2", tol, untrusted).status == "unverified"
 
 
 def test_option_lists_are_grids_of_settings() -> None:

@@ -48,10 +48,13 @@ class BatchResult:
     codes: np.ndarray  # K batch codes
     iterations: np.ndarray  # K active-set changes
     threads: int = 1  # threads that solved the batch
+    # What a certified dual ray means: infeasible on the pyramids (a polyhedral Farkas certificate);
+    # on the exact cones only that no forces below a radius balance the wrench (forces_unbounded).
+    ray_status: Status = Status.INFEASIBLE
 
     @property
     def statuses(self) -> list[Status]:
-        return [STATUS_OF_CODE[int(c)] for c in self.codes]
+        return [self.ray_status if int(c) == BATCH_INFEASIBLE else STATUS_OF_CODE[int(c)] for c in self.codes]
 
 
 def batch_kernels() -> tuple[Callable, Callable]:

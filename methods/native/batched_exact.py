@@ -6,21 +6,23 @@ fallback: the compiled null-space setup of one grasp (``problems.setup_kernel``)
 and ``socp-ipm``'s interior point (``methods.compiled.cone_kernels.socp_ipm_core``), in work buffers
 allocated once per share of the grasps, with no Python between grasps. Statuses as
 ``dual-exact-newton``: ``optimal`` only when a stopping test held (the Newton method's residual and
-duality gap, or the interior point's cone slack and gap, within tol), ``infeasible`` with a Farkas
-certificate (or a wrench outside range(G)), ``iteration_limit`` and ``numerical_error`` otherwise.
+duality gap, or the interior point's cone slack and gap, within tol), ``forces_unbounded`` with a
+dual ray (no balancing forces below a radius), ``infeasible`` for a wrench outside range(G),
+``iteration_limit`` and ``numerical_error`` otherwise.
 ``graspbench solve --batch --cone exact`` and ``graspbench bench`` use it; the pyramid's batch is
 ``methods.batched``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
 from graspbench.problems import GraspProblem
 from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
-from ..base import ACCURACY
+from ..base import ACCURACY, Status
 from .batched import BatchResult, run_shared
 from .dual_exact_newton import DualExactNewton
 from .reduced_dual import CERTIFICATE_RADIUS
@@ -64,7 +66,8 @@ def solve_exact_stacked(
     serial, parallel = exact_batch_kernels()
     steps = (int(max_iter), bool(fallback), IPM_MAX_ITER)
     arguments = (g, w, mu, ACCURACY[accuracy], *steps, RANK_RTOL, RANGE_TOLERANCE, CERTIFICATE_RADIUS)
-    return run_shared(serial, parallel, arguments, len(g), threads)
+    result = run_shared(serial, parallel, arguments, len(g), threads)
+    return dataclasses.replace(result, ray_status=Status.FORCES_UNBOUNDED)
 
 
 def solve_exact_batch(

@@ -59,7 +59,7 @@ from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .backend import BACKENDS, canonical, check_backend, resolve_backend
 from .paper_dual_exact import project_dual_cone
 from .reduced_dual import CERTIFICATE_RADIUS
-from .socp_ipm import SocpIpm, trivial_exact
+from .socp_ipm import SocpIpm, ray_result, trivial_exact
 
 FALLBACK_CHOICES = ("ipm", "off")
 # A Newton method that has not converged in this many steps will not (5-8 is typical); the cap keeps
@@ -260,11 +260,7 @@ class DualExactNewton(Method):
             ray = work[start + 6 + rows : start + 12 + rows]
             radius = newton_certificate_radius(formulation, ray)
             if radius > CERTIFICATE_RADIUS * certificate_scale(formulation):
-                return MethodResult.failure(
-                    Status.INFEASIBLE,
-                    f"Farkas certificate: any balancing forces inside the cones need ||f|| >= {radius:.3g}",
-                    steps,
-                )
+                return ray_result(radius, steps)
             return MethodResult.failure(
                 Status.NUMERICAL_ERROR, f"a dual ray that did not survive the exact check (radius {radius:.3g})", steps
             )

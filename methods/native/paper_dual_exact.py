@@ -45,7 +45,7 @@ from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_
 from .backend import BACKENDS, PAPER_BACKENDS, check_backend, cone_kernel
 from .paper_dual import CHECK_EVERY
 from .reduced_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, RAY_CHECK_EVERY, force_scale
-from .socp_ipm import cone_arrays
+from .socp_ipm import cone_arrays, ray_result
 
 LIPSCHITZ = 0.5  # of grad q = -(f_p + N N^T lam / 2): N has orthonormal columns
 
@@ -135,11 +135,7 @@ def divergence(formulation: Formulation, lam: np.ndarray, step: np.ndarray, iter
     certify = CERTIFICATE_RADIUS * force_scale(formulation)
     for direction in (step, lam):
         if np.all(np.isfinite(direction)) and exact_radius(formulation, direction) > certify:
-            return MethodResult.failure(
-                Status.INFEASIBLE,
-                "Farkas certificate (the dual grows along a ray): no forces inside the cones balance the wrench",
-                iterations,
-            )
+            return ray_result(float(exact_radius(formulation, direction)), iterations)
     return MethodResult.failure(Status.NUMERICAL_ERROR, "diverged without a certificate of infeasibility", iterations)
 
 

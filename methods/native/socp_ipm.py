@@ -51,6 +51,7 @@ ignored (a cold solve).
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -129,6 +130,24 @@ def cone_slack(formulation: Formulation, forces: np.ndarray) -> float:
     """Largest ||ft_i|| - mu_i fn_i (<= 0 inside every cone)."""
     f = np.asarray(forces).reshape(-1, 3)
     return float(np.max(np.hypot(f[:, 1], f[:, 2]) - formulation.mu * f[:, 0], initial=-np.inf))
+
+
+def ray_result(radius: float, iterations: int) -> MethodResult:
+    """What a dual ray v of the exact cones proves. Every balancing f inside the cones has
+    ``||f|| >= radius = -v.w / ||P_K(G^T v)||``: infeasible only where the radius is infinite (G^T v
+    lies in the cones' polar exactly: a Farkas certificate); otherwise ``forces_unbounded``, with the
+    radius (a feasible pinch at mu = 1e-6 needs forces 7e5 times its load: a finite radius is no proof)."""
+    if math.isinf(radius):
+        return MethodResult.failure(
+            Status.INFEASIBLE, "Farkas certificate: a dual ray in the cones' polar exactly: no forces balance",
+            iterations,
+        )
+    return MethodResult.failure(
+        Status.FORCES_UNBOUNDED,
+        f"a dual ray: any balancing forces inside the cones need ||f|| >= {radius:.3g}",
+        iterations,
+        radius=radius,
+    )
 
 
 def certificate_radius(formulation: Formulation, z: np.ndarray) -> float:
@@ -249,11 +268,7 @@ class SocpIpm(Method):
         if raw == IPM_INFEASIBLE:
             radius = certificate_radius(formulation, work[start + rows : start + 2 * rows])
             if radius > CERTIFICATE_RADIUS * max(force_scale_exact(formulation), 1e-300):
-                return MethodResult.failure(
-                    Status.INFEASIBLE,
-                    f"Farkas certificate: any balancing forces inside the cones need ||h|| >= {radius:.3g}",
-                    iterations,
-                )
+                return ray_result(radius, iterations)
             return MethodResult.failure(
                 Status.NUMERICAL_ERROR,
                 f"a dual ray that did not survive the exact check (radius {radius:.3g})",

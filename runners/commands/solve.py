@@ -19,11 +19,12 @@ from graspbench.problems import (
     check_pyramid,
     load_problem,
 )
+from graspbench.problems.contract import ACCURACY
 
 from .. import checking
 from ..errors import UsageError
 from ..options import parse_key_values
-from ..solving import file_formulation, isolated_records, json_safe, result_record
+from ..solving import file_formulation, isolated_records, json_safe, judging_accuracy, result_record
 
 DEFAULT_TIME_LIMIT_S = 60.0
 FAILED_STATUSES = (Status.ERROR, Status.CRASHED)
@@ -37,6 +38,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--pyramid", default="outer", help="outer (circumscribed, default) or inner (inscribed)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="a method option (repeatable)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument(
+        "--accuracy",
+        choices=tuple(ACCURACY),
+        default=None,
+        help="the preset the answer is judged at (default mid, or the method's own accuracy option); "
+        "also the method's accuracy where it has the option and --option does not set it",
+    )
     p.add_argument(
         "--batch",
         action="store_true",
@@ -78,6 +86,16 @@ def check_time_limit(value: Any) -> float:
     return seconds
 
 
+# A method's own stopping options: printed beside the check's tolerance, never the judge's.
+STOP_OPTIONS = ("accuracy", "eps", "tol", "max_iter", "fallback")
+
+
+def own_stop(method: str, options: dict[str, Any]) -> str:
+    """The method's own stop criterion, as its options set it (``eps=0.0001, max_iter=100000``)."""
+    del method
+    return ", ".join(f"{key}={options[key]}" for key in STOP_OPTIONS if key in options)
+
+
 def format_record(record: dict) -> str:
     claimed = record.get("claimed_status")
     status = record["status"] + (f" (claimed {claimed})" if claimed and claimed != record["status"] else "")
@@ -92,6 +110,10 @@ def format_record(record: dict) -> str:
     lines = [f"{record['problem']}: {record['method']}, {where}: {status} in {iterations} iterations, {seconds} us"]
     if record["message"]:
         lines.append(f"  {record['message']}")
+    if record.get("tolerance") is not None:
+        stop = f"; the method's own stop: {record['method_stop']}" if record.get("method_stop") else ""
+        preset = record.get("accuracy", "mid")
+        lines.append(f"  judged at accuracy {preset} (check tolerance {record['tolerance']:.0e}){stop}")
     if record["forces"] is not None:
         m = record["metrics"]
         lines.append(f"  ||f|| = {record['objective']:.6g}")
@@ -117,6 +139,7 @@ def batch_records(
     pyramid: str,
     options: dict[str, Any],
     threads: int | None = None,
+    accuracy: str = "mid",
 ) -> list[dict]:
     """Records of one batched solve (``methods.batched``) on at most ``threads`` threads (default:
     every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
@@ -126,11 +149,15 @@ def batch_records(
     data = stack_problems(problems, faces, pyramid)
     solve = functools.partial(solve_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
     label = ("dual-active-set", "batched dual active set")
-    return timed_batch_records(problems, formulations, options, solve, threads, *label)
+    return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
 
 
 def exact_batch_records(
-    problems: list[GraspProblem], formulations: list[Formulation], options: dict[str, Any], threads: int | None = None
+    problems: list[GraspProblem],
+    formulations: list[Formulation],
+    options: dict[str, Any],
+    threads: int | None = None,
+    accuracy: str = "mid",
 ) -> list[dict]:
     """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled dual-exact-newton),
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
@@ -142,7 +169,7 @@ def exact_batch_records(
     limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"], "fallback": fallback}
     solve = functools.partial(solve_exact_stacked, *data, **limits)
     label = ("dual-exact-newton", "batched dual-exact-newton (exact cones)")
-    return timed_batch_records(problems, formulations, options, solve, threads, *label)
+    return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
 
 
 def timed_batch_records(
@@ -153,10 +180,11 @@ def timed_batch_records(
     threads: int | None,
     method: str,
     message: str,
+    accuracy: str = "mid",
 ) -> list[dict]:
     """``solve(threads=threads)`` timed (the stacking done before), each grasp's answer scored as
     ``method``'s; solve_time_s is the batch's wall time per grasp."""
-    tol = checking.tolerance_for(options)
+    tol = checking.tolerance(accuracy)
     start = time.perf_counter_ns()
     result = solve(threads=threads)
     per_grasp = (time.perf_counter_ns() - start) * 1e-9 / len(problems)
@@ -185,7 +213,11 @@ def run(args: argparse.Namespace) -> int:
     time_limit = check_time_limit(args.time_limit)
     faces = check_faces(args.faces)
     pyramid = str(check_pyramid(args.pyramid))
-    options = method_cls.resolve_options(parse_key_values(args.option))
+    given = parse_key_values(args.option)
+    if args.accuracy is not None and "accuracy" in method_cls.options and "accuracy" not in given:
+        given["accuracy"] = args.accuracy
+    options = method_cls.resolve_options(given)
+    accuracy = judging_accuracy(given, args.accuracy)
     if not method_cls.available():
         raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
     if args.batch and importlib.util.find_spec("numba") is None:
@@ -210,13 +242,15 @@ def run(args: argparse.Namespace) -> int:
         if len({p.n_contacts for p in problems}) > 1:
             raise UsageError("--batch needs problems with one number of contacts")
         if args.cone == "exact":
-            records = exact_batch_records(problems, formulations, options, args.threads)
+            records = exact_batch_records(problems, formulations, options, args.threads, accuracy)
         else:
-            records = batch_records(problems, formulations, faces, pyramid, options, args.threads)
+            records = batch_records(problems, formulations, faces, pyramid, options, args.threads, accuracy)
     else:
-        records = isolated_records(problems, method_cls.name, faces, pyramid, options, time_limit)
+        records = isolated_records(problems, method_cls.name, faces, pyramid, options, time_limit, accuracy)
     failed = False
+    stop = own_stop(method_cls.name, options)
     for record in records:
         failed |= record["status"] in FAILED_STATUSES
+        record = {**record, "accuracy": accuracy, "method_stop": stop}
         print(json.dumps(json_safe(record), allow_nan=False) if args.json else format_record(record), flush=True)
     return 1 if failed else 0
