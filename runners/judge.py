@@ -98,10 +98,16 @@ def judge(
     )
 
 
-def expected_label(metadata_expected: str, reference_status: str | None, judgement: Judgement | None = None) -> str:
-    """The row's expected status: a certified reference optimum, or an answer the check accepted,
-    proves the grasp feasible (whatever a set's label says); else the label, else the reference's
-    claim (an uncertified reference leaves it ``unknown``)."""
+def expected_label(
+    metadata_expected: str, reference_status: str | None, judgement: Judgement | None = None, proven: bool = False
+) -> str:
+    """The row's expected status. A label ``proven`` by construction (the stress family's exact-cone
+    labels: a push 1e-6 beyond the largest feasible one is infeasible, though an answer within the
+    check's tolerance exists) is the truth. Otherwise a certified reference optimum, or an answer the
+    check accepted, proves the grasp feasible (whatever a set's label says); else the label, else the
+    reference's claim (an uncertified reference leaves it ``unknown``)."""
+    if proven and metadata_expected in ("feasible", "infeasible"):
+        return metadata_expected
     if reference_status == Status.OPTIMAL or (judgement is not None and judgement.proves_feasible):
         return "feasible"
     if metadata_expected in ("feasible", "infeasible"):

@@ -206,6 +206,13 @@ def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
     return refs.get(key) or {"status": None, "objective": None}
 
 
+def _proven(document: Mapping[str, Any], cone: str) -> bool:
+    """A label known by construction for this cone (the stress family's exact-cone labels)."""
+    metadata = document.get("metadata")
+    params = metadata.get("params") if isinstance(metadata, dict) else None
+    return cone == "exact" and isinstance(params, dict) and params.get("expected_exact") in ("feasible", "infeasible")
+
+
 def _smallest_mu(document: Mapping[str, Any], grid_mu: float) -> float:
     """The problem's smallest friction coefficient (a family may draw its own: ``stress``)."""
     try:
@@ -235,10 +242,10 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     metadata = document.get("metadata", {})
     metadata = metadata if isinstance(metadata, dict) else {}
     label = str(metadata.get("expected", "unknown"))
-    params = metadata.get("params")
-    if exact and isinstance(params, dict) and params.get("expected_exact") in ("feasible", "infeasible"):
-        label = str(params["expected_exact"])  # a label known by construction for the exact cone only
-    expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"])
+    proven = _proven(document, "exact" if exact else "pyramid")
+    if proven:
+        label = str(metadata["params"]["expected_exact"])  # known by construction for the exact cone only
+    expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"], proven=proven)
     return {
         "task_key": task.key,
         "case": task.case,
@@ -349,7 +356,8 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
             formulation = None  # the next step builds afresh
         row["status"] = str(status)
         row["message"] = verdict.message
-        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict)
+        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict,
+                                                proven=_proven(task.problems[step], cone))
         row["status_correct"] = status_correct(status, row["expected_status"])
         # The next step starts from what the method claimed optimal (as a controller would), whatever
         # the check made of it; never from a broken result or a method that wrote into its inputs.

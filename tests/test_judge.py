@@ -274,6 +274,9 @@ def test_a_certified_optimum_overrides_a_sets_infeasible_label() -> None:
     assert expected_label("infeasible", Status.UNVERIFIED) == "infeasible"
     assert expected_label("unknown", Status.UNVERIFIED) == "unknown"  # an uncertified reference proves nothing
     assert expected_label("unknown", Status.INFEASIBLE) == "infeasible"
+    # a label proven by construction (a push 1e-6 beyond the largest feasible one) is the truth, even
+    # where an answer within the check's tolerance exists
+    assert expected_label("infeasible", Status.OPTIMAL, proven=True) == "infeasible"
 
 
 def test_a_sweep_row_of_a_mislabelled_set_grasp_is_judged_feasible() -> None:
