@@ -6,8 +6,11 @@ same problem ids (:func:`problem_id`, a hash of the problem's data alone).
 
 Each problem's metadata holds ``{"family", "params", "expected", "case"}`` (and ``"step"`` on
 trajectories). ``expected`` is ``"feasible"`` or ``"infeasible"`` only where known by construction
-(the paper's examples; the ``infeasible`` family) and ``"unknown"`` elsewhere: this package cannot
-solve problems, so the runner labels the rest from its references (nothing is dropped silently).
+and ``"unknown"`` elsewhere (the runner labels those from its certified references). Known by
+construction: the paper's examples; the ``infeasible`` family; the surface families, fingertips and
+pinch, whose grasps are drawn again until one holds its wrench on every cone and pyramid (a sufficient
+LP test, ``problems.feasibility``; the draw count is in the params), so that a cell of K problems
+holds K feasible ones; the stress family's labels (``problems.stress``).
 
 A *case* is what one benchmark cell solves: one problem, or a trajectory's steps in order.
 """
@@ -23,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from .feasibility import robustly_feasible
 from .io import problem_to_dict
 from .model import Contact, Grasp, GraspProblem, default_tangents
 from .paper import PAPER_MU, paper_example, paper_rotation
@@ -236,14 +240,31 @@ def _on_ellipsoid(rng: np.random.Generator, p: Mapping[str, Any]) -> tuple[np.nd
     return point, -_unit(point / axes**2)
 
 
-def _surface_family(sampler: Callable, lever_key: str) -> Generator:
+# A generated grasp is drawn again until it holds its wrench (``problems.feasibility``), at most this
+# many times: a cell of K problems holds K feasible ones (the infeasible family holds the others).
+MAX_DRAWS = 500
+
+
+def _feasible_draw(draw: Callable[[], tuple[list[Contact], np.ndarray]], family: str, n: int) -> tuple[list, str, dict]:
+    """The first draw whose grasp holds its wrench on every cone, labelled feasible by construction."""
+    for attempt in range(1, MAX_DRAWS + 1):
+        contacts, w = draw()
+        grasp = Grasp.from_contacts(contacts)
+        if robustly_feasible(grasp, w):
+            return [GraspProblem.create(grasp, w)], FEASIBLE, {"draws": attempt}
+    raise FamilyError(f"family {family!r}: no grasp of {n} contacts held its wrench in {MAX_DRAWS} draws")
+
+
+def _surface_family(name: str, sampler: Callable, lever_key: str) -> Generator:
     def generate(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
-        contacts = []
-        for _ in range(n):
-            point, normal = sampler(rng, p)
-            contacts.append(_contact(rng, point, normal, mu))
-        w = _wrench(rng, p["wrench"], p["scale"], float(p[lever_key]))
-        return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+        def draw() -> tuple[list[Contact], np.ndarray]:
+            contacts = []
+            for _ in range(n):
+                point, normal = sampler(rng, p)
+                contacts.append(_contact(rng, point, normal, mu))
+            return contacts, _wrench(rng, p["wrench"], p["scale"], float(p[lever_key]))
+
+        return _feasible_draw(draw, name, n)
 
     return generate
 
@@ -258,26 +279,32 @@ def _fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any
     jitter = np.radians(p["jitter_deg"])
     fingers = n - 1
     azimuths = [np.pi] + [(0.0 if fingers == 1 else -spread / 2 + spread * k / (fingers - 1)) for k in range(fingers)]
-    contacts = []
-    for az in azimuths:
-        az = az + rng.uniform(-jitter, jitter)
-        el = rng.uniform(-jitter, jitter)
-        u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        contacts.append(_contact(rng, p["radius"] * u, -u, mu))
-    w = _wrench(rng, p["wrench"], p["scale"], p["radius"])
-    return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+
+    def draw() -> tuple[list[Contact], np.ndarray]:
+        contacts = []
+        for az in azimuths:
+            az = az + rng.uniform(-jitter, jitter)
+            el = rng.uniform(-jitter, jitter)
+            u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+            contacts.append(_contact(rng, p["radius"] * u, -u, mu))
+        return contacts, _wrench(rng, p["wrench"], p["scale"], p["radius"])
+
+    return _feasible_draw(draw, "fingertips", n)
 
 
 def _pinch(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
     """Two antipodal contacts: G has rank 5 (no torque about the line through the contacts)."""
-    u = _random_unit(rng)
     r = p["radius"]
-    contacts = [_contact(rng, r * u, -u, mu), _contact(rng, -r * u, u, mu)]
-    force = p["scale"] * _random_unit(rng)
-    # A weight through the centre lies in range(G); an offset adds torque that may not.
-    com = p["offset"] * r * rng.uniform(-1.0, 1.0, 3)
-    w = np.concatenate([force, np.cross(com, force)])
-    return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+
+    def draw() -> tuple[list[Contact], np.ndarray]:
+        u = _random_unit(rng)
+        contacts = [_contact(rng, r * u, -u, mu), _contact(rng, -r * u, u, mu)]
+        force = p["scale"] * _random_unit(rng)
+        # A weight through the centre lies in range(G); an offset adds torque that may not.
+        com = p["offset"] * r * rng.uniform(-1.0, 1.0, 3)
+        return contacts, np.concatenate([force, np.cross(com, force)])
+
+    return _feasible_draw(draw, "pinch", n)
 
 
 def _infeasible(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
@@ -378,26 +405,30 @@ FAMILIES: dict[str, Family] = {
         Family(
             "sphere",
             "n contacts uniform on a sphere, inward normals, random tangent frames",
-            _surface_family(_on_sphere, "radius"),
+            _surface_family("sphere", _on_sphere, "radius"),
             {**_RADIUS, **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "cylinder",
             "n contacts on a cylinder (side and caps, uniform by area), inward normals",
-            _surface_family(_on_cylinder, "height"),
+            _surface_family("cylinder", _on_cylinder, "height"),
             {"radius": (0.5, "cylinder radius"), "height": (2.0, "cylinder height"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "box",
             "n contacts on a box's faces (uniform by area), inward face normals",
-            _surface_family(_on_box, "a"),
+            _surface_family("box", _on_box, "a"),
             {"a": (1.0, "half extent x"), "b": (0.7, "half extent y"), "c": (0.5, "half extent z"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "ellipsoid",
             "n contacts on an ellipsoid (scaled sphere points), inward normals",
-            _surface_family(_on_ellipsoid, "a"),
+            _surface_family("ellipsoid", _on_ellipsoid, "a"),
             {"a": (1.5, "semi-axis x"), "b": (1.0, "semi-axis y"), "c": (0.6, "semi-axis z"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "fingertips",
@@ -409,7 +440,7 @@ FAMILIES: dict[str, Family] = {
                 "jitter_deg": (12.0, "random jitter of each fingertip"),
                 **WRENCH_PARAMS,
             },
-            n_range=(2, 5),
+            n_range=(3, 5),
         ),
         Family(
             "pinch",

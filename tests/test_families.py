@@ -139,3 +139,18 @@ def test_list_families(capsys: pytest.CaptureFixture[str]) -> None:
     for row in describe_families():
         assert row["name"] in out
     assert "turn_deg" in out
+
+
+@pytest.mark.parametrize("family", ["sphere", "cylinder", "box", "ellipsoid", "fingertips", "pinch"])
+def test_generated_grasps_hold_their_wrench_on_every_cone(family: str) -> None:
+    """Drawn until feasible (problems.feasibility): labelled feasible, and the references agree on the
+    exact cone and on the smallest inner pyramid (m = 3, the tightest a sweep can ask for)."""
+    from graspbench.problems import build_formulation
+    from graspbench.runners.judge import solve_reference
+
+    n = 2 if family == "pinch" else 3
+    for (problem,) in generate_cases(family, n, 0.5, 4, seed=11):
+        assert problem.metadata["expected"] == FEASIBLE and problem.metadata["params"]["draws"] >= 1
+        assert solve_reference(problem, 3, "inner", "pyramid").status == "optimal", problem.name
+        assert solve_reference(problem, 3, "outer", "exact").status == "optimal", problem.name
+        assert build_formulation(problem, 3, "inner").n_contacts == n
