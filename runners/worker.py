@@ -12,6 +12,7 @@ blow-up costs one task, never the sweep.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import multiprocessing
@@ -311,14 +312,13 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         problem = problem_from_dict(document)
         # What the answer is judged on: copied before the method sees anything of this step.
         private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
-        start = time.perf_counter_ns()
         same_grasp = formulation is not None and formulation.same_grasp(problem)
         if same_grasp:
             # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
-            formulation = formulation.with_wrench(problem)
+            formulation, setup_s = _timed_setup(functools.partial(formulation.with_wrench, problem), task)
         else:
-            formulation = build_formulation(problem, task.faces, task.pyramid)
-        setup_s = (time.perf_counter_ns() - start) * 1e-9
+            setup = functools.partial(build_formulation, problem, task.faces, task.pyramid)
+            formulation, setup_s = _timed_setup(setup, task)
         if private.differences(formulation):  # shared data written by an earlier method: rebuilt
             checking.forget_shared_data()
             formulation = build_formulation(problem, task.faces, task.pyramid)
@@ -366,6 +366,30 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         if changed:
             break
     return rows
+
+
+# The setup is timed with repeats like the phases, within this share of the cell's timing budget: a
+# single timing of a 10 us setup is the machine's noise (a p99 of 8.5 ms from one-shot setups).
+SETUP_BUDGET_SHARE = 0.25
+
+
+def _timed_setup(build: Callable[[], Any], task: CellTask) -> tuple[Any, float]:
+    """``build()`` repeated up to the cell's repeats (within a quarter of its timing budget): the last
+    build and the median time."""
+    times = []
+    budget_ns = SETUP_BUDGET_SHARE * task.max_timing_s * 1e9
+    spent = 0
+    built = None
+    for _ in range(max(1, int(task.repeats))):
+        start = time.perf_counter_ns()
+        built = build()
+        elapsed = time.perf_counter_ns() - start
+        times.append(elapsed)
+        spent += elapsed
+        if spent >= budget_ns:
+            break
+    times.sort()
+    return built, times[len(times) // 2] * 1e-9
 
 
 def _plain(row: dict[str, Any]) -> dict[str, Any]:
