@@ -1,7 +1,9 @@
 """The run store: a folder holding ``results.sqlite`` (stdlib sqlite3, WAL) and ``manifest.json``.
 
-- ``results``: one row per (problem_id, method, options, faces, pyramid, trajectory_step), every
-  metric, status, message, timing and iteration count (the tidy table's columns, ``RESULT_COLUMNS``).
+- ``results``: one row per (family, case, problem_id, method, options, faces, pyramid,
+  trajectory_step), every metric, status, message, timing and iteration count (the tidy table's
+  columns, ``RESULT_COLUMNS``). The case is part of the key: one problem in two cases (a set's copy
+  of a family's grasp, the first state of two trajectories) is two rows.
 - ``refs``: the reference optima of each problem (``faces = 0, pyramid = 'exact'`` for the cone).
 - ``problems``: each problem's JSON document, so a run can be re-solved exactly.
 - ``tasks_done``: finished tasks; a task's rows and its mark are committed in one transaction, so
@@ -42,6 +44,9 @@ EXTRA_COLUMNS: list[tuple[str, str]] = [(c.name, SQLITE_TYPES[c.kind]) for c in 
 CONTRACT = list(CONTRACT_NAMES)
 ALL_COLUMNS = list(ROW_NAMES)
 NO_STEP = -1  # trajectory_step in the database for static problems (NULLs would not be unique)
+# A row's key. Stores of before the case was part of it (keyed by problem_id onwards) are read by
+# report and export, and refused by a resume: its rows would overwrite each other there.
+KEY_COLUMNS = ("family", "case", "problem_id", "method", "options", "faces", "pyramid", "trajectory_step")
 
 
 class StoreError(Exception):
@@ -53,7 +58,7 @@ def _schema() -> str:
     return f"""
 CREATE TABLE IF NOT EXISTS results (
   {columns},
-  PRIMARY KEY (problem_id, method, options, faces, pyramid, trajectory_step)
+  PRIMARY KEY ({", ".join(f'"{name}"' for name in KEY_COLUMNS)})
 );
 CREATE TABLE IF NOT EXISTS refs (
   problem_id TEXT, faces INTEGER, pyramid TEXT, status TEXT, objective REAL, message TEXT,
@@ -114,6 +119,8 @@ class Store:
                 tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
                 if tables and "results" not in tables:
                     raise StoreError(f"{path}: a SQLite database but not a graspbench store")
+                if tables:
+                    self._check_schema(path)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")  # durable against a killed process
             self.db.executescript(_schema())
@@ -126,6 +133,16 @@ class Store:
 
     def close(self) -> None:
         self.db.close()
+
+    def _check_schema(self, path: Path) -> None:
+        """A store of another row key is refused for writing (``report`` and ``export`` still read it)."""
+        info = self.db.execute("PRAGMA table_info(results)").fetchall()
+        key = tuple(name for _, name, _, _, _, pk in sorted(info, key=lambda c: c[5]) if pk)
+        if key != KEY_COLUMNS:
+            raise StoreError(
+                f"{path}: a store of an older layout (rows keyed by {', '.join(key) or 'nothing'}, not by their case); "
+                "it cannot be resumed: start a new run with another --out (report and export still read it)"
+            )
 
     # --- writing ---
 
@@ -222,6 +239,8 @@ def _check_store_file(path: Path) -> None:
 def _to_db(column: str, value: Any) -> Any:
     if column == "trajectory_step" and value is None:
         return NO_STEP
+    if column in ("family", "case") and value is None:
+        return ""  # key columns: NULLs would not be unique
     if isinstance(value, bool):
         return int(value)
     if isinstance(value, float) and math.isnan(value):
@@ -264,6 +283,36 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     if not isinstance(manifest.get("config", {}), dict):
         raise StoreError(f"{path}: the manifest's config is not a JSON object")
     return manifest
+
+
+def check_overwrite(run_dir: Path) -> None:
+    """``run --overwrite`` discards a run's store and manifest, and only a run's: a folder whose
+    ``manifest.json`` is not a run's (a problem set's), or whose store is not graspbench's where no
+    run's manifest vouches for it (a damaged run store may be replaced), is refused."""
+    db_path, manifest_path = run_dir / DB_NAME, run_dir / MANIFEST_NAME
+    if manifest_path.exists() or manifest_path.is_symlink():
+        try:
+            manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+            manifest = None
+        if isinstance(manifest, dict) and "config" in manifest and "format" not in manifest:
+            return
+        raise StoreError(
+            f"--overwrite: {manifest_path} is not a graspbench run's manifest; "
+            "refusing to delete it (choose another --out)"
+        )
+    if not db_path.exists():
+        return
+    try:
+        _check_store_file(db_path)
+        with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)) as db:
+            tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    except (StoreError, sqlite3.Error):
+        tables = {"unknown"}
+    if tables and "results" not in tables:
+        raise StoreError(
+            f"--overwrite: {db_path} is not a graspbench store; refusing to delete it (choose another --out)"
+        )
 
 
 # --- loading and export ----------------------------------------------------------------------------
@@ -332,8 +381,29 @@ def check_export_target(target: Path) -> None:
             head = b""
         if head == SQLITE_HEADER:
             raise StoreError(f"--out {target}: is a SQLite database (a run store?); export elsewhere")
+        if not _is_export(resolved):
+            raise StoreError(
+                f"--out {target}: exists and is not a table graspbench exported; refusing to replace it "
+                "(move it away or choose another file)"
+            )
     if not folder.is_dir():
         raise StoreError(f"--out {target}: no folder {folder}")
+
+
+def _is_export(path: Path) -> bool:
+    """An earlier export's file: its header (CSV) or its columns (Parquet) are the row's, in order."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(4)
+            if head == b"PAR1":
+                import pyarrow.parquet as pq
+
+                return list(pq.read_schema(path).names) == ALL_COLUMNS
+            handle.seek(0)
+            first = handle.readline(1 << 16).decode("utf-8").rstrip("\r\n")
+    except (OSError, UnicodeDecodeError, ValueError, ImportError):
+        return False
+    return first == ",".join(ALL_COLUMNS)
 
 
 def export(run_dir: str | Path, fmt: str, out: str | Path | None = None) -> Path:

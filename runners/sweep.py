@@ -436,7 +436,10 @@ def options_json(options: Mapping[str, Any]) -> str:
 
 
 def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str, warm: bool) -> str:
-    text = json.dumps([list(case.ids), method, options, faces, pyramid, warm])
+    """The cell's identity: its case (family or set, and case name) as well as its problems, so two
+    cases holding one problem (a set's copy of a family's grasp, two trajectories from one state)
+    are two cells."""
+    text = json.dumps([case.family, case.name, list(case.ids), method, options, faces, pyramid, warm])
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -453,7 +456,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                 for name, options in settings:
                     warm = case.trajectory and config["warm_start"] and warm_capable[name]
                     key = task_key(case, name, options, faces, pyramid, warm)
-                    if key in seen:  # the same cell reached twice (e.g. two n giving one fixed-n family)
+                    if key in seen:  # the very same case reached twice (two n giving one fixed-n family)
                         continue
                     seen.add(key)
                     tasks.append(
