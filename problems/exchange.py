@@ -28,6 +28,7 @@ from .model import Grasp, GraspProblem, ProblemError
 from .pyramid import PyramidKind, check_pyramid, pyramid_matrix
 
 QP_KEYS = ("P", "q", "G", "h", "A", "b", "lb", "ub", "name")
+PARQUET_MARK = b"graspbench-export"
 QP_NAME = re.compile(r"-m(?P<faces>\d+)-(?P<pyramid>outer|inner)$")
 CBF_VERSION = 3
 
@@ -70,8 +71,24 @@ def write_qp_parquet(problems: list[dict[str, Any]], path: str | Path) -> Path:
         for key in QP_KEYS:
             value = qp[key]
             columns[key].append(np.asarray(value, dtype=float).ravel() if isinstance(value, np.ndarray) else value)
-    pd.DataFrame(columns).to_parquet(path, engine="pyarrow", index=False)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)
+    # The mark ``export-problems`` recognises its own file by (it replaces no other Parquet file).
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), PARQUET_MARK: b"qpbenchmark"})
+    pq.write_table(table, path)
     return Path(path)
+
+
+def is_own_qp_parquet(path: str | Path) -> bool:
+    """A problem list ``write_qp_parquet`` wrote (its schema carries the mark)."""
+    try:
+        import pyarrow.parquet as pq
+
+        return PARQUET_MARK in (pq.read_schema(path).metadata or {})
+    except (OSError, ValueError, ImportError):
+        return False
 
 
 def read_qp_parquet(path: str | Path) -> list[dict[str, Any]]:

@@ -11,8 +11,10 @@ A contact's ``mu`` overrides the top-level one; ``tangents`` are optional (see
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 import stat
 from pathlib import Path
 from typing import Any
@@ -146,14 +148,20 @@ def loads_problem(text: str, default_name: str = "problem") -> GraspProblem:
 
 def _read_text(path: Path) -> str:
     try:
-        # A FIFO or a device would block the open or never end: only regular files are read.
-        if path.is_dir():
-            raise ProblemError(str(path), "is a directory, not a problem file")
-        if path.exists() and not stat.S_ISREG(path.stat().st_mode):
-            raise ProblemError(str(path), "not a regular file (a FIFO, device or socket)")
-        with path.open("rb") as handle:
+        # A FIFO or a device would block the open or never end: only regular files are read. The
+        # check is made on the opened file (non-blocking open, then fstat): a FIFO swapped in after
+        # a check of the path would otherwise block the open.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+        with os.fdopen(fd, "rb") as handle:
+            mode = os.fstat(handle.fileno()).st_mode
+            if stat.S_ISDIR(mode):
+                raise ProblemError(str(path), "is a directory, not a problem file")
+            if not stat.S_ISREG(mode):
+                raise ProblemError(str(path), "not a regular file (a FIFO, device or socket)")
             raw = handle.read(MAX_FILE_BYTES + 1)
     except OSError as err:
+        if err.errno == errno.EISDIR:
+            raise ProblemError(str(path), "is a directory, not a problem file") from None
         raise ProblemError(str(path), f"cannot read file: {err.strerror or err}") from None
     if len(raw) > MAX_FILE_BYTES:
         raise ProblemError(str(path), f"file too large (more than {MAX_FILE_BYTES} bytes)")

@@ -13,6 +13,7 @@ from typing import Any
 
 import pandas as pd
 from graspbench.problems.contract import BRACKET_TOLERANCE
+from graspbench.problems.owned import claim, record, write_atomic
 
 from . import figures, stats, tables
 from .families import family_section
@@ -631,13 +632,18 @@ def _intro(run: Run) -> list[str]:
                   "against time, real time, the paper's table, environment, comparison."]
 
 
+REPORT_WRITER = "report"
+
+
 def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> ReportFiles:
-    """Write report.html, report.md, figures/*.png and tables/*.csv under ``out_dir``."""
+    """Write report.html, report.md, figures/*.png and tables/*.csv under ``out_dir``. Only files
+    an earlier report recorded in the folder's marker are replaced or removed: anything else the
+    report would overwrite is an ``OwnershipError``, before a file is written."""
     out = Path(out_dir)
-    figure_dir, table_dir = out / FIGURE_DIR, out / TABLE_DIR
-    figure_dir.mkdir(parents=True, exist_ok=True)
-    table_dir.mkdir(parents=True, exist_ok=True)
     sections, _ = build_sections(run, other)
+    title = "graspbench report"
+    intro = _intro(run)
+    outputs: dict[str, str | bytes] = {}
     figure_paths, table_paths, regressions = [], [], []
     for section in sections:
         for block in section.blocks:
@@ -645,23 +651,23 @@ def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> Rep
                 flagged = block.data[block.data["flag"].str.contains("REGRESSION")]
                 regressions += [f"{m}: {why}" for m, why in zip(flagged["method"], flagged["flag"], strict=True)]
             if isinstance(block, Figure):
-                path = figure_dir / f"{block.name}.png"
-                path.write_bytes(block.png)
-                figure_paths.append(path)
+                name = f"{FIGURE_DIR}/{block.name}.png"
+                outputs[name] = block.png
+                figure_paths.append(out / name)
             elif isinstance(block, Table):
-                path = table_dir / f"{block.name}.csv"
-                block.data.to_csv(path, index=False)
-                table_paths.append(path)
-    # figures and tables of an earlier report into the same folder that this one no longer has
-    for folder, keep in ((figure_dir, figure_paths), (table_dir, table_paths)):
-        for stale in set(folder.glob("*.png" if folder == figure_dir else "*.csv")) - set(keep):
-            stale.unlink()
-    title = "graspbench report"
-    intro = _intro(run)
-    html_path, md_path = out / "report.html", out / "report.md"
-    html_path.write_text(to_html(title, intro, sections), encoding="utf-8")
-    md_path.write_text(to_markdown(title, intro, sections, FIGURE_DIR), encoding="utf-8")
-    return ReportFiles(html_path, md_path, figure_paths, table_paths, regressions)
+                name = f"{TABLE_DIR}/{block.name}.csv"
+                outputs[name] = block.data.to_csv(index=False)
+                table_paths.append(out / name)
+    outputs["report.html"] = to_html(title, intro, sections)
+    outputs["report.md"] = to_markdown(title, intro, sections, FIGURE_DIR)
+    before = claim(out, REPORT_WRITER, outputs)
+    (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
+    (out / TABLE_DIR).mkdir(parents=True, exist_ok=True)
+    for name, data in outputs.items():
+        write_atomic(out / name, data)
+    # figures and tables of an earlier report into this folder that this one no longer has
+    record(out, REPORT_WRITER, outputs, before)
+    return ReportFiles(out / "report.html", out / "report.md", figure_paths, table_paths, regressions)
 
 
 __all__ = ["SECTION_TITLES", "ReportFiles", "Run", "build_sections", "write_report"]

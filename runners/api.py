@@ -118,6 +118,55 @@ def list_methods() -> list[dict[str, Any]]:
     return method_rows()
 
 
+class MainGuardError(RuntimeError):
+    """``run_sweep`` called where its spawned workers would run the calling script again."""
+
+
+def _check_main_guard() -> None:
+    """A sweep's workers are spawned: each imports the calling script again. Called at the top
+    level of a script with no ``if __name__ == "__main__":`` guard, every worker would start a
+    sweep of its own while bootstrapping and die, and the sweep would return rows of ``crashed``
+    cells. Refuse that (in the script's process, and in a worker that re-ran it) with what to add."""
+    import ast
+    import inspect
+    import multiprocessing
+
+    advice = 'put the call under \'if __name__ == "__main__":\' (sweep workers are spawned and import the script)'
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise MainGuardError(f"run_sweep was called while a sweep worker was starting: {advice}")
+    # The main script's top-level frame that led to this call (directly, or through its functions).
+    frame = inspect.currentframe()
+    while frame is not None and not (
+        frame.f_code.co_name == "<module>" and frame.f_globals.get("__name__") == "__main__"
+    ):
+        frame = frame.f_back
+    path = frame.f_globals.get("__file__") if frame is not None else None
+    if frame is None or not path:
+        return
+    try:
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, SyntaxError, ValueError):
+        return
+    line = frame.f_lineno
+    for node in ast.walk(tree):
+        guarded = isinstance(node, ast.If) and _is_main_test(node.test)
+        if guarded and node.body[0].lineno <= line <= (node.body[-1].end_lineno or node.body[-1].lineno):
+            return
+    raise MainGuardError(f"run_sweep is called at the top level of {path} (line {line}): {advice}")
+
+
+def _is_main_test(test: Any) -> bool:
+    """``__name__ == "__main__"`` (either way round)."""
+    import ast
+
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = [test.left, test.comparators[0]]
+    names = [s for s in sides if isinstance(s, ast.Name) and s.id == "__name__"]
+    texts = [s for s in sides if isinstance(s, ast.Constant) and s.value == "__main__"]
+    return len(names) == 1 and len(texts) == 1
+
+
 def run_sweep(config: str | os.PathLike[str] = "quick", out: str | os.PathLike[str] | None = None, **settings: Any):
     """Run a sweep (a built-in configuration name or a TOML file) and return its rows as a pandas
     DataFrame; ``settings`` override the configuration like the command line's flags
@@ -126,6 +175,7 @@ def run_sweep(config: str | os.PathLike[str] = "quick", out: str | os.PathLike[s
     from .cli import main
     from .store import load_results
 
+    _check_main_guard()
     argv = ["run", "--config", str(config), "--quiet"]
     for key, value in settings.items():
         if isinstance(value, list | tuple):

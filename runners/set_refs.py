@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from graspbench.methods import Status, get_method
 from graspbench.problems import GraspProblem, build_formulation, problem_to_dict
+from graspbench.problems.owned import OwnershipError, write_atomic
 from graspbench.problems.sets import FORMAT, MANIFEST_NAME, ProblemSet, validate_manifest
 
 # Two solvers at their high-accuracy presets agree on ||f|| to about 1e-8 on these problems; 1e-5
@@ -88,7 +89,9 @@ def write_set(
     problems: list[tuple[str, GraspProblem]],
     references: list[dict[str, Any]],
 ) -> Path:
-    """Write the problem files (compact JSON) and the manifest, validated before anything is written."""
+    """Write the problem files (compact JSON) and the manifest, validated before anything is written.
+    The folder's set manifest is the marker of what an earlier ``make-set`` wrote: only its files are
+    replaced or removed, and any other file this would overwrite is an ``OwnershipError``."""
     manifest = {
         "format": FORMAT,
         **fields,
@@ -96,14 +99,36 @@ def write_set(
         "references": references,
     }
     validate_manifest(json.loads(json.dumps(manifest)), str(folder / MANIFEST_NAME))
+    planned = [file for file, _ in problems] + [MANIFEST_NAME]
+    before = _written_before(folder)
+    for name in planned:
+        if (folder / name).exists() and name not in before:
+            raise OwnershipError(
+                f"{folder / name}: exists and is not a file of the set make-set wrote there; "
+                "refusing to replace it (move it away or choose another --out)"
+            )
     folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob("*.json"):
-        old.unlink()
+    for old in before - set(planned):  # an earlier make-set's problems this one no longer has
+        (folder / old).unlink(missing_ok=True)
     for file, problem in problems:
         text = json.dumps(problem_to_dict(problem), separators=(",", ":"), allow_nan=False)
-        (folder / file).write_text(text + "\n", encoding="utf-8")
-    (folder / MANIFEST_NAME).write_text(json.dumps(manifest, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        write_atomic(folder / file, text + "\n")
+    write_atomic(folder / MANIFEST_NAME, json.dumps(manifest, indent=1, allow_nan=False) + "\n")
     return folder
+
+
+def _written_before(folder: Path) -> set[str]:
+    """The files a set manifest in ``folder`` names (and the manifest): none where there is no set."""
+    try:
+        manifest = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return set()
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return set()
+    if not isinstance(manifest.get("problems"), list):
+        return set()
+    files = {f for f in manifest["problems"] if isinstance(f, str) and f and "/" not in f and f not in (".", "..")}
+    return files | {MANIFEST_NAME}
 
 
 def verify_set(problem_set: ProblemSet, rtol: float = VERIFY_RTOL) -> list[dict[str, Any]]:

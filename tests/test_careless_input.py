@@ -177,7 +177,9 @@ def test_export_onto_a_full_disk_leaves_the_old_file_and_no_part(small_run, tmp_
     from graspbench.runners import store
 
     target = tmp_path / "table.csv"
-    target.write_text("old table\n")
+    assert main(["export", str(small_run), "--out", str(target)]) == 0  # an earlier export: its own to replace
+    old = target.read_text()
+    capsys.readouterr()
 
     def full_disk(frame, fmt, path):
         Path(path).write_text("half a tab")
@@ -186,7 +188,7 @@ def test_export_onto_a_full_disk_leaves_the_old_file_and_no_part(small_run, tmp_
     monkeypatch.setattr(store, "_write_table", full_disk)
     assert main(["export", str(small_run), "--out", str(target)]) == 2
     assert "No space left" in _one_line(capsys)
-    assert target.read_text() == "old table\n"
+    assert target.read_text() == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["table.csv"]
 
 

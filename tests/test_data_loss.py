@@ -113,8 +113,9 @@ def test_export_through_a_symlink_onto_the_store_is_refused(finished_run, tmp_pa
 
 def test_export_replaces_its_own_file_whole(finished_run, tmp_path, capsys) -> None:
     target = tmp_path / "table.csv"
-    target.write_text("old\n")
+    assert main(["export", str(finished_run), "--out", str(target)]) == 0  # an earlier export's file
     assert main(["export", str(finished_run), "--out", str(target)]) == 0
+    assert len(pd.read_csv(target)) == len(load_results(finished_run)[0])
     assert len(pd.read_csv(target)) == len(load_results(finished_run)[0])
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 

@@ -559,15 +559,17 @@ def test_missing_files_and_directories_are_one_line_errors(tmp_path, capsys):
 
 def test_unreadable_files_are_one_line_errors(tmp_path, capsys, monkeypatch):
     """A permission error (simulated: CI runs as root, which reads any file) is one line."""
+    import os
+
     file = write(tmp_path / "p.json", GOOD)
-    real_open = Path.open
+    real_open = os.open  # the loader opens the file itself (non-blocking), then checks what it opened
 
-    def refuse(self, *args, **kwargs):
-        if self == Path(file):
-            raise PermissionError(13, "Permission denied", str(self))
-        return real_open(self, *args, **kwargs)
+    def refuse(path, *args, **kwargs):
+        if os.fspath(path) == os.fspath(file):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real_open(path, *args, **kwargs)
 
-    monkeypatch.setattr(Path, "open", refuse)
+    monkeypatch.setattr(os, "open", refuse)
     assert "ermission" in assert_bad_input(solve(capsys, file, "--method", "qp-clarabel"), f"{file}: ")
 
 

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import tempfile
 from pathlib import Path
 from typing import Any
 
-from graspbench.problems.exchange import exact_socp_cbf, pyramid_qp, write_qp_parquet
+from graspbench.problems.exchange import exact_socp_cbf, is_own_qp_parquet, pyramid_qp, write_qp_parquet
+from graspbench.problems.owned import OwnershipError, write_atomic
 from graspbench.problems.sets import SetError
 
 from ..errors import UsageError
@@ -61,12 +64,13 @@ def _config(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[str, Any]]:
-    """Write the problems of a sweep configuration; returns the index rows."""
+    """Write the problems of a sweep configuration; returns the index rows. Nothing is replaced
+    that an earlier export did not write (``OwnershipError``, before a file is written); each file
+    is written whole or not at all, and a failed export removes the files it had added."""
     seen: set[str] = set()
     index: list[dict[str, Any]] = []
+    outputs: dict[str, str] = {}  # CBF file name -> text
     qps: list[dict[str, Any]] = []
-    if fmt == "cbf":
-        out.mkdir(parents=True, exist_ok=True)
     for case in expand_cases(config):
         for problem, pid in zip(case.problems, case.ids, strict=True):
             if pid in seen:
@@ -75,7 +79,7 @@ def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[st
             label = SAFE_NAME.sub("_", f"{problem.name}-{pid}")
             facts = {"problem_id": pid, "family": case.family, "case": case.name, "n": problem.n_contacts}
             if fmt == "cbf":
-                (out / f"{label}.cbf").write_text(exact_socp_cbf(problem, label), encoding="utf-8")
+                outputs[f"{label}.cbf"] = exact_socp_cbf(problem, label)
                 index.append({"name": label, "file": f"{label}.cbf", **facts})
                 continue
             for faces in config["faces"]:
@@ -83,12 +87,68 @@ def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[st
                     qp = pyramid_qp(problem, faces, pyramid, label)
                     qps.append(qp)
                     index.append({"name": qp["name"], "faces": faces, "pyramid": pyramid, **facts})
-    if fmt == "qpbenchmark":
-        out.parent.mkdir(parents=True, exist_ok=True)
-        write_qp_parquet(qps, out)
     index_path = out / "index.json" if fmt == "cbf" else out.with_suffix(".index.json")
-    index_path.write_text(json.dumps(index, indent=1) + "\n", encoding="utf-8")
+    _check_owned(out, index_path, outputs, fmt)
+    added: list[Path] = []
+    try:
+        if fmt == "cbf":
+            out.mkdir(parents=True, exist_ok=True)
+            for name, text in outputs.items():
+                if not (out / name).exists():
+                    added.append(out / name)
+                write_atomic(out / name, text)
+        else:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            if not out.exists():
+                added.append(out)
+            _write_parquet(qps, out)
+        write_atomic(index_path, json.dumps(index, indent=1) + "\n")
+    except BaseException:
+        for path in added:
+            path.unlink(missing_ok=True)
+        raise
     return index
+
+
+def _write_parquet(qps: list[dict[str, Any]], out: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}-", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    try:
+        write_qp_parquet(qps, tmp)
+        os.replace(tmp, out)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _own_index(path: Path) -> list[dict[str, Any]] | None:
+    """An index.json an export wrote (a list of rows naming problems), or None."""
+    try:
+        rows = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    if isinstance(rows, list) and all(isinstance(r, dict) and "name" in r and "problem_id" in r for r in rows):
+        return rows
+    return None
+
+
+def _check_owned(out: Path, index_path: Path, cbf_files: dict[str, str], fmt: str) -> None:
+    def refuse(path: Path) -> None:
+        raise OwnershipError(
+            f"{path}: exists and was not written by graspbench export-problems; "
+            "refusing to replace it (move it away or choose another --out)"
+        )
+
+    previous = _own_index(index_path) if index_path.exists() else []
+    if previous is None or index_path.is_dir():
+        refuse(index_path)
+    if fmt == "qpbenchmark":
+        if out.exists() and not is_own_qp_parquet(out):
+            refuse(out)
+        return
+    owned = {str(row.get("file")) for row in previous or []}
+    for name in cbf_files:
+        if (out / name).exists() and name not in owned:
+            refuse(out / name)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,7 +166,12 @@ def run(args: argparse.Namespace) -> int:
             raise _usage(f"{out} is a folder; give the Parquet file to write")
     elif out.exists() and not out.is_dir():
         raise _usage(f"{out} is a file; give a folder for the CBF files")
-    index = export_problems(config, args.format, out)
+    try:
+        index = export_problems(config, args.format, out)
+    except OwnershipError as err:
+        raise _usage(str(err)) from None
+    except OSError as err:
+        raise _usage(f"--out {out}: cannot write: {err.strerror or err}") from None
     problems = len({row["problem_id"] for row in index})
     print(f"{out}: {len(index)} {'QPs' if args.format == 'qpbenchmark' else 'CBF files'} from {problems} problems")
     return 0

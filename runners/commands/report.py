@@ -43,22 +43,34 @@ def _kept(run_dir: Path) -> Path | None:
     return None
 
 
+KEEP_WRITER = "report --keep-run"
+KEPT_FILES = (KEPT_RESULTS, KEPT_REFS, "manifest.json")
+
+
 def keep_run(results: pd.DataFrame, refs: pd.DataFrame | None, manifest: dict[str, Any], out_dir: Path) -> Path:
-    """Write a run as ``out_dir/run/``: results and references as gzipped CSV, the manifest as JSON."""
+    """Write a run as ``out_dir/run/``: results and references as gzipped CSV, the manifest as JSON.
+    Only a kept run's own files (its marker's) are replaced: another run's manifest is refused."""
     import gzip
+    import io
     import json
 
+    from graspbench.problems.owned import claim, record, write_atomic
+
     folder = Path(out_dir) / KEPT_DIR
+    before = claim(folder, KEEP_WRITER, KEPT_FILES)
     folder.mkdir(parents=True, exist_ok=True)
+    written = []
     # mtime 0: the same run gives the same bytes, so a committed reference diffs cleanly
     for name, frame in ((KEPT_RESULTS, results), (KEPT_REFS, refs)):
         if frame is None:
-            (folder / name).unlink(missing_ok=True)
             continue
-        with open(folder / name, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as handle:
+        buffer = io.BytesIO()
+        with gzip.GzipFile(fileobj=buffer, mode="wb", mtime=0) as handle:
             handle.write(frame.to_csv(index=False).encode("utf-8"))
-    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n",
-                                          encoding="utf-8")
+        write_atomic(folder / name, buffer.getvalue())
+        written.append(name)
+    write_atomic(folder / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    record(folder, KEEP_WRITER, [*written, "manifest.json"], before)
     return folder
 
 
@@ -122,6 +134,7 @@ def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
 def run(args: argparse.Namespace) -> int:
     import shlex
 
+    from graspbench.problems.owned import OwnershipError, claim
     from graspbench.report import Run, write_report
 
     out = Path(args.out) if args.out else Path(args.run) / "report"
@@ -143,14 +156,18 @@ def run(args: argparse.Namespace) -> int:
     if not existing.is_dir():
         raise UsageError(f"--out {out}: {existing} is not a folder")
     try:
+        if args.keep_run:  # refused before anything is written
+            claim(out / KEPT_DIR, KEEP_WRITER, KEPT_FILES)
         files = write_report(this, out, other)
+        kept = keep_run(results, this.refs, manifest, out) if args.keep_run else None
+    except OwnershipError as err:
+        raise UsageError(str(err)) from None
     except OSError as err:
         raise UsageError(f"--out {out}: cannot write the report: {err.strerror or err}") from None
     figures, tables = len(files.figures), len(files.tables)
     counts = f"{figures} figure{'' if figures == 1 else 's'}, {tables} CSV table{'' if tables == 1 else 's'}"
     print(f"wrote {files.html} and {files.markdown} ({counts})")
-    if args.keep_run:
-        kept = keep_run(results, this.refs, manifest, out)
+    if kept is not None:
         size = sum(p.stat().st_size for p in kept.iterdir() if p.is_file())
         print(f"kept the run in {kept} ({size / 2**20:.1f} MB): 'graspbench report RUN --compare {out}' reads it")
     for regression in files.regressions:

@@ -357,6 +357,8 @@ def run(args: argparse.Namespace) -> int:
     created: list[Path] = []
     try:
         check_out_dir(out_dir, args.resume)
+        if args.overwrite:  # before the lock file is made: a folder not a run's is left as it was
+            store_mod.check_overwrite(out_dir)
         if not args.resume:
             _preflight(args)
         missing = out_dir

@@ -111,6 +111,17 @@ def paper_published_set(out: Path) -> Path:
 
 
 def run_make(args: argparse.Namespace) -> int:
+    from graspbench.problems.owned import OwnershipError
+
+    try:
+        return _make(args)
+    except OwnershipError as err:
+        raise _usage(str(err)) from None
+    except OSError as err:
+        raise _usage(f"--out {args.out or SETS_DIR}: cannot write: {err.strerror or err}") from None
+
+
+def _make(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else SETS_DIR
     if args.which == "paper-published":
         print(paper_published_set(out))

@@ -19,6 +19,7 @@ from graspbench.problems import (
     check_pyramid,
     load_problem,
 )
+from graspbench.problems.model import one_line
 
 from .. import checking
 from ..errors import UsageError
@@ -89,9 +90,12 @@ def format_record(record: dict) -> str:
         exact = False
     # An exact-cone method solves no pyramid: its m is only the one the pyramid violation is measured on.
     where = "exact cone" if exact else f"m={record['faces']} {record['pyramid']} pyramid"
-    lines = [f"{record['problem']}: {record['method']}, {where}: {status} in {iterations} iterations, {seconds} us"]
+    # A name or message is text from a file or a method: escaped (control bytes, lone surrogates) so
+    # it can neither drive the terminal nor fail to print.
+    name, method = one_line(str(record["problem"])), one_line(str(record["method"]))
+    lines = [f"{name}: {method}, {where}: {one_line(status)} in {iterations} iterations, {seconds} us"]
     if record["message"]:
-        lines.append(f"  {record['message']}")
+        lines.append(f"  {one_line(str(record['message']))}")
     if record["forces"] is not None:
         m = record["metrics"]
         lines.append(f"  ||f|| = {record['objective']:.6g}")
