@@ -15,6 +15,7 @@ A lock file (``fcntl.flock``) keeps a second run off the same store.
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -53,8 +54,21 @@ class StoreError(Exception):
     """The store cannot be used (locked, missing, or not a graspbench store); one line."""
 
 
+CHECKSUM = "row_checksum"  # the store's own column: a hash of the row's stored values (not in the table read)
+
+
+def row_checksum(values: Iterable[Any]) -> str:
+    """A hash of a row's stored values (``ALL_COLUMNS``, as SQLite holds them): a page damaged in
+    place changes a value and no longer matches, whatever SQLite's own check says."""
+    # Numbers as floats: SQLite's column affinity may hand back 0 stored into a REAL as 0.0.
+    text = json.dumps([repr(float(v)) if isinstance(v, int | float) else v for v in values], default=str)
+    return hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:32]
+
+
 def _schema() -> str:
-    columns = ",\n  ".join(f'"{name}" {kind}' for name, kind in RESULT_COLUMNS + EXTRA_COLUMNS)
+    columns = ",\n  ".join(
+        f'"{name}" {kind}' for name, kind in [*RESULT_COLUMNS, *EXTRA_COLUMNS, (CHECKSUM, "TEXT")]
+    )
     return f"""
 CREATE TABLE IF NOT EXISTS results (
   {columns},
@@ -113,14 +127,14 @@ class Store:
         try:
             if existed:
                 # A truncated or damaged store is refused before anything is added to it.
-                verdict = self.db.execute("PRAGMA quick_check").fetchone()[0]
-                if verdict != "ok":
-                    raise StoreError(f"{path}: the store is damaged ({verdict}); start a new run with another --out")
+                # A truncated or damaged store, or a row changed in place, is refused before a resume adds to it.
+                _check_integrity(self.db, path)
                 tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
                 if tables and "results" not in tables:
                     raise StoreError(f"{path}: a SQLite database but not a graspbench store")
                 if tables:
                     self._check_schema(path)
+                    _check_rows(self.db.execute("SELECT * FROM results"), path)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")  # durable against a killed process
             self.db.executescript(_schema())
@@ -155,14 +169,21 @@ class Store:
         with self._transaction():
             self.db.executemany("INSERT OR REPLACE INTO refs VALUES (?, ?, ?, ?, ?, ?)", rows)
 
-    def commit_task(self, task_key: str, rows: list[Mapping[str, Any]]) -> None:
-        """A task's rows and its done-mark, atomically."""
-        names = ", ".join(f'"{c}"' for c in ALL_COLUMNS)
-        marks = ", ".join("?" for _ in ALL_COLUMNS)
-        values = [tuple(_to_db(c, row.get(c)) for c in ALL_COLUMNS) for row in rows]
+    def commit_task(self, task_key: str, rows: list[Mapping[str, Any]], done: bool = True) -> None:
+        """A task's rows and its done-mark, atomically. Without ``done`` (a cell lost to a fault of
+        the machinery) the rows are stored unmarked: --resume runs the task again and replaces them."""
+        names = ", ".join(f'"{c}"' for c in [*ALL_COLUMNS, CHECKSUM])
+        marks = ", ".join("?" for _ in range(len(ALL_COLUMNS) + 1))
+        values = []
+        for row in rows:
+            stored = tuple(_to_db(c, row.get(c)) for c in ALL_COLUMNS)
+            values.append((*stored, row_checksum(stored)))
         with self._transaction():
             self.db.executemany(f"INSERT OR REPLACE INTO results ({names}) VALUES ({marks})", values)
-            self.db.execute("INSERT OR REPLACE INTO tasks_done VALUES (?)", (task_key,))
+            if done:
+                self.db.execute("INSERT OR REPLACE INTO tasks_done VALUES (?)", (task_key,))
+            else:
+                self.db.execute("DELETE FROM tasks_done WHERE task_key = ?", (task_key,))
 
     def set_meta(self, key: str, value: Any) -> None:
         with self._transaction():
@@ -329,9 +350,14 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
         raise StoreError(f"{run_dir} holds no graspbench run ({DB_NAME} missing)")
     _check_store_file(db_path)
     frame = _read_results(db_path, pd)
-    missing = [name for name in ALL_COLUMNS if name not in frame.columns]
-    if missing:
-        raise StoreError(f"{db_path}: not a graspbench store (no column {missing[0]!r})")
+    # A store of an older schema lacks the columns added since: each is read as its declared
+    # default. Only a row's identity cannot be made up.
+    for column in RESULT_ROW:
+        if column.name in frame.columns:
+            continue
+        if column.required and column.contract and column.default is None:
+            raise StoreError(f"{db_path}: not a graspbench store (no column {column.name!r})")
+        frame[column.name] = column.default
     for column in RESULT_ROW:
         name = column.name
         if column.kind in ("real", "integer"):
@@ -348,19 +374,48 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
 
 
 def _read_results(db_path: Path, pd: Any) -> Any:
-    """The results table, opened read-only (never written, never locked against a running sweep).
-    On read-only media SQLite cannot make the WAL index: the file is then read as immutable."""
-    errors = (sqlite3.Error, pd.errors.DatabaseError)
+    """The results table, opened read-only (never written, never locked against a running sweep),
+    after SQLite's integrity check and each row's checksum. On read-only media SQLite cannot make
+    the WAL index: the file is then read as immutable."""
     last: Exception | None = None
     for flags in ("mode=ro", "mode=ro&immutable=1"):
         try:
             with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?{flags}", uri=True, timeout=30)) as db:
-                return pd.read_sql_query("SELECT * FROM results ORDER BY rowid", db)
-        except errors as err:
+                _check_integrity(db, db_path)
+                cursor = db.execute("SELECT * FROM results ORDER BY rowid")
+                names = [d[0] for d in cursor.description]
+                rows = _check_rows(cursor, db_path, names)
+                frame = pd.DataFrame.from_records(rows, columns=names, coerce_float=True)
+                return frame.drop(columns=[CHECKSUM], errors="ignore")
+        except sqlite3.Error as err:
             last = err
             if "unable to open" not in str(err) and "readonly" not in str(err):
                 break
     raise StoreError(f"{db_path}: {_sqlite_reason(last)}") from None  # type: ignore[arg-type]
+
+
+def _check_integrity(db: sqlite3.Connection, path: Path) -> None:
+    verdict = db.execute("PRAGMA integrity_check(1)").fetchone()[0]
+    if verdict != "ok":
+        raise StoreError(f"{path}: the store is damaged ({one_line(str(verdict))}); it cannot be trusted")
+
+
+def _check_rows(cursor: Any, path: Path, names: list[str] | None = None) -> list[tuple]:
+    """Every row of ``cursor`` whose checksum matches its values (stores of before the checksum
+    have none to check); a row that does not is a StoreError."""
+    names = names or [d[0] for d in cursor.description]
+    rows = cursor.fetchall()
+    if CHECKSUM not in names or any(name not in names for name in ALL_COLUMNS):
+        return rows
+    where = [names.index(name) for name in ALL_COLUMNS]
+    mark = names.index(CHECKSUM)
+    for number, row in enumerate(rows, 1):
+        if row[mark] != row_checksum(row[i] for i in where):
+            raise StoreError(
+                f"{path}: row {number} of the results does not match its checksum (the store is damaged); "
+                "it cannot be trusted"
+            )
+    return rows
 
 
 def check_export_target(target: Path) -> None:

@@ -328,6 +328,21 @@ def _import_plugin(spec: str) -> Any:
         raise ConfigError(f"plugin {spec!r} cannot be imported: {type(err).__name__}: {err}") from None
 
 
+def method_code(methods: list[str]) -> dict[str, str]:
+    """Each method's code identity: a hash of the source file of the module that defines it (a
+    plugin edited between a run and its resume has another)."""
+    out = {}
+    for name in methods:
+        cls = all_methods()[name]
+        path = getattr(sys.modules.get(cls.__module__), "__file__", None)
+        try:
+            source = Path(path).read_bytes() if path else cls.__qualname__.encode()
+        except OSError:
+            source = cls.__qualname__.encode()
+        out[name] = hashlib.sha256(source).hexdigest()[:16]
+    return out
+
+
 def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
     """Registered method names matching any pattern (a name, a glob or a method family), in registry
     order, and a note for each one skipped as unavailable. ``*``-style globs skip the null method."""

@@ -66,6 +66,14 @@ class CellTask(Task):
     def steps(self) -> int:
         return len(self.ids)
 
+    @property
+    def refs_complete(self) -> bool:
+        """Every reference the cell is judged against is there (a references task lost to a fault
+        leaves its problems' cells unverified: they are run again on --resume)."""
+        return all(
+            key in self.refs for pid in self.ids for key in (f"{pid}|{self.faces}|{self.pyramid}", f"{pid}|0|exact")
+        )
+
     def with_refs(self, refs: Mapping[str, Mapping[str, Any]]) -> CellTask:
         """This task with the references of its problems taken from ``refs`` (the store's)."""
         wanted = {}

@@ -25,6 +25,7 @@ from typing import Any
 
 from graspbench.problems.contract import Status, outcome_defaults
 
+from .processes import RETRIED, SubprocessContext, death_fault, is_stopped, kill_group, own_group
 from .tasks import PREPARE_TIMEOUT_S, CellTask, CheckTask, RefsTask, SolveTask, Task
 
 EXIT_AFTER_MEMORY_ERROR = 3
@@ -150,12 +151,18 @@ def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str
     return out
 
 
+ISOLATED_MEMORY_LIMIT_MB = 4096  # a sweep's default memory_limit_mb: a runaway solve is an error, not an OOM
+
+
 def isolated_worker_config() -> dict[str, Any]:
     """The worker settings of ``solve`` and ``check-method``: a forked worker (it knows every method
     the command does, plugins registered in-process included) whose standard output goes to
     standard error at the file-descriptor level, so a solver's own chatter never mixes with the
     command's output."""
-    return {"plugins": [], "memory_limit_mb": 0, "blas_threads": 1, "forked": True, "stdout_to_stderr": True}
+    return {
+        "plugins": [], "memory_limit_mb": ISOLATED_MEMORY_LIMIT_MB, "blas_threads": 1, "forked": True,
+        "stdout_to_stderr": True,
+    }  # fmt: skip
 
 
 def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
@@ -394,6 +401,7 @@ def _plain(row: dict[str, Any]) -> dict[str, Any]:
 
 def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
     """A worker's loop: receive a task, send heartbeats and the result, until told to stop."""
+    own_group()  # a group of its own: the pool's kill ends what its methods fork, too
     if worker_config.get("stdout_to_stderr"):
         sys.stdout.flush()
         os.dup2(2, 1)
@@ -432,17 +440,6 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
 # --- in the parent ---------------------------------------------------------------------------------
 
 
-def _signal_name(code: int | None) -> str:
-    if code is None:
-        return "unknown"
-    if code < 0:
-        try:
-            return signal.Signals(-code).name
-        except ValueError:
-            return f"signal {-code}"
-    return f"exit status {code}"
-
-
 class _Worker:
     def __init__(self, context: Any, worker_config: Mapping[str, Any]) -> None:
         self.conn, child = context.Pipe()
@@ -460,6 +457,7 @@ class _Worker:
     def kill(self) -> None:
         if self.process.is_alive():
             self.process.kill()
+        kill_group(self.process.pid)  # and whatever its method forked
         self.process.join(5)
         self.conn.close()
 
@@ -473,14 +471,15 @@ def step_budget(task: Task) -> float:
 
 ResultHandler = Callable[[Task, dict[str, Any]], None]
 
-
 class LocalPool:
     """``jobs`` spawned worker processes; results are handed to ``on_result`` in the parent."""
 
     def __init__(self, jobs: int, worker_config: Mapping[str, Any], start_method: str = "spawn") -> None:
         # spawn for sweeps (a clean interpreter per worker); fork for solve and check-method, whose
         # worker must know the methods registered in the command's own process.
-        self.context = multiprocessing.get_context(start_method)
+        # "subprocess" where multiprocessing children are not allowed (a daemonic Dask worker).
+        subprocesses = start_method == "subprocess"
+        self.context = SubprocessContext() if subprocesses else multiprocessing.get_context(start_method)
         self.worker_config = {**worker_config, "parent_pid": os.getpid()}
         self.jobs = jobs
         self.workers = [self._start() for _ in range(jobs)]
@@ -538,13 +537,16 @@ class LocalPool:
                     if worker.task is not None:
                         task = worker.task
                         worker.process.join(1.0)
-                        how = _signal_name(worker.process.exitcode)
-                        on_result(task, {"fault": (Status.CRASHED, f"the worker died ({how})")})
+                        on_result(task, death_fault(worker.process.exitcode))
                     self._replace(index)
                 elif worker.task is not None and time.monotonic() > worker.deadline:
                     task = worker.task
                     message = f"killed after exceeding the time limit ({task.time_limit:g} s per solve)"
-                    on_result(task, {"fault": (Status.TIME_LIMIT, message)})
+                    fault: dict[str, Any] = {"fault": (Status.TIME_LIMIT, message)}
+                    if is_stopped(worker.process.pid):  # SIGSTOP from outside: the machinery's fault
+                        fault = {"fault": (Status.TIME_LIMIT, f"the worker was stopped; {message}{RETRIED}"),
+                                 "retry": True}  # fmt: skip
+                    on_result(task, fault)
                     self._replace(index)
 
     def run_one(self, task: Task) -> dict[str, Any]:
@@ -563,6 +565,8 @@ class LocalPool:
             worker.deadline = time.monotonic() + step_budget(worker.task)
         elif message[0] == "done":
             task, worker.task, worker.deadline = worker.task, None, math.inf
+            if isinstance(message[2], dict):  # only this parent says a fault was the machinery's
+                message[2].pop("retry", None)
             on_result(task, message[2])
             if message[2].get("worker_exits"):  # it leaves after a MemoryError: never hand it more
                 self._replace(index)
@@ -607,7 +611,8 @@ def dask_execute(task: Task, worker_config: Mapping[str, Any]) -> dict[str, Any]
     sweep. A hanging method costs its own cell; the Dask worker thread is free at its deadline."""
     pool = getattr(_local, "pool", None)
     if pool is None:
-        pool = _local.pool = LocalPool(1, worker_config)
+        # A subprocess, not a multiprocessing child: Dask's process workers are daemonic.
+        pool = _local.pool = LocalPool(1, worker_config, start_method="subprocess")
         with _pools_lock:
             _pools.append(pool)
     return pool.run_one(task)
@@ -688,7 +693,8 @@ def run_dask(
                         continue
                     name = type(err).__name__
                     status = Status.CRASHED if name == "KilledWorker" else Status.ERROR
-                    result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}")}
+                    # The cell's own faults come back as results: an exception here is Dask's (a lost worker).
+                    result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}{RETRIED}"), "retry": True}
                 on_result(task, result)
             now = time.monotonic()
             for future, (task, deadline, _) in list(in_flight.items()):
@@ -697,7 +703,8 @@ def run_dask(
                     _restart_worker_of(client, future)
                     last_restart = time.monotonic()
                     future.cancel()
-                    on_result(task, {"fault": (Status.TIME_LIMIT, "dask task ran past its deadline and was cancelled")})
+                    message = f"dask task ran past its deadline and was cancelled{RETRIED}"
+                    on_result(task, {"fault": (Status.TIME_LIMIT, message), "retry": True})
         with contextlib.suppress(Exception):  # the local processes also end with their Dask worker
             client.run(close_local_pools)
     finally:

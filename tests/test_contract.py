@@ -145,7 +145,9 @@ def test_the_store_schema_and_the_report_defaults_derive_from_the_row(tmp_path: 
     finally:
         db.close()
     kinds = {"text": "TEXT", "integer": "INTEGER", "real": "REAL", "bool": "INTEGER"}
-    assert [(name, kind) for _, name, kind, *_ in info] == [(c.name, kinds[c.kind]) for c in RESULT_ROW]
+    # the declared row, then the store's own checksum of each row's values
+    declared = [(c.name, kinds[c.kind]) for c in RESULT_ROW] + [(store.CHECKSUM, "TEXT")]
+    assert [(name, kind) for _, name, kind, *_ in info] == declared
     assert list(tables.CONTRACT_COLUMNS) == list(CONTRACT_NAMES)
     for column in RESULT_ROW:
         if not column.contract:
@@ -190,8 +192,9 @@ def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: py
         cursor = db.execute("SELECT * FROM results")
         names = [d[0] for d in cursor.description]
         (stored,) = cursor.fetchall()
-    assert names == list(ROW_NAMES)
+    assert names == [*ROW_NAMES, store.CHECKSUM]  # the store's own checksum of the row's values last
     row = dict(zip(names, stored, strict=True))
+    row.pop(store.CHECKSUM)
     assert row["status"] == "optimal" and row["worker_jobs"] == 1
     for column in RESULT_ROW:
         if column.required:

@@ -33,6 +33,7 @@ from graspbench.methods import all_methods
 from graspbench.problems import build_formulation, problem_to_dict
 from graspbench.problems.contract import Status
 from graspbench.problems.families import FamilyError
+from graspbench.problems.model import one_line
 from graspbench.problems.paper import paper_example
 
 from .. import store as store_mod
@@ -47,6 +48,7 @@ from ..sweep import (
     expand_cases,
     load_config,
     load_plugins,
+    method_code,
     method_settings,
     reference_tasks,
     row_keys,
@@ -58,6 +60,7 @@ from ..timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhea
 from ..worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
+EXIT_HARNESS_FAILED = 3  # the sweep ran, and no cell was measured: the harness failed every one
 FAILURE_STATUSES = (Status.ERROR, Status.CRASHED, Status.TIME_LIMIT, Status.INACCURATE)
 VERSIONED = (
     "graspbench", "numpy", "scipy", "clarabel", "osqp", "proxsuite", "piqp", "daqp", "quadprog", "highspy",
@@ -428,6 +431,7 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
             print(f"graspbench: note: {note}", file=sys.stderr)
         if not methods:
             raise ConfigError("no available method selected")
+        code = _checked_code(store, methods, args.resume)
         cases = expand_cases(config)
         store.add_problems(
             (pid, p.name, case.family, _dumps(problem_to_dict(p)))
@@ -440,6 +444,7 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
         jobs = int(config["jobs"])
         manifest = _manifest(config, methods, notes, jobs, args.dask, stored)
         manifest["cells_total"] = len(tasks)
+        manifest["method_code"] = code
         write_manifest(out_dir, manifest)
         store.set_meta("manifest", manifest)
         if not args.quiet:
@@ -451,7 +456,8 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
                 file=sys.stderr,
             )
         calibrations: dict[str, dict[str, Any]] = {}
-        interrupted = _execute(args, config, store, todo, ref_todo, jobs, calibrations)
+        harness_faults: list[str] = []
+        interrupted = _execute(args, config, store, todo, ref_todo, jobs, calibrations, harness_faults)
         manifest["finished"] = None if interrupted else now()
         manifest["cpu_state_end"] = cpu_state()
         manifest["calibration"] = calibration_summary(calibrations)
@@ -470,6 +476,10 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
                 file=sys.stderr,
             )
             return EXIT_INTERRUPTED
+        if todo and len(harness_faults) >= len(todo):  # nothing measured: the harness, not the methods
+            print(f"graspbench: every cell failed for the harness's own reason (first: {harness_faults[0]}); "
+                  f"fix it and continue with: graspbench run --out {out_dir} --resume", file=sys.stderr)
+            return EXIT_HARNESS_FAILED
         if not args.quiet:
             print(f"graspbench: done, {store.count_results()} rows in {out_dir / store_mod.DB_NAME}", file=sys.stderr)
         return 0
@@ -477,6 +487,30 @@ def _run(args: argparse.Namespace, out_dir: Path) -> int:
         if store is not None:
             store.close()
         lock.release()
+
+
+def _harness_fault(result: Any) -> bool:
+    """A fault of the machinery or of the harness itself, not of the method."""
+    if not isinstance(result, Mapping) or "fault" not in result:
+        return False
+    message = str(result["fault"][1]) if isinstance(result["fault"], tuple | list) else ""
+    return bool(result.get("retry")) or message.startswith(("harness:", "dask:"))
+
+
+def _checked_code(store: Store, methods: list[str], resume: bool) -> dict[str, str]:
+    """Each method's code identity, recorded in the store; a resume whose methods' code changed
+    since the run started would store two versions under one name, and is refused."""
+    code = method_code(methods)
+    recorded = store.get_meta("method_code")
+    recorded = recorded if isinstance(recorded, dict) else {}
+    changed = [name for name in methods if resume and name in recorded and recorded[name] != code[name]]
+    if changed:
+        raise ConfigError(
+            f"--resume: the code of method {changed[0]!r} changed since the run started; a resume would mix "
+            "two versions of it under one name: start a new run with another --out"
+        )
+    store.set_meta("method_code", {**recorded, **code})
+    return code
 
 
 def available_cores() -> int:
@@ -551,9 +585,11 @@ def _execute(
     ref_todo: list[RefsTask],
     jobs: int,
     calibrations: dict[str, dict[str, Any]],
+    harness_faults: list[str],
 ) -> bool:
     """Run references then cells; returns True when interrupted (Ctrl-C or SIGTERM). Each
-    worker's latest calibration lands in ``calibrations``."""
+    worker's latest calibration lands in ``calibrations``, each cell's fault of the harness (not
+    of its method) in ``harness_faults``."""
     worker_config = {
         "plugins": config["plugins"],
         "memory_limit_mb": config["memory_limit_mb"],
@@ -580,7 +616,11 @@ def _execute(
             rows = storable_rows(result_rows(task, result)["rows"], store_mod.RESULT_COLUMNS + store_mod.EXTRA_COLUMNS)
             for row in rows:
                 row["worker_jobs"] = worker_jobs
-            store.commit_task(task.key, rows)
+            # A fault of the machinery (and a cell judged without its lost references) heals on --resume.
+            retry = isinstance(result, Mapping) and bool(result.get("retry"))
+            if _harness_fault(result):
+                harness_faults.append(one_line(str(result["fault"][1]))[:200])
+            store.commit_task(task.key, rows, done=not retry and task.refs_complete)
         except (TypeError, ValueError, KeyError, OverflowError, sqlite3.InterfaceError) as err:
             rows = fault_rows(task, Status.ERROR, f"the cell's result could not be stored ({type(err).__name__})")
             for row in rows:
