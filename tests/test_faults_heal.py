@@ -248,3 +248,20 @@ def test_solves_worker_has_a_memory_limit(tmp_path, capsys) -> None:
     capsys.readouterr()
     main(["solve", str(problem), "--method", "test-limits"])
     assert f"rlimit-as {4096 * 2**20}" in capsys.readouterr().out  # a sweep's default memory_limit_mb
+
+
+def test_a_resume_keeps_the_environment_the_run_started_in(tmp_path) -> None:
+    import json
+
+    out = tmp_path / "run"
+    argv = ["run", "--methods", "qp-clarabel", "--families", "paper", "--faces", "4", "--pyramids", "outer"]
+    assert main([*argv, "--repeats", "1", "--out", str(out), "--quiet"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["versions"] = {**manifest["versions"], "numpy": "0.0-where-it-started"}
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with sqlite3.connect(out / DB_NAME) as db:
+        db.execute("DELETE FROM tasks_done")
+    assert main(["run", "--out", str(out), "--resume", "--quiet"]) == 0
+    resumed = json.loads((out / "manifest.json").read_text())
+    assert resumed["versions"]["numpy"] == "0.0-where-it-started"
+    assert resumed["resumed_environments"][-1]["versions"]["numpy"] != "0.0-where-it-started"

@@ -60,6 +60,7 @@ from ..timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhea
 from ..worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
+ENVIRONMENT_KEYS = ("versions", "cpu", "cores", "blas", "os", "python", "git_commit", "git_dirty")
 EXIT_HARNESS_FAILED = 3  # the sweep ran, and no cell was measured: the harness failed every one
 FAILURE_STATUSES = (Status.ERROR, Status.CRASHED, Status.TIME_LIMIT, Status.INACCURATE)
 VERSIONED = (
@@ -574,6 +575,11 @@ def _manifest(
     }
     if stored.get("started"):
         manifest["resumed"] = [*stored.get("resumed", []), now()]
+        # The run's environment stays the one it started in; each resume's is kept beside it.
+        kept = {key: stored[key] for key in ENVIRONMENT_KEYS if key in stored}
+        here = {key: manifest[key] for key in ENVIRONMENT_KEYS}
+        manifest["resumed_environments"] = [*stored.get("resumed_environments", []), {"at": now(), **here}]
+        manifest.update(kept)
     return manifest
 
 
