@@ -19,7 +19,7 @@ import stat
 from pathlib import Path
 from typing import Any
 
-from .model import Contact, Grasp, GraspProblem, ProblemError, check_mu
+from .model import Contact, Grasp, GraspProblem, ProblemError, check_mu, one_line
 
 TOP_LEVEL_KEYS = {"name", "mu", "contacts", "grasp_matrix", "wrench", "metadata"}
 CONTACT_KEYS = {"position", "normal", "tangents", "mu"}
@@ -66,6 +66,9 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise ProblemError("name", "must be a non-empty string")
+    # Escaped once, here: a lone surrogate cannot be printed or stored, a control byte would drive
+    # a terminal, wherever the name goes next.
+    name = one_line(name)
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
         raise ProblemError("metadata", "must be an object")

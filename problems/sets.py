@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .io import _read_text, _unique_keys, loads_problem
-from .model import GraspProblem, ProblemError
+from .model import GraspProblem, ProblemError, one_line
 
 SETS_DIR = Path(__file__).resolve().parent / "sets"
 MANIFEST_NAME = "manifest.json"
@@ -171,6 +171,7 @@ def _group_cases(loaded: list[tuple[str, GraspProblem]], where: str) -> tuple[Se
         case = problem.metadata.get("case", Path(file).stem)
         if not isinstance(case, str) or not case:
             raise SetError(f"{where}/{file}: metadata.case", "must be a non-empty string")
+        case = one_line(case)  # printable and storable (no lone surrogate, no control byte)
         groups.setdefault(case, []).append((file, problem))
     cases = []
     for case, members in groups.items():

@@ -86,3 +86,22 @@ def test_run_sweep_under_a_main_guard_runs(tmp_path) -> None:
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "2"
+
+
+def test_a_sweep_stores_a_surrogate_or_escape_name_escaped(tmp_path) -> None:
+    from graspbench.runners.cli import main
+    from graspbench.runners.store import load_results
+
+    folder = tmp_path / "odd"
+    folder.mkdir()
+    doc = problem_to_dict(paper_example(1))
+    doc["name"], doc["metadata"] = "bad\ud800\x1b[2Jname", {"case": "c\ud800"}
+    (folder / "a.json").write_text(json.dumps(doc))
+    manifest = {"format": "graspbench-problem-set/1", "name": "odd", "description": "d", "source": "s",
+                "citation": "c", "licence": "MIT", "command": "t", "problems": ["a.json"],
+                "references": []}  # fmt: skip
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    argv = ["run", "--methods", "qp-clarabel", "--set", str(folder), "--faces", "4", "--pyramids", "outer"]
+    assert main([*argv, "--repeats", "1", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    frame, _ = load_results(tmp_path / "run")
+    assert list(frame["problem"]) == ["bad\\ud800\\x1b[2Jname"] and list(frame["case"]) == ["odd/c\\ud800"]
