@@ -13,7 +13,7 @@ from typing import Any
 
 import pandas as pd
 from graspbench.problems.contract import BRACKET_TOLERANCE
-from graspbench.problems.owned import claim, record, write_atomic
+from graspbench.problems.owned import MARKER, claim, record, write_atomic
 
 from . import figures, stats, tables
 from .families import family_section
@@ -633,6 +633,23 @@ def _intro(run: Run) -> list[str]:
 
 
 REPORT_WRITER = "report"
+LEGACY_HEAD = b'<title>graspbench report</title>'
+
+
+def _adopt_legacy(out: Path, outputs: Mapping[str, Any]) -> None:
+    """A report folder written before the marker existed (its report.html is graspbench's): the
+    files of the names this report writes are taken as the report's own. Nothing else in the
+    folder is, so nothing else is removed."""
+    html = out / "report.html"
+    if (out / MARKER).exists() or not html.is_file():
+        return
+    try:
+        with html.open("rb") as handle:
+            head = handle.read(4096)
+    except OSError:
+        return
+    if head.startswith(b"<!DOCTYPE html>") and LEGACY_HEAD in head:
+        record(out, REPORT_WRITER, [name for name in outputs if (out / name).is_file()])
 
 
 def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> ReportFiles:
@@ -660,6 +677,7 @@ def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> Rep
                 table_paths.append(out / name)
     outputs["report.html"] = to_html(title, intro, sections)
     outputs["report.md"] = to_markdown(title, intro, sections, FIGURE_DIR)
+    _adopt_legacy(out, outputs)
     before = claim(out, REPORT_WRITER, outputs)
     (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
     (out / TABLE_DIR).mkdir(parents=True, exist_ok=True)

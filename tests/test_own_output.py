@@ -194,3 +194,13 @@ def test_make_set_keeps_files_it_did_not_write(tmp_path, capsys) -> None:
     assert main(["make-set", "paper-published", "--out", str(tmp_path / "other")]) == 2
     assert "not a file of the set make-set wrote" in _one_line_error(capsys)
     assert (other / "paper-example-1.json").read_text() == '{"mine": true}'
+
+
+def test_a_report_folder_of_before_the_marker_is_reported_into_again(finished_run, tmp_path) -> None:
+    out = tmp_path / "report"
+    assert main(["report", str(finished_run), "--out", str(out)]) == 0
+    (out / owned.MARKER).unlink()  # as an older graspbench left it
+    (out / "figures" / "my-plot.png").write_bytes(b"not graspbench's")
+    assert main(["report", str(finished_run), "--out", str(out)]) == 0
+    assert (out / "figures" / "my-plot.png").read_bytes() == b"not graspbench's"
+    assert "figures/my-plot.png" not in owned.owned(out, "report")
