@@ -265,3 +265,28 @@ def test_a_resume_keeps_the_environment_the_run_started_in(tmp_path) -> None:
     resumed = json.loads((out / "manifest.json").read_text())
     assert resumed["versions"]["numpy"] == "0.0-where-it-started"
     assert resumed["resumed_environments"][-1]["versions"]["numpy"] != "0.0-where-it-started"
+
+
+def test_cells_judged_without_lost_references_are_run_again_on_resume(tmp_path, monkeypatch) -> None:
+    from graspbench.runners.tasks import RefsTask
+
+    class RefsLost(worker.LocalPool):
+        def run(self, tasks, on_result):
+            tasks = list(tasks)
+            if tasks and isinstance(tasks[0], RefsTask):  # the references' worker is lost
+                for task in tasks:
+                    on_result(task, {"fault": (Status.CRASHED, "the worker was killed (SIGKILL)"), "retry": True})
+                return
+            super().run(tasks, on_result)
+
+    monkeypatch.setattr(run_mod, "LocalPool", RefsLost)
+    out = tmp_path / "run"
+    argv = ["run", "--methods", "qp-clarabel", "--families", "paper", "--faces", "4", "--pyramids", "outer"]
+    assert main([*argv, "--repeats", "1", "--out", str(out), "--quiet"]) == 0
+    first, _ = load_results(out)
+    assert first["reference_pyramid_objective"].isna().all()
+    monkeypatch.undo()
+    assert main(["run", "--out", str(out), "--resume", "--quiet"]) == 0
+    healed, _ = load_results(out)
+    assert len(healed) == 2 and set(healed["status"]) == {"optimal"}
+    assert healed["reference_pyramid_objective"].notna().all()
