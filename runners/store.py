@@ -75,7 +75,7 @@ CREATE TABLE IF NOT EXISTS results (
   PRIMARY KEY ({", ".join(f'"{name}"' for name in KEY_COLUMNS)})
 );
 CREATE TABLE IF NOT EXISTS refs (
-  problem_id TEXT, faces INTEGER, pyramid TEXT, status TEXT, objective REAL, message TEXT,
+  problem_id TEXT, faces INTEGER, pyramid TEXT, status TEXT, objective REAL, message TEXT, {CHECKSUM} TEXT,
   PRIMARY KEY (problem_id, faces, pyramid)
 );
 CREATE TABLE IF NOT EXISTS problems (problem_id TEXT PRIMARY KEY, name TEXT, family TEXT, document TEXT);
@@ -135,6 +135,7 @@ class Store:
                 if tables:
                     self._check_schema(path)
                     _check_rows(self.db.execute("SELECT * FROM results"), path)
+                    checked_refs(self.db, path)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")  # durable against a killed process
             self.db.executescript(_schema())
@@ -166,8 +167,10 @@ class Store:
 
     def add_refs(self, refs: Iterable[Mapping[str, Any]]) -> None:
         rows = [(r["problem_id"], r["faces"], r["pyramid"], r["status"], r["objective"], r["message"]) for r in refs]
+        rows = [(*row, row_checksum(row)) for row in rows]
         with self._transaction():
-            self.db.executemany("INSERT OR REPLACE INTO refs VALUES (?, ?, ?, ?, ?, ?)", rows)
+            insert = f"INSERT OR REPLACE INTO refs ({REF_NAMES}, {CHECKSUM}) VALUES (?, ?, ?, ?, ?, ?, ?)"
+            self.db.executemany(insert, rows)
 
     def commit_task(self, task_key: str, rows: list[Mapping[str, Any]], done: bool = True) -> None:
         """A task's rows and its done-mark, atomically. Without ``done`` (a cell lost to a fault of
@@ -227,7 +230,7 @@ class Store:
 
     def refs(self) -> dict[str, dict[str, Any]]:
         out = {}
-        for pid, faces, pyramid, status, objective, message in self.db.execute("SELECT * FROM refs"):
+        for pid, faces, pyramid, status, objective, message in checked_refs(self.db, self.dir / DB_NAME):
             out[f"{pid}|{faces}|{pyramid}"] = {"status": status, "objective": objective, "message": message}
         return out
 
@@ -392,6 +395,25 @@ def _read_results(db_path: Path, pd: Any) -> Any:
             if "unable to open" not in str(err) and "readonly" not in str(err):
                 break
     raise StoreError(f"{db_path}: {_sqlite_reason(last)}") from None  # type: ignore[arg-type]
+
+
+REF_NAMES = "problem_id, faces, pyramid, status, objective, message"
+
+
+def checked_refs(db: sqlite3.Connection, path: Path) -> list[tuple]:
+    """The refs table's rows (its six columns), each checked against its checksum where the store
+    has them: a reference optimum changed in place would judge every later cell against it."""
+    names = {row[1] for row in db.execute("PRAGMA table_info(refs)")}
+    if CHECKSUM not in names:
+        return db.execute(f"SELECT {REF_NAMES} FROM refs").fetchall()
+    rows = []
+    for number, (*row, mark) in enumerate(db.execute(f"SELECT {REF_NAMES}, {CHECKSUM} FROM refs"), 1):
+        if mark != row_checksum(row):
+            raise StoreError(
+                f"{path}: reference {number} does not match its checksum (the store is damaged); it cannot be trusted"
+            )
+        rows.append(tuple(row))
+    return rows
 
 
 def _check_integrity(db: sqlite3.Connection, path: Path) -> None:

@@ -290,3 +290,18 @@ def test_cells_judged_without_lost_references_are_run_again_on_resume(tmp_path, 
     healed, _ = load_results(out)
     assert len(healed) == 2 and set(healed["status"]) == {"optimal"}
     assert healed["reference_pyramid_objective"].notna().all()
+
+
+def test_a_reference_changed_in_place_is_refused_by_report_and_resume(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    argv = ["run", "--methods", "qp-clarabel", "--families", "paper", "--faces", "4", "--pyramids", "outer"]
+    assert main([*argv, "--repeats", "1", "--out", str(out), "--quiet"]) == 0
+    with sqlite3.connect(out / DB_NAME) as db:  # as a damaged page would leave it: well-formed, other value
+        db.execute("UPDATE refs SET objective = objective * 1.25 WHERE rowid = 1")
+    capsys.readouterr()
+    assert main(["report", str(out), "--out", str(tmp_path / "r")]) == 2
+    assert "does not match its checksum" in _one_line_error(capsys)
+    with sqlite3.connect(out / DB_NAME) as db:
+        db.execute("DELETE FROM tasks_done")
+    assert main(["run", "--out", str(out), "--resume", "--quiet"]) == 2
+    assert "does not match its checksum" in _one_line_error(capsys)

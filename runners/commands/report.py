@@ -98,10 +98,11 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
 def load_refs(run_dir: Path) -> pd.DataFrame | None:
     """The store's reference optima (for the report's bracket), or None where the folder has none."""
     import sqlite3
+    from contextlib import closing
 
     import pandas as pd
 
-    from ..store import DB_NAME
+    from ..store import DB_NAME, REF_NAMES, checked_refs
 
     db_path = Path(run_dir) / DB_NAME
     kept = _kept(Path(run_dir))
@@ -113,10 +114,20 @@ def load_refs(run_dir: Path) -> pd.DataFrame | None:
         except (OSError, ValueError):
             return None
     try:
-        with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30) as db:
-            return pd.read_sql_query("SELECT problem_id, faces, pyramid, status, objective, message FROM refs", db)
+        with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)) as db:
+            rows = checked_refs(db, db_path)  # a StoreError where one was changed in place
     except sqlite3.DatabaseError:
         return None
+    return pd.DataFrame.from_records(rows, columns=REF_NAMES.split(", "), coerce_float=True)
+
+
+def _refs(path: str) -> pd.DataFrame | None:
+    from ..store import StoreError
+
+    try:
+        return load_refs(Path(path))
+    except StoreError as err:
+        raise UsageError(f"{path!r} is not a readable run folder: {err}") from None
 
 
 def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
@@ -144,11 +155,11 @@ def run(args: argparse.Namespace) -> int:
     if args.keep_run:
         command += " --keep-run"
     results, manifest = _load(args.run)
-    this = Run(results, manifest, Path(args.run).name, load_refs(Path(args.run)), command)
+    this = Run(results, manifest, Path(args.run).name, _refs(args.run), command)
     other = None
     if args.compare:
         other_results, other_manifest = _load(args.compare)
-        other = Run(other_results, other_manifest, Path(args.compare).name, load_refs(Path(args.compare)))
+        other = Run(other_results, other_manifest, Path(args.compare).name, _refs(args.compare))
 
     existing = out
     while not existing.exists() and existing.parent != existing:
