@@ -104,11 +104,21 @@ class SubprocessWorker:
     def start(self) -> None:
         fd = self.conn.fileno()
         config = json.dumps(dict(self.config), default=str)
-        self.popen = subprocess.Popen(
-            [sys.executable, "-c", _CHILD, self.target, str(fd), config],
-            pass_fds=(fd,), stdin=subprocess.DEVNULL, start_new_session=True,
-        )  # fmt: skip
-        self.sentinel = os.pidfd_open(self.popen.pid)  # readable once the process has ended
+        # The sentinel is readable once the process has ended: a pidfd (Linux), else the read end
+        # of a pipe whose only write end the child holds (EOF when it and what it forked are gone;
+        # LocalPool also polls is_alive, so a grandchild holding it open delays nothing for long).
+        pidfd = getattr(os, "pidfd_open", None)
+        read_end, write_end = (-1, -1) if pidfd else os.pipe()
+        passed = (fd,) if pidfd else (fd, write_end)
+        try:
+            self.popen = subprocess.Popen(
+                [sys.executable, "-c", _CHILD, self.target, str(fd), config],
+                pass_fds=passed, stdin=subprocess.DEVNULL, start_new_session=True,
+            )  # fmt: skip
+        finally:
+            if write_end >= 0:
+                os.close(write_end)
+        self.sentinel = pidfd(self.popen.pid) if pidfd else read_end
 
     @property
     def pid(self) -> int | None:
