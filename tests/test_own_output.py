@@ -204,3 +204,11 @@ def test_a_report_folder_of_before_the_marker_is_reported_into_again(finished_ru
     assert main(["report", str(finished_run), "--out", str(out)]) == 0
     assert (out / "figures" / "my-plot.png").read_bytes() == b"not graspbench's"
     assert "figures/my-plot.png" not in owned.owned(out, "report")
+
+
+def test_a_kept_run_of_before_the_marker_is_kept_into_again(finished_run, tmp_path) -> None:
+    out = tmp_path / "report"
+    assert main(["report", str(finished_run), "--out", str(out), "--keep-run"]) == 0
+    (out / "run" / owned.MARKER).unlink()  # as an older graspbench left it
+    (out / owned.MARKER).unlink()
+    assert main(["report", str(finished_run), "--out", str(out), "--keep-run"]) == 0

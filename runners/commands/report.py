@@ -47,6 +47,17 @@ KEEP_WRITER = "report --keep-run"
 KEPT_FILES = (KEPT_RESULTS, KEPT_REFS, "manifest.json")
 
 
+def adopt_legacy_kept(folder: Path) -> None:
+    """A kept run written before the marker existed (results.csv.gz, and no run store beside it):
+    its files are taken as --keep-run's own."""
+    from graspbench.problems.owned import MARKER, record
+
+    from ..store import DB_NAME
+
+    if not (folder / MARKER).exists() and (folder / KEPT_RESULTS).is_file() and not (folder / DB_NAME).exists():
+        record(folder, KEEP_WRITER, [name for name in KEPT_FILES if (folder / name).is_file()])
+
+
 def keep_run(results: pd.DataFrame, refs: pd.DataFrame | None, manifest: dict[str, Any], out_dir: Path) -> Path:
     """Write a run as ``out_dir/run/``: results and references as gzipped CSV, the manifest as JSON.
     Only a kept run's own files (its marker's) are replaced: another run's manifest is refused."""
@@ -57,6 +68,7 @@ def keep_run(results: pd.DataFrame, refs: pd.DataFrame | None, manifest: dict[st
     from graspbench.problems.owned import claim, record, write_atomic
 
     folder = Path(out_dir) / KEPT_DIR
+    adopt_legacy_kept(folder)
     before = claim(folder, KEEP_WRITER, KEPT_FILES)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
@@ -168,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: {existing} is not a folder")
     try:
         if args.keep_run:  # refused before anything is written
+            adopt_legacy_kept(out / KEPT_DIR)
             claim(out / KEPT_DIR, KEEP_WRITER, KEPT_FILES)
         files = write_report(this, out, other)
         kept = keep_run(results, this.refs, manifest, out) if args.keep_run else None
