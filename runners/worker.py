@@ -471,6 +471,7 @@ def step_budget(task: Task) -> float:
 
 ResultHandler = Callable[[Task, dict[str, Any]], None]
 
+
 class LocalPool:
     """``jobs`` spawned worker processes; results are handed to ``on_result`` in the parent."""
 
