@@ -7,7 +7,8 @@
 ``status`` is a string of ``problems.contract.Status`` (``optimal``, ``infeasible``,
 ``iteration_limit``, ``numerical_error``): the method's own status, as its batch path gives it
 (``optimal`` only with a verified KKT point or the Newton method's stopping test, ``infeasible``
-only with a Farkas certificate that passed its check, or a wrench outside range(G)). ``f`` is the
+only with a Farkas certificate of the pyramids that passed its check, or a wrench outside range(G);
+on the exact cones a dual ray is ``forces_unbounded``: no balancing forces below a radius). ``f`` is the
 solver's own n x 3 array (rows [fn, ft1, ft2] per contact in its contact frame; NaN where there is
 no answer), overwritten by the next call, or the caller's ``out=`` (float64, C-contiguous, n x 3).
 
@@ -141,6 +142,18 @@ class RealtimeSolver:
         ):
             raise ValueError(f"out must be a writable C-contiguous float64 array of shape ({self.n}, 3)")
         return out
+
+    def _sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """A grasp of n contacts for the constructor's warm-up calls (any finite data compiles the
+        same code): contacts on a circle, their frames the world's, pushing up against a weight."""
+        angles = 2.0 * np.pi * np.arange(self.n) / self.n
+        blocks = []
+        for a in angles:
+            p = np.array([np.cos(a), np.sin(a), 0.0])
+            skew = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+            frame = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # normal along z
+            blocks.append(np.vstack([frame, skew @ frame]))
+        return np.hstack(blocks), np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
 
     def _need_solve(self) -> None:
         if not self._ready:

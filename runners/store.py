@@ -1,7 +1,9 @@
 """The run store: a folder holding ``results.sqlite`` (stdlib sqlite3, WAL) and ``manifest.json``.
 
-- ``results``: one row per (problem_id, method, options, faces, pyramid, trajectory_step), every
-  metric, status, message, timing and iteration count (the tidy table's columns, ``RESULT_COLUMNS``).
+- ``results``: one row per (family, case, problem_id, method, options, faces, pyramid,
+  trajectory_step), every metric, status, message, timing and iteration count (the tidy table's
+  columns, ``RESULT_COLUMNS``). The case is part of the key: one problem in two cases (a set's copy
+  of a family's grasp, the first state of two trajectories) is two rows.
 - ``refs``: the reference optima of each problem (``faces = 0, pyramid = 'exact'`` for the cone).
 - ``problems``: each problem's JSON document, so a run can be re-solved exactly.
 - ``tasks_done``: finished tasks; a task's rows and its mark are committed in one transaction, so
@@ -13,6 +15,7 @@ A lock file (``fcntl.flock``) keeps a second run off the same store.
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -42,21 +45,37 @@ EXTRA_COLUMNS: list[tuple[str, str]] = [(c.name, SQLITE_TYPES[c.kind]) for c in 
 CONTRACT = list(CONTRACT_NAMES)
 ALL_COLUMNS = list(ROW_NAMES)
 NO_STEP = -1  # trajectory_step in the database for static problems (NULLs would not be unique)
+# A row's key. Stores of before the case was part of it (keyed by problem_id onwards) are read by
+# report and export, and refused by a resume: its rows would overwrite each other there.
+KEY_COLUMNS = ("family", "case", "problem_id", "method", "options", "faces", "pyramid", "trajectory_step")
 
 
 class StoreError(Exception):
     """The store cannot be used (locked, missing, or not a graspbench store); one line."""
 
 
+CHECKSUM = "row_checksum"  # the store's own column: a hash of the row's stored values (not in the table read)
+
+
+def row_checksum(values: Iterable[Any]) -> str:
+    """A hash of a row's stored values (``ALL_COLUMNS``, as SQLite holds them): a page damaged in
+    place changes a value and no longer matches, whatever SQLite's own check says."""
+    # Numbers as floats: SQLite's column affinity may hand back 0 stored into a REAL as 0.0.
+    text = json.dumps([repr(float(v)) if isinstance(v, int | float) else v for v in values], default=str)
+    return hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:32]
+
+
 def _schema() -> str:
-    columns = ",\n  ".join(f'"{name}" {kind}' for name, kind in RESULT_COLUMNS + EXTRA_COLUMNS)
+    columns = ",\n  ".join(
+        f'"{name}" {kind}' for name, kind in [*RESULT_COLUMNS, *EXTRA_COLUMNS, (CHECKSUM, "TEXT")]
+    )
     return f"""
 CREATE TABLE IF NOT EXISTS results (
   {columns},
-  PRIMARY KEY (problem_id, method, options, faces, pyramid, trajectory_step)
+  PRIMARY KEY ({", ".join(f'"{name}"' for name in KEY_COLUMNS)})
 );
 CREATE TABLE IF NOT EXISTS refs (
-  problem_id TEXT, faces INTEGER, pyramid TEXT, status TEXT, objective REAL, message TEXT,
+  problem_id TEXT, faces INTEGER, pyramid TEXT, status TEXT, objective REAL, message TEXT, {CHECKSUM} TEXT,
   PRIMARY KEY (problem_id, faces, pyramid)
 );
 CREATE TABLE IF NOT EXISTS problems (problem_id TEXT PRIMARY KEY, name TEXT, family TEXT, document TEXT);
@@ -108,12 +127,15 @@ class Store:
         try:
             if existed:
                 # A truncated or damaged store is refused before anything is added to it.
-                verdict = self.db.execute("PRAGMA quick_check").fetchone()[0]
-                if verdict != "ok":
-                    raise StoreError(f"{path}: the store is damaged ({verdict}); start a new run with another --out")
+                # A truncated or damaged store, or a row changed in place, is refused before a resume adds to it.
+                _check_integrity(self.db, path)
                 tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
                 if tables and "results" not in tables:
                     raise StoreError(f"{path}: a SQLite database but not a graspbench store")
+                if tables:
+                    self._check_schema(path)
+                    _check_rows(self.db.execute("SELECT * FROM results"), path)
+                    checked_refs(self.db, path)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")  # durable against a killed process
             self.db.executescript(_schema())
@@ -127,6 +149,16 @@ class Store:
     def close(self) -> None:
         self.db.close()
 
+    def _check_schema(self, path: Path) -> None:
+        """A store of another row key is refused for writing (``report`` and ``export`` still read it)."""
+        info = self.db.execute("PRAGMA table_info(results)").fetchall()
+        key = tuple(name for _, name, _, _, _, pk in sorted(info, key=lambda c: c[5]) if pk)
+        if key != KEY_COLUMNS:
+            raise StoreError(
+                f"{path}: a store of an older layout (rows keyed by {', '.join(key) or 'nothing'}, not by their case); "
+                "it cannot be resumed: start a new run with another --out (report and export still read it)"
+            )
+
     # --- writing ---
 
     def add_problems(self, problems: Iterable[tuple[str, str, str, str]]) -> None:
@@ -135,17 +167,26 @@ class Store:
 
     def add_refs(self, refs: Iterable[Mapping[str, Any]]) -> None:
         rows = [(r["problem_id"], r["faces"], r["pyramid"], r["status"], r["objective"], r["message"]) for r in refs]
+        rows = [(*row, row_checksum(row)) for row in rows]
         with self._transaction():
-            self.db.executemany("INSERT OR REPLACE INTO refs VALUES (?, ?, ?, ?, ?, ?)", rows)
+            insert = f"INSERT OR REPLACE INTO refs ({REF_NAMES}, {CHECKSUM}) VALUES (?, ?, ?, ?, ?, ?, ?)"
+            self.db.executemany(insert, rows)
 
-    def commit_task(self, task_key: str, rows: list[Mapping[str, Any]]) -> None:
-        """A task's rows and its done-mark, atomically."""
-        names = ", ".join(f'"{c}"' for c in ALL_COLUMNS)
-        marks = ", ".join("?" for _ in ALL_COLUMNS)
-        values = [tuple(_to_db(c, row.get(c)) for c in ALL_COLUMNS) for row in rows]
+    def commit_task(self, task_key: str, rows: list[Mapping[str, Any]], done: bool = True) -> None:
+        """A task's rows and its done-mark, atomically. Without ``done`` (a cell lost to a fault of
+        the machinery) the rows are stored unmarked: --resume runs the task again and replaces them."""
+        names = ", ".join(f'"{c}"' for c in [*ALL_COLUMNS, CHECKSUM])
+        marks = ", ".join("?" for _ in range(len(ALL_COLUMNS) + 1))
+        values = []
+        for row in rows:
+            stored = tuple(_to_db(c, row.get(c)) for c in ALL_COLUMNS)
+            values.append((*stored, row_checksum(stored)))
         with self._transaction():
             self.db.executemany(f"INSERT OR REPLACE INTO results ({names}) VALUES ({marks})", values)
-            self.db.execute("INSERT OR REPLACE INTO tasks_done VALUES (?)", (task_key,))
+            if done:
+                self.db.execute("INSERT OR REPLACE INTO tasks_done VALUES (?)", (task_key,))
+            else:
+                self.db.execute("DELETE FROM tasks_done WHERE task_key = ?", (task_key,))
 
     def set_meta(self, key: str, value: Any) -> None:
         with self._transaction():
@@ -189,7 +230,7 @@ class Store:
 
     def refs(self) -> dict[str, dict[str, Any]]:
         out = {}
-        for pid, faces, pyramid, status, objective, message in self.db.execute("SELECT * FROM refs"):
+        for pid, faces, pyramid, status, objective, message in checked_refs(self.db, self.dir / DB_NAME):
             out[f"{pid}|{faces}|{pyramid}"] = {"status": status, "objective": objective, "message": message}
         return out
 
@@ -222,6 +263,8 @@ def _check_store_file(path: Path) -> None:
 def _to_db(column: str, value: Any) -> Any:
     if column == "trajectory_step" and value is None:
         return NO_STEP
+    if column in ("family", "case") and value is None:
+        return ""  # key columns: NULLs would not be unique
     if isinstance(value, bool):
         return int(value)
     if isinstance(value, float) and math.isnan(value):
@@ -266,6 +309,36 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def check_overwrite(run_dir: Path) -> None:
+    """``run --overwrite`` discards a run's store and manifest, and only a run's: a folder whose
+    ``manifest.json`` is not a run's (a problem set's), or whose store is not graspbench's where no
+    run's manifest vouches for it (a damaged run store may be replaced), is refused."""
+    db_path, manifest_path = run_dir / DB_NAME, run_dir / MANIFEST_NAME
+    if manifest_path.exists() or manifest_path.is_symlink():
+        try:
+            manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+            manifest = None
+        if isinstance(manifest, dict) and "config" in manifest and "format" not in manifest:
+            return
+        raise StoreError(
+            f"--overwrite: {manifest_path} is not a graspbench run's manifest; "
+            "refusing to delete it (choose another --out)"
+        )
+    if not db_path.exists():
+        return
+    try:
+        _check_store_file(db_path)
+        with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)) as db:
+            tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    except (StoreError, sqlite3.Error):
+        tables = {"unknown"}
+    if tables and "results" not in tables:
+        raise StoreError(
+            f"--overwrite: {db_path} is not a graspbench store; refusing to delete it (choose another --out)"
+        )
+
+
 # --- loading and export ----------------------------------------------------------------------------
 
 
@@ -280,9 +353,14 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
         raise StoreError(f"{run_dir} holds no graspbench run ({DB_NAME} missing)")
     _check_store_file(db_path)
     frame = _read_results(db_path, pd)
-    missing = [name for name in ALL_COLUMNS if name not in frame.columns]
-    if missing:
-        raise StoreError(f"{db_path}: not a graspbench store (no column {missing[0]!r})")
+    # A store of an older schema lacks the columns added since: each is read as its declared
+    # default. Only a row's identity cannot be made up.
+    for column in RESULT_ROW:
+        if column.name in frame.columns:
+            continue
+        if column.required and column.contract and column.default is None:
+            raise StoreError(f"{db_path}: not a graspbench store (no column {column.name!r})")
+        frame[column.name] = column.default
     for column in RESULT_ROW:
         name = column.name
         if column.kind in ("real", "integer"):
@@ -299,19 +377,67 @@ def load_results(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
 
 
 def _read_results(db_path: Path, pd: Any) -> Any:
-    """The results table, opened read-only (never written, never locked against a running sweep).
-    On read-only media SQLite cannot make the WAL index: the file is then read as immutable."""
-    errors = (sqlite3.Error, pd.errors.DatabaseError)
+    """The results table, opened read-only (never written, never locked against a running sweep),
+    after SQLite's integrity check and each row's checksum. On read-only media SQLite cannot make
+    the WAL index: the file is then read as immutable."""
     last: Exception | None = None
     for flags in ("mode=ro", "mode=ro&immutable=1"):
         try:
             with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?{flags}", uri=True, timeout=30)) as db:
-                return pd.read_sql_query("SELECT * FROM results ORDER BY rowid", db)
-        except errors as err:
+                _check_integrity(db, db_path)
+                cursor = db.execute("SELECT * FROM results ORDER BY rowid")
+                names = [d[0] for d in cursor.description]
+                rows = _check_rows(cursor, db_path, names)
+                frame = pd.DataFrame.from_records(rows, columns=names, coerce_float=True)
+                return frame.drop(columns=[CHECKSUM], errors="ignore")
+        except sqlite3.Error as err:
             last = err
             if "unable to open" not in str(err) and "readonly" not in str(err):
                 break
     raise StoreError(f"{db_path}: {_sqlite_reason(last)}") from None  # type: ignore[arg-type]
+
+
+REF_NAMES = "problem_id, faces, pyramid, status, objective, message"
+
+
+def checked_refs(db: sqlite3.Connection, path: Path) -> list[tuple]:
+    """The refs table's rows (its six columns), each checked against its checksum where the store
+    has them: a reference optimum changed in place would judge every later cell against it."""
+    names = {row[1] for row in db.execute("PRAGMA table_info(refs)")}
+    if CHECKSUM not in names:
+        return db.execute(f"SELECT {REF_NAMES} FROM refs").fetchall()
+    rows = []
+    for number, (*row, mark) in enumerate(db.execute(f"SELECT {REF_NAMES}, {CHECKSUM} FROM refs"), 1):
+        if mark != row_checksum(row):
+            raise StoreError(
+                f"{path}: reference {number} does not match its checksum (the store is damaged); it cannot be trusted"
+            )
+        rows.append(tuple(row))
+    return rows
+
+
+def _check_integrity(db: sqlite3.Connection, path: Path) -> None:
+    verdict = db.execute("PRAGMA integrity_check(1)").fetchone()[0]
+    if verdict != "ok":
+        raise StoreError(f"{path}: the store is damaged ({one_line(str(verdict))}); it cannot be trusted")
+
+
+def _check_rows(cursor: Any, path: Path, names: list[str] | None = None) -> list[tuple]:
+    """Every row of ``cursor`` whose checksum matches its values (stores of before the checksum
+    have none to check); a row that does not is a StoreError."""
+    names = names or [d[0] for d in cursor.description]
+    rows = cursor.fetchall()
+    if CHECKSUM not in names or any(name not in names for name in ALL_COLUMNS):
+        return rows
+    where = [names.index(name) for name in ALL_COLUMNS]
+    mark = names.index(CHECKSUM)
+    for number, row in enumerate(rows, 1):
+        if row[mark] != row_checksum(row[i] for i in where):
+            raise StoreError(
+                f"{path}: row {number} of the results does not match its checksum (the store is damaged); "
+                "it cannot be trusted"
+            )
+    return rows
 
 
 def check_export_target(target: Path) -> None:
@@ -332,8 +458,29 @@ def check_export_target(target: Path) -> None:
             head = b""
         if head == SQLITE_HEADER:
             raise StoreError(f"--out {target}: is a SQLite database (a run store?); export elsewhere")
+        if not _is_export(resolved):
+            raise StoreError(
+                f"--out {target}: exists and is not a table graspbench exported; refusing to replace it "
+                "(move it away or choose another file)"
+            )
     if not folder.is_dir():
         raise StoreError(f"--out {target}: no folder {folder}")
+
+
+def _is_export(path: Path) -> bool:
+    """An earlier export's file: its header (CSV) or its columns (Parquet) are the row's, in order."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(4)
+            if head == b"PAR1":
+                import pyarrow.parquet as pq
+
+                return list(pq.read_schema(path).names) == ALL_COLUMNS
+            handle.seek(0)
+            first = handle.readline(1 << 16).decode("utf-8").rstrip("\r\n")
+    except (OSError, UnicodeDecodeError, ValueError, ImportError):
+        return False
+    return first == ",".join(ALL_COLUMNS)
 
 
 def export(run_dir: str | Path, fmt: str, out: str | Path | None = None) -> Path:

@@ -328,6 +328,21 @@ def _import_plugin(spec: str) -> Any:
         raise ConfigError(f"plugin {spec!r} cannot be imported: {type(err).__name__}: {err}") from None
 
 
+def method_code(methods: list[str]) -> dict[str, str]:
+    """Each method's code identity: a hash of the source file of the module that defines it (a
+    plugin edited between a run and its resume has another)."""
+    out = {}
+    for name in methods:
+        cls = all_methods()[name]
+        path = getattr(sys.modules.get(cls.__module__), "__file__", None)
+        try:
+            source = Path(path).read_bytes() if path else cls.__qualname__.encode()
+        except OSError:
+            source = cls.__qualname__.encode()
+        out[name] = hashlib.sha256(source).hexdigest()[:16]
+    return out
+
+
 def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
     """Registered method names matching any pattern (a name, a glob or a method family), in registry
     order, and a note for each one skipped as unavailable. ``*``-style globs skip the null method."""
@@ -436,7 +451,10 @@ def options_json(options: Mapping[str, Any]) -> str:
 
 
 def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str, warm: bool) -> str:
-    text = json.dumps([list(case.ids), method, options, faces, pyramid, warm])
+    """The cell's identity: its case (family or set, and case name) as well as its problems, so two
+    cases holding one problem (a set's copy of a family's grasp, two trajectories from one state)
+    are two cells."""
+    text = json.dumps([case.family, case.name, list(case.ids), method, options, faces, pyramid, warm])
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -453,7 +471,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                 for name, options in settings:
                     warm = case.trajectory and config["warm_start"] and warm_capable[name]
                     key = task_key(case, name, options, faces, pyramid, warm)
-                    if key in seen:  # the same cell reached twice (e.g. two n giving one fixed-n family)
+                    if key in seen:  # the very same case reached twice (two n giving one fixed-n family)
                         continue
                     seen.add(key)
                     tasks.append(

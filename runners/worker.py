@@ -12,6 +12,7 @@ blow-up costs one task, never the sweep.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import multiprocessing
@@ -25,6 +26,7 @@ from typing import Any
 
 from graspbench.problems.contract import Status, outcome_defaults
 
+from .processes import RETRIED, SubprocessContext, death_fault, is_stopped, kill_group, own_group
 from .tasks import PREPARE_TIMEOUT_S, CellTask, CheckTask, RefsTask, SolveTask, Task
 
 EXIT_AFTER_MEMORY_ERROR = 3
@@ -150,12 +152,18 @@ def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str
     return out
 
 
+ISOLATED_MEMORY_LIMIT_MB = 4096  # a sweep's default memory_limit_mb: a runaway solve is an error, not an OOM
+
+
 def isolated_worker_config() -> dict[str, Any]:
     """The worker settings of ``solve`` and ``check-method``: a forked worker (it knows every method
     the command does, plugins registered in-process included) whose standard output goes to
     standard error at the file-descriptor level, so a solver's own chatter never mixes with the
     command's output."""
-    return {"plugins": [], "memory_limit_mb": 0, "blas_threads": 1, "forked": True, "stdout_to_stderr": True}
+    return {
+        "plugins": [], "memory_limit_mb": ISOLATED_MEMORY_LIMIT_MB, "blas_threads": 1, "forked": True,
+        "stdout_to_stderr": True,
+    }  # fmt: skip
 
 
 def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
@@ -165,29 +173,16 @@ def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
     inside that cone), mu cos(pi/m) for the inner one (which contains it), stored as pyramid
     ``exact-scaled-outer`` / ``exact-scaled-inner`` at faces m."""
 
-    from graspbench.methods import all_methods
-    from graspbench.problems import build_formulation, problem_from_dict
+    from graspbench.problems import problem_from_dict
 
-    from .checking import ProblemCopy, clean_text, reference_answer
+    from .judge import solve_reference
 
     problem = problem_from_dict(task.problem)
-    known = all_methods()
     out = []
 
     def solve(name: str, faces: int, pyramid: str, grasp: Any = problem) -> dict[str, Any]:
-        if name not in known or not known[name].available():
-            return {"status": Status.UNAVAILABLE.value, "objective": None, "message": f"{name} is not available"}
-        cls = known[name]
-        options = cls.resolve_options({"accuracy": "high"} if "accuracy" in cls.options else {})
-        copy = ProblemCopy.of(grasp, faces, pyramid)
-        try:
-            result = cls().solve(build_formulation(grasp, faces, pyramid), options)
-        except Exception as err:
-            return {"status": Status.ERROR.value, "objective": None, "message": f"{type(err).__name__}: {err}"}
-        # Trusted only as an optimum whose own forces pass the feasibility check.
-        ref = reference_answer(result, copy, "exact" if name == "socp-clarabel" else "pyramid")
-        message = clean_text(result.message) if isinstance(result.message, str) else ""
-        return {"status": ref.status, "objective": ref.objective, "message": message}
+        ref = solve_reference(grasp, faces, pyramid, "exact" if name == "socp-clarabel" else "pyramid")
+        return {"status": ref.status, "objective": ref.objective, "message": ref.note}
 
     if task.exact:
         out.append({"problem_id": task.id, "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
@@ -213,14 +208,35 @@ def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, An
     return scaled
 
 
-def feasibility(status: str | None) -> str:
-    return {Status.OPTIMAL: "feasible", Status.INFEASIBLE: "infeasible"}.get(status or "", "unknown")
-
-
 def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
     refs = task.refs
     key = f"{pid}|0|exact" if exact else f"{pid}|{task.faces}|{task.pyramid}"
     return refs.get(key) or {"status": None, "objective": None}
+
+
+def _proven(document: Mapping[str, Any], cone: str) -> bool:
+    """A label known by construction for this cone (the stress family's exact-cone labels)."""
+    metadata = document.get("metadata")
+    params = metadata.get("params") if isinstance(metadata, dict) else None
+    return cone == "exact" and isinstance(params, dict) and params.get("expected_exact") in ("feasible", "infeasible")
+
+
+def _smallest_mu(document: Mapping[str, Any], grid_mu: float) -> float:
+    """The problem's smallest friction coefficient (a family may draw its own: ``stress``)."""
+    try:
+        if "contacts" in document:
+            return float(min(float(c["mu"]) for c in document["contacts"]))
+        mu = document["mu"]
+        return float(min(mu)) if isinstance(mu, list) else float(mu)
+    except (KeyError, TypeError, ValueError):
+        return grid_mu
+
+
+def _trusted(task: CellTask, pid: str, exact: bool) -> Any:
+    from .checking import Reference
+
+    ref = _reference(task, pid, exact)
+    return Reference(ref["status"], ref["objective"])
 
 
 def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
@@ -229,9 +245,15 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     document = task.problems[step]
     exact = str(method_cls.cone) == "exact" if method_cls is not None else False
     ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
-    expected = str(document.get("metadata", {}).get("expected", "unknown"))
-    if expected not in ("feasible", "infeasible"):
-        expected = feasibility((ref_exact if exact else ref_pyr)["status"])
+    from .judge import expected_label
+
+    metadata = document.get("metadata", {})
+    metadata = metadata if isinstance(metadata, dict) else {}
+    label = str(metadata.get("expected", "unknown"))
+    proven = _proven(document, "exact" if exact else "pyramid")
+    if proven:
+        label = str(metadata["params"]["expected_exact"])  # known by construction for the exact cone only
+    expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"], proven=proven)
     return {
         "task_key": task.key,
         "case": task.case,
@@ -239,7 +261,7 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
         "problem": document.get("name", ""),
         "family": task.family,
         "n": task.n,
-        "mu": task.mu,
+        "mu": _smallest_mu(document, task.mu),
         "faces": task.faces,
         "pyramid": task.pyramid,
         "method": task.method,
@@ -269,19 +291,13 @@ def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]
     return rows
 
 
-def status_correct(status: str, expected: str) -> bool | None:
-    if expected not in ("feasible", "infeasible"):
-        return None
-    return (status == Status.OPTIMAL) if expected == "feasible" else (status == Status.INFEASIBLE)
-
-
 def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
     """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
     from graspbench.methods import all_methods
     from graspbench.problems import build_formulation, problem_from_dict
 
     from . import checking
-    from .scoring import relative_gap, score
+    from .judge import expected_label, judge, status_correct
     from .timing import timed_solves
 
     method_cls = all_methods().get(task.method)
@@ -303,14 +319,13 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         problem = problem_from_dict(document)
         # What the answer is judged on: copied before the method sees anything of this step.
         private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
-        start = time.perf_counter_ns()
         same_grasp = formulation is not None and formulation.same_grasp(problem)
         if same_grasp:
             # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
-            formulation = formulation.with_wrench(problem)
+            formulation, setup_s = _timed_setup(functools.partial(formulation.with_wrench, problem), task)
         else:
-            formulation = build_formulation(problem, task.faces, task.pyramid)
-        setup_s = (time.perf_counter_ns() - start) * 1e-9
+            setup = functools.partial(build_formulation, problem, task.faces, task.pyramid)
+            formulation, setup_s = _timed_setup(setup, task)
         if private.differences(formulation):  # shared data written by an earlier method: rebuilt
             checking.forget_shared_data()
             formulation = build_formulation(problem, task.faces, task.pyramid)
@@ -329,55 +344,59 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         previous_build = timed.built
         if isinstance(timed.raised, MemoryError):
             raise timed.raised
-        checked = checking.validate_result(timed.result, private.n_vars)
         changed = checking.changed_inputs(inputs, formulation, options)
         row = base_row(task, step, method_cls)
-        row.update(outcome_defaults(checked.status, checked.message))
+        cone = "exact" if row["cone"] == "exact" else "pyramid"
+        refs = {kind: _trusted(task, task.ids[step], kind == "exact") for kind in ("pyramid", "exact")}
+        verdict = judge(private, timed.result, cone, str(row["objective_kind"]), checking.tolerance(task.accuracy),
+                        refs, changed)  # fmt: skip
+        row.update(outcome_defaults(verdict.claimed_status, ""))
         row.update(timed.summary())
         row["setup_time_s"] = setup_s
         row["repeats"] = len(timed.times_ns)
-        row["iterations"] = checked.iterations
-        if checked.forces is not None:
-            metrics = score(private, checked.forces).as_dict()
-            row.update(metrics)
-            row["pyramid_gap"] = relative_gap(metrics["objective"], row["reference_pyramid_objective"])
-            row["cone_gap"] = relative_gap(metrics["objective"], row["reference_exact_objective"])
-        exact = row["cone"] == "exact"
-        cone = "exact" if exact else "pyramid"
-        certificate = checking.certificate_of(private, checked.forces, timed.result, cone, str(row["objective_kind"]))
-        if certificate is not None:
-            row["duality_gap"], row["kkt_residual"] = certificate.duality_gap, certificate.kkt_residual
-        ref = _reference(task, task.ids[step], exact=exact)
-        verdict = checking.verify(
-            private,
-            checked.status,
-            checked.forces,
-            cone,
-            str(row["objective_kind"]),
-            checking.tolerance(task.accuracy),
-            checking.Reference(ref["status"], ref["objective"]),
-            certificate,
-        )
-        status, note = verdict.status, verdict.note
-        if checked.broken:
-            status, note = Status.ERROR, checking.broken_message(checked)
-            row["message"] = ""
+        row["iterations"] = verdict.iterations
+        row.update(verdict.metrics)
+        status = verdict.status
         if changed:
-            status, note = Status.ERROR, f"the method changed its inputs ({', '.join(changed)}): not trusted"
             checking.forget_shared_data()
             _state["prepared"].pop((task.method, task.options), None)
             formulation = None  # the next step builds afresh
         row["status"] = str(status)
-        if note:
-            row["message"] = (row["message"] + "; " if row["message"] else "") + note
+        row["message"] = verdict.message
+        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict,
+                                                proven=_proven(task.problems[step], cone))
         row["status_correct"] = status_correct(status, row["expected_status"])
         # The next step starts from what the method claimed optimal (as a controller would), whatever
         # the check made of it; never from a broken result or a method that wrote into its inputs.
-        warm_state = checked.warm_state if checked.status == Status.OPTIMAL and status != Status.ERROR else None
+        warm_state = verdict.warm_state if verdict.claimed_status == Status.OPTIMAL and status != Status.ERROR else None
         rows.append(_plain(row))
         if changed:
             break
     return rows
+
+
+# The setup is timed with repeats like the phases, within this share of the cell's timing budget: a
+# single timing of a 10 us setup is the machine's noise (a p99 of 8.5 ms from one-shot setups).
+SETUP_BUDGET_SHARE = 0.25
+
+
+def _timed_setup(build: Callable[[], Any], task: CellTask) -> tuple[Any, float]:
+    """``build()`` repeated up to the cell's repeats (within a quarter of its timing budget): the last
+    build and the median time."""
+    times = []
+    budget_ns = SETUP_BUDGET_SHARE * task.max_timing_s * 1e9
+    spent = 0
+    built = None
+    for _ in range(max(1, int(task.repeats))):
+        start = time.perf_counter_ns()
+        built = build()
+        elapsed = time.perf_counter_ns() - start
+        times.append(elapsed)
+        spent += elapsed
+        if spent >= budget_ns:
+            break
+    times.sort()
+    return built, times[len(times) // 2] * 1e-9
 
 
 def _plain(row: dict[str, Any]) -> dict[str, Any]:
@@ -394,6 +413,7 @@ def _plain(row: dict[str, Any]) -> dict[str, Any]:
 
 def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
     """A worker's loop: receive a task, send heartbeats and the result, until told to stop."""
+    own_group()  # a group of its own: the pool's kill ends what its methods fork, too
     if worker_config.get("stdout_to_stderr"):
         sys.stdout.flush()
         os.dup2(2, 1)
@@ -432,17 +452,6 @@ def worker_main(conn: Any, worker_config: Mapping[str, Any]) -> None:
 # --- in the parent ---------------------------------------------------------------------------------
 
 
-def _signal_name(code: int | None) -> str:
-    if code is None:
-        return "unknown"
-    if code < 0:
-        try:
-            return signal.Signals(-code).name
-        except ValueError:
-            return f"signal {-code}"
-    return f"exit status {code}"
-
-
 class _Worker:
     def __init__(self, context: Any, worker_config: Mapping[str, Any]) -> None:
         self.conn, child = context.Pipe()
@@ -460,6 +469,7 @@ class _Worker:
     def kill(self) -> None:
         if self.process.is_alive():
             self.process.kill()
+        kill_group(self.process.pid)  # and whatever its method forked
         self.process.join(5)
         self.conn.close()
 
@@ -480,7 +490,9 @@ class LocalPool:
     def __init__(self, jobs: int, worker_config: Mapping[str, Any], start_method: str = "spawn") -> None:
         # spawn for sweeps (a clean interpreter per worker); fork for solve and check-method, whose
         # worker must know the methods registered in the command's own process.
-        self.context = multiprocessing.get_context(start_method)
+        # "subprocess" where multiprocessing children are not allowed (a daemonic Dask worker).
+        subprocesses = start_method == "subprocess"
+        self.context = SubprocessContext() if subprocesses else multiprocessing.get_context(start_method)
         self.worker_config = {**worker_config, "parent_pid": os.getpid()}
         self.jobs = jobs
         self.workers = [self._start() for _ in range(jobs)]
@@ -538,13 +550,16 @@ class LocalPool:
                     if worker.task is not None:
                         task = worker.task
                         worker.process.join(1.0)
-                        how = _signal_name(worker.process.exitcode)
-                        on_result(task, {"fault": (Status.CRASHED, f"the worker died ({how})")})
+                        on_result(task, death_fault(worker.process.exitcode))
                     self._replace(index)
                 elif worker.task is not None and time.monotonic() > worker.deadline:
                     task = worker.task
                     message = f"killed after exceeding the time limit ({task.time_limit:g} s per solve)"
-                    on_result(task, {"fault": (Status.TIME_LIMIT, message)})
+                    fault: dict[str, Any] = {"fault": (Status.TIME_LIMIT, message)}
+                    if is_stopped(worker.process.pid):  # SIGSTOP from outside: the machinery's fault
+                        fault = {"fault": (Status.TIME_LIMIT, f"the worker was stopped; {message}{RETRIED}"),
+                                 "retry": True}  # fmt: skip
+                    on_result(task, fault)
                     self._replace(index)
 
     def run_one(self, task: Task) -> dict[str, Any]:
@@ -563,6 +578,8 @@ class LocalPool:
             worker.deadline = time.monotonic() + step_budget(worker.task)
         elif message[0] == "done":
             task, worker.task, worker.deadline = worker.task, None, math.inf
+            if isinstance(message[2], dict):  # only this parent says a fault was the machinery's
+                message[2].pop("retry", None)
             on_result(task, message[2])
             if message[2].get("worker_exits"):  # it leaves after a MemoryError: never hand it more
                 self._replace(index)
@@ -607,7 +624,8 @@ def dask_execute(task: Task, worker_config: Mapping[str, Any]) -> dict[str, Any]
     sweep. A hanging method costs its own cell; the Dask worker thread is free at its deadline."""
     pool = getattr(_local, "pool", None)
     if pool is None:
-        pool = _local.pool = LocalPool(1, worker_config)
+        # A subprocess, not a multiprocessing child: Dask's process workers are daemonic.
+        pool = _local.pool = LocalPool(1, worker_config, start_method="subprocess")
         with _pools_lock:
             _pools.append(pool)
     return pool.run_one(task)
@@ -688,7 +706,8 @@ def run_dask(
                         continue
                     name = type(err).__name__
                     status = Status.CRASHED if name == "KilledWorker" else Status.ERROR
-                    result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}")}
+                    # The cell's own faults come back as results: an exception here is Dask's (a lost worker).
+                    result = {"fault": (status, f"dask: {name}: {str(err).split('. ')[0]}{RETRIED}"), "retry": True}
                 on_result(task, result)
             now = time.monotonic()
             for future, (task, deadline, _) in list(in_flight.items()):
@@ -697,7 +716,8 @@ def run_dask(
                     _restart_worker_of(client, future)
                     last_restart = time.monotonic()
                     future.cancel()
-                    on_result(task, {"fault": (Status.TIME_LIMIT, "dask task ran past its deadline and was cancelled")})
+                    message = f"dask task ran past its deadline and was cancelled{RETRIED}"
+                    on_result(task, {"fault": (Status.TIME_LIMIT, message), "retry": True})
         with contextlib.suppress(Exception):  # the local processes also end with their Dask worker
             client.run(close_local_pools)
     finally:

@@ -61,11 +61,9 @@ class DaqpRealtime(RealtimeSolver):
         self._model: Any = None
         self._lam: np.ndarray | None = None
         self._info: dict[str, Any] = {}
-        from graspbench.problems.families import generate_cases
-
-        problem = generate_cases("sphere", self.n, 0.7, 1, 0)[0][0]  # DAQP's first calls, outside any timing
-        self.solve(problem.grasp.grasp_matrix, problem.wrench, 0.7)
-        self.step(problem.wrench)
+        g, w = self._sample()  # DAQP's first calls, outside any timing
+        self.solve(g, w, 0.7)
+        self.step(w)
         self._ready, self._model = False, None
 
     @property

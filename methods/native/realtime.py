@@ -21,7 +21,7 @@ from graspbench.problems.pyramid import pyramid_faces
 from ..base import Status
 from ..compiled.codes import REALTIME_BAD_DATA, REALTIME_BAD_MU
 from ..realtime import _F64, _W_SHAPE, RealtimeSolver
-from .batched import STATUS_OF_CODE
+from .batched import STATUS_OF_CODE, BatchResult
 from .dual_active_set import DEPENDENCE_TOLERANCE, DualActiveSet
 from .dual_exact_newton import DualExactNewton
 from .reduced_dual import CERTIFICATE_RADIUS
@@ -34,8 +34,15 @@ BAD_INPUT = {
     REALTIME_BAD_DATA: "G and w must be finite (a NaN or an infinity was given)",
     REALTIME_BAD_MU: "mu must be finite and positive at every contact",
 }
-# Status by code, as a list (indexing is the cheapest lookup a call can make).
-STATUSES = [STATUS_OF_CODE[code] for code in sorted(STATUS_OF_CODE)]
+
+
+def statuses(ray: Status) -> list[Status]:
+    """The batch's status of each code, as a list (indexing is the cheapest lookup a call can make),
+    read through the batch's own mapping: a certified dual ray is ``ray`` (``infeasible`` on the
+    pyramids; on the exact cones ``forces_unbounded``, as the exact batch and dual-exact-newton
+    answer it: no balancing forces below a radius)."""
+    codes = np.array(sorted(STATUS_OF_CODE), dtype=np.int64)
+    return BatchResult(np.empty((codes.size, 0)), codes, np.zeros_like(codes), ray_status=ray).statuses
 
 
 def entry_point(kernel: Any) -> Any:
@@ -57,9 +64,11 @@ class CompiledRealtime(RealtimeSolver):
         if self.faces is not None:
             floats, ints, flags = rk.pyramid_sizes(self.n, self.faces)
             kernel = rk.pyramid_call
+            self._statuses = statuses(Status.INFEASIBLE)
         else:
             floats, ints, flags = rk.exact_sizes(self.n)
             kernel = rk.exact_call
+            self._statuses = statuses(Status.FORCES_UNBOUNDED)
         self._fwork = np.zeros(floats)
         self._iwork = np.zeros(ints, dtype=np.int64)
         self._flags = np.zeros(flags, dtype=np.bool_)
@@ -85,15 +94,12 @@ class CompiledRealtime(RealtimeSolver):
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Solve and step a sample grasp of n contacts (the sphere family's), so that everything the
-        calls touch is compiled and loaded; the buffers are then as a fresh solver's."""
-        from graspbench.problems.families import generate_cases
-
-        problem = generate_cases("sphere", self.n, 0.7, 1, 0)[0][0]
-        g, w = problem.grasp.grasp_matrix, problem.wrench
+        """Solve and step a sample grasp of n contacts, so that everything the calls touch is
+        compiled and loaded; the buffers are then as a fresh solver's."""
+        g, w = self._sample()
         self.solve(g, w, 0.7)
         self.step(0.9 * w)
-        self.solve(g, w, np.asarray(problem.grasp.mu, dtype=float))
+        self.solve(g, w, np.full(self.n, 0.7))
         self._iwork[self._iterations_at] = 0
         self._ready = False
         self.forces[:] = np.nan
@@ -116,7 +122,7 @@ class CompiledRealtime(RealtimeSolver):
             self._ready = False
             raise ValueError(BAD_INPUT[code])
         self._ready = True
-        return STATUSES[code], out
+        return self._statuses[code], out
 
     def step(self, w: Any, out: np.ndarray | None = None) -> tuple[Status, np.ndarray]:
         """A new wrench on the last solve's G and mu, warm-started from its answer."""
@@ -128,7 +134,7 @@ class CompiledRealtime(RealtimeSolver):
         code = self._call(self._no_grasp, w, self._mu_one, self._fwork, self._iwork, self._flags, out, True)
         if code in BAD_INPUT:
             raise ValueError(BAD_INPUT[code])
-        return STATUSES[code], out
+        return self._statuses[code], out
 
     @property
     def iterations(self) -> int:
