@@ -1,6 +1,6 @@
 """The runner's independent check: what a method returned, judged on data it cannot reach.
 
-One set of functions, used by sweeps (``worker.cell_rows``), ``graspbench solve`` and
+One set of functions, used by sweeps (``cells.cell_rows``), ``graspbench solve`` and
 ``graspbench check-method`` alike:
 
 - ``ProblemCopy.of(problem, faces, pyramid)``: private copies of G, w, mu and the face matrix F,

@@ -1,6 +1,6 @@
 """The one judge: what a method returned, turned into the status, message and metrics of its row.
 
-Sweeps (``worker.cell_rows``), ``graspbench solve`` and the library (``solving.result_record``) call
+Sweeps (``cells.cell_rows``), ``graspbench solve`` and the library (``solving.result_record``) call
 ``judge`` and nothing else, so an answer is judged the same way everywhere: the return value's
 contract (``checking.validate_result``), the metrics (``scoring.score``), the multipliers'
 certificate, the independent check against certified references (``checking.verify``), then a

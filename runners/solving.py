@@ -155,13 +155,13 @@ def solve_record(
 
 def solve_task(task: SolveTask, beat: Any = None) -> dict[str, Any]:
     """What a worker process runs for ``graspbench solve``: one file's record."""
-    from .worker import _prepared
+    from .instances import prepared
 
     method_cls = get_method(task.method)
     options = method_cls.resolve_options(json.loads(task.options))
     problem = problem_from_dict(task.problem)
     formulation = build_formulation(problem, task.faces, task.pyramid)
-    method = _prepared(task.method, options, task.options)
+    method = prepared(task.method, options, task.options)
     if beat is not None:
         beat()
     return solve_record(problem, method, task.faces, task.pyramid, options, formulation, task.time_limit, task.accuracy)

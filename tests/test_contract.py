@@ -25,7 +25,7 @@ from graspbench.problems.contract import (
     Status,
 )
 from graspbench.report import tables
-from graspbench.runners import checking, store, worker
+from graspbench.runners import cells, checking, store, worker
 from graspbench.runners.cli import main
 from graspbench.runners.sweep import cell_tasks, expand_cases, validate_config
 
@@ -180,9 +180,9 @@ def test_the_worker_rows_have_exactly_the_declared_columns() -> None:
         assert set(row) == expected, (set(row) ^ expected)
     assert {row["status"] for row in rows} <= {"optimal", "unverified"}  # no references given
     for task in tasks:
-        for row in worker.fault_rows(task, Status.CRASHED, "the worker died"):
+        for row in cells.fault_rows(task, Status.CRASHED, "the worker died"):
             assert set(row) == expected and row["status"] == "crashed" and type(row["status"]) is str
-    assert set(worker.base_row(tasks[0], 0, None)) == set(contract.columns_from("cell"))
+    assert set(cells.base_row(tasks[0], 0, None)) == set(contract.columns_from("cell"))
 
 
 def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -438,14 +438,14 @@ def test_bracket_holds_on_every_problem_of_a_sweep():
     """The references of a small sweep (every static family, both pyramids, m = 3..16, n = 3 and 5):
     J_exact(mu/cos(pi/m)) <= J_outer <= J_exact(mu) <= J_inner <= J_exact(mu cos(pi/m)) on every problem,
     to the references' tolerance."""
-    from graspbench.runners import sweep, worker
+    from graspbench.runners import cells, sweep
 
     config = sweep.apply_overrides(sweep.load_config("quick"), {
         "families": "paper,sphere,box,fingertips,pinch,infeasible,ill-conditioned", "faces": "3,4,8,16",
         "n": "3,5", "problems_per_cell": 1})
     config["sets"] = []  # the generated families only (a committed set's grasps may need no friction)
     tasks = sweep.reference_tasks(config, sweep.expand_cases(config), set())
-    refs = pd.DataFrame([row for task in tasks for row in worker.reference_rows(task)])
+    refs = pd.DataFrame([row for task in tasks for row in cells.reference_rows(task)])
     assert {"exact-scaled-outer", "exact-scaled-inner"} <= set(refs["pyramid"])
     bracket = tables.bracket_table(refs)
     assert len(bracket) == 8 * len(tasks)  # every (problem, m, pyramid)

@@ -37,6 +37,7 @@ from graspbench.problems.model import one_line
 from graspbench.problems.paper import paper_example
 
 from .. import store as store_mod
+from ..cells import fault_rows
 from ..checking import storable_rows
 from ..errors import UsageError
 from ..store import RunLock, Store, StoreError, read_manifest, write_manifest
@@ -57,7 +58,7 @@ from ..sweep import (
 )
 from ..tasks import CellTask, RefsTask
 from ..timing import CALIBRATION_DRIFT_LIMIT, CALIBRATION_SOLVE, harness_overhead
-from ..worker import DaskUnavailable, LocalPool, fault_rows, result_rows, run_dask
+from ..worker import DaskUnavailable, LocalPool, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
 ENVIRONMENT_KEYS = ("versions", "cpu", "cores", "blas", "os", "python", "git_commit", "git_dirty")

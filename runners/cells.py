@@ -1,0 +1,265 @@
+"""The sweep's two task kinds, as a worker runs them (``worker.execute_task``): a problem's
+references and a cell (a method on a case at one (faces, pyramid)): the setup and the timing
+protocol, then the one judge (``runners.judge``) on private copies, into the declared result row.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from graspbench.problems.contract import Status, outcome_defaults
+
+from .instances import forget, prepared
+from .tasks import CellTask, RefsTask
+
+
+def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
+    """The exact-cone optimum (socp-clarabel) and the pyramid optimum (qp-clarabel) at each (faces,
+    pyramid), at high accuracy; and, for the report's bracket, the exact-cone optimum at the scaled
+    friction coefficient of each (faces, pyramid): mu / cos(pi/m) for the outer pyramid (which lies
+    inside that cone), mu cos(pi/m) for the inner one (which contains it), stored as pyramid
+    ``exact-scaled-outer`` / ``exact-scaled-inner`` at faces m."""
+
+    from graspbench.problems import problem_from_dict
+
+    from .judge import solve_reference
+
+    problem = problem_from_dict(task.problem)
+    out = []
+
+    def solve(name: str, faces: int, pyramid: str, grasp: Any = problem) -> dict[str, Any]:
+        ref = solve_reference(grasp, faces, pyramid, "exact" if name == "socp-clarabel" else "pyramid")
+        return {"status": ref.status, "objective": ref.objective, "message": ref.note}
+
+    if task.exact:
+        out.append({"problem_id": task.id, "faces": 0, "pyramid": "exact", **solve("socp-clarabel", 3, "outer")})
+    for faces, pyramid in task.grid:
+        out.append(
+            {"problem_id": task.id, "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)}
+        )
+        factor = 1.0 / math.cos(math.pi / faces) if pyramid == "outer" else math.cos(math.pi / faces)
+        scaled = _scaled_friction(task.problem, factor)
+        out.append({"problem_id": task.id, "faces": faces, "pyramid": f"exact-scaled-{pyramid}",
+                    **solve("socp-clarabel", 3, "outer", problem_from_dict(scaled))})
+    return out
+
+
+def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, Any]:
+    """A problem document with every friction coefficient multiplied by ``factor``."""
+    scaled = dict(document)
+    if "contacts" in scaled:
+        scaled["contacts"] = [{**c, "mu": c["mu"] * factor} for c in scaled["contacts"]]
+    else:
+        mu = scaled["mu"]
+        scaled["mu"] = [v * factor for v in mu] if isinstance(mu, list) else mu * factor
+    return scaled
+
+
+def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
+    refs = task.refs
+    key = f"{pid}|0|exact" if exact else f"{pid}|{task.faces}|{task.pyramid}"
+    return refs.get(key) or {"status": None, "objective": None}
+
+
+def _proven(document: Mapping[str, Any], cone: str) -> bool:
+    """A label known by construction for this cone (the stress family's exact-cone labels)."""
+    metadata = document.get("metadata")
+    params = metadata.get("params") if isinstance(metadata, dict) else None
+    return cone == "exact" and isinstance(params, dict) and params.get("expected_exact") in ("feasible", "infeasible")
+
+
+def _smallest_mu(document: Mapping[str, Any], grid_mu: float) -> float:
+    """The problem's smallest friction coefficient (a family may draw its own: ``stress``)."""
+    try:
+        if "contacts" in document:
+            return float(min(float(c["mu"]) for c in document["contacts"]))
+        mu = document["mu"]
+        return float(min(mu)) if isinstance(mu, list) else float(mu)
+    except (KeyError, TypeError, ValueError):
+        return grid_mu
+
+
+def _trusted(task: CellTask, pid: str, exact: bool) -> Any:
+    from .checking import Reference
+
+    ref = _reference(task, pid, exact)
+    return Reference(ref["status"], ref["objective"])
+
+
+def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
+    """The identifying and reference columns of one row (shared by results and fault rows)."""
+    pid = task.ids[step]
+    document = task.problems[step]
+    exact = str(method_cls.cone) == "exact" if method_cls is not None else False
+    ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
+    from .judge import expected_label
+
+    metadata = document.get("metadata", {})
+    metadata = metadata if isinstance(metadata, dict) else {}
+    label = str(metadata.get("expected", "unknown"))
+    proven = _proven(document, "exact" if exact else "pyramid")
+    if proven:
+        label = str(metadata["params"]["expected_exact"])  # known by construction for the exact cone only
+    expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"], proven=proven)
+    return {
+        "task_key": task.key,
+        "case": task.case,
+        "problem_id": pid,
+        "problem": document.get("name", ""),
+        "family": task.family,
+        "n": task.n,
+        "mu": _smallest_mu(document, task.mu),
+        "faces": task.faces,
+        "pyramid": task.pyramid,
+        "method": task.method,
+        "method_family": getattr(method_cls, "family", None),
+        "cone": str(getattr(method_cls, "cone", "")) or None,
+        "objective_kind": str(getattr(method_cls, "objective", "")) or None,
+        "options": task.options,
+        "accuracy": task.accuracy,
+        "expected_status": expected,
+        "reference_pyramid_objective": ref_pyr["objective"],
+        "reference_exact_objective": ref_exact["objective"],
+        "warm": bool(task.warm),
+        "trajectory_step": step if task.trajectory else None,
+    }
+
+
+def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]]:
+    """Rows for a task whose worker died or was killed: every step gets the fault."""
+    from graspbench.methods import all_methods
+
+    method_cls = all_methods().get(task.method)
+    rows = []
+    for step in range(len(task.ids)):
+        row = base_row(task, step, method_cls)
+        row.update(outcome_defaults(status, message))
+        rows.append(row)
+    return rows
+
+
+def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
+    """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
+    from graspbench.methods import all_methods
+    from graspbench.problems import build_formulation, problem_from_dict
+
+    from . import checking
+    from .judge import expected_label, judge, status_correct
+    from .timing import timed_solves
+
+    method_cls = all_methods().get(task.method)
+    if method_cls is None:
+        return fault_rows(task, Status.ERROR, f"method {task.method!r} is not registered in the worker")
+    options = method_cls.resolve_options(json.loads(task.options))
+    try:
+        method = prepared(task.method, options, task.options)
+    except MemoryError:
+        raise
+    except Exception as err:
+        return fault_rows(task, Status.ERROR, f"prepare failed: {type(err).__name__}: {err}")
+    rows = []
+    warm_state = None
+    formulation = None
+    previous_build = None
+    for step, document in enumerate(task.problems):
+        beat()
+        problem = problem_from_dict(document)
+        # What the answer is judged on: copied before the method sees anything of this step.
+        private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
+        same_grasp = formulation is not None and formulation.same_grasp(problem)
+        if same_grasp:
+            # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
+            formulation, setup_s = _timed_setup(functools.partial(formulation.with_wrench, problem), task)
+        else:
+            setup = functools.partial(build_formulation, problem, task.faces, task.pyramid)
+            formulation, setup_s = _timed_setup(setup, task)
+        if private.differences(formulation):  # shared data written by an earlier method: rebuilt
+            checking.forget_shared_data()
+            formulation = build_formulation(problem, task.faces, task.pyramid)
+        inputs = checking.input_fingerprint(formulation, options)
+        timed = timed_solves(
+            method,
+            formulation,
+            options,
+            task.repeats,
+            task.time_limit,
+            warm_state if task.warm else None,
+            task.max_timing_s,
+            # A trajectory of one grasp updates the previous step's solver in place.
+            previous_build if task.update and same_grasp else None,
+        )
+        previous_build = timed.built
+        if isinstance(timed.raised, MemoryError):
+            raise timed.raised
+        changed = checking.changed_inputs(inputs, formulation, options)
+        row = base_row(task, step, method_cls)
+        cone = "exact" if row["cone"] == "exact" else "pyramid"
+        refs = {kind: _trusted(task, task.ids[step], kind == "exact") for kind in ("pyramid", "exact")}
+        verdict = judge(private, timed.result, cone, str(row["objective_kind"]), checking.tolerance(task.accuracy),
+                        refs, changed)  # fmt: skip
+        row.update(outcome_defaults(verdict.claimed_status, ""))
+        row.update(timed.summary())
+        row["setup_time_s"] = setup_s
+        row["repeats"] = len(timed.times_ns)
+        row["iterations"] = verdict.iterations
+        row.update(verdict.metrics)
+        status = verdict.status
+        if changed:
+            checking.forget_shared_data()
+            forget(task.method, task.options)
+            formulation = None  # the next step builds afresh
+        row["status"] = str(status)
+        row["message"] = verdict.message
+        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict,
+                                                proven=_proven(task.problems[step], cone))
+        row["status_correct"] = status_correct(status, row["expected_status"])
+        # The next step starts from what the method claimed optimal (as a controller would), whatever
+        # the check made of it; never from a broken result or a method that wrote into its inputs.
+        warm_state = verdict.warm_state if verdict.claimed_status == Status.OPTIMAL and status != Status.ERROR else None
+        rows.append(_plain(row))
+        if changed:
+            break
+    return rows
+
+
+# The setup is timed with repeats like the phases, within this share of the cell's timing budget: a
+# single timing of a 10 us setup is the machine's noise (a p99 of 8.5 ms from one-shot setups).
+SETUP_BUDGET_SHARE = 0.25
+
+
+def _timed_setup(build: Callable[[], Any], task: CellTask) -> tuple[Any, float]:
+    """``build()`` repeated up to the cell's repeats (within a quarter of its timing budget): the last
+    build and the median time."""
+    times = []
+    budget_ns = SETUP_BUDGET_SHARE * task.max_timing_s * 1e9
+    spent = 0
+    built = None
+    for _ in range(max(1, int(task.repeats))):
+        start = time.perf_counter_ns()
+        built = build()
+        elapsed = time.perf_counter_ns() - start
+        times.append(elapsed)
+        spent += elapsed
+        if spent >= budget_ns:
+            break
+    times.sort()
+    return built, times[len(times) // 2] * 1e-9
+
+
+def _plain(row: dict[str, Any]) -> dict[str, Any]:
+    """Python scalars only (numpy floats would not compare equal across pickling boundaries)."""
+    out = {}
+    for key, value in row.items():
+        if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            value = None if math.isnan(value) else value
+        out[key] = value
+    return out
+
+
