@@ -17,6 +17,8 @@ from graspbench.problems.owned import MARKER, claim, record, write_atomic
 
 from . import figures, stats, tables
 from .families import family_section
+from .formats import _ci, _exp, _int, _missing, _pct, _ratio, _sci, _us
+from .pick import add_pick
 from .render import Figure, Pre, Section, Table, Text, format_value, to_html, to_markdown
 
 SECTION_TITLES = {
@@ -92,47 +94,9 @@ def calibration_text(calibration: Any) -> str:
     return text + f" (within {limit:.0%}: the machine's speed held)."
 
 
-def _missing(value: object) -> bool:
-    return value is None or (isinstance(value, float) and math.isnan(value))
-
-
-def _pct(value: object) -> str:
-    return "" if _missing(value) else f"{100 * float(value):.1f}%"
-
-
-def _us(value: object) -> str:
-    """Seconds shown in microseconds."""
-    if _missing(value) or not math.isfinite(float(value)):
-        return format_value(value)
-    v = float(value) * 1e6
-    return f"{v:.3g}" if v < 1000 else f"{v:,.0f}"
-
-
-def _ci(low: object, high: object) -> str:
-    """A bootstrap interval in microseconds, as [low, high]."""
-    if _missing(low) or _missing(high):
-        return ""
-    return f"[{_us(low)}, {_us(high)}]"
-
-
-def _sci(value: object) -> str:
-    return "" if _missing(value) else f"{float(value):.2e}"
-
-
-def _ratio(value: object) -> str:
-    return "" if _missing(value) else f"{float(value):.2f}x"
-
-
-def _exp(value: object) -> str:
-    return "" if _missing(value) else f"{float(value):+.2f}"
-
-
-def _int(value: object) -> str:
-    return "" if _missing(value) else f"{float(value):.0f}"
-
-
 def _verdict_section(df: pd.DataFrame) -> Section:
     s = Section("verdict", SECTION_TITLES["verdict"])
+    add_pick(s, df)
     verdict = tables.verdict_table(df)
     if verdict.empty:
         return s.add(Text("This run has no least-norm solves of feasible problems: no verdict."))
