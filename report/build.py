@@ -146,11 +146,37 @@ def _verdict_section(df: pd.DataFrame) -> Section:
     return s
 
 
+def _summary_shown(name: str, summary: pd.DataFrame) -> Table:
+    """A summary table (``tables.summary_table``) with its intervals shown in brackets."""
+    shown = summary.copy()
+    shown.insert(shown.columns.get_loc("sgm_time_s") + 1, "sgm_ci", [
+        _ci(lo, hi) for lo, hi in zip(summary["sgm_ci_low_s"], summary["sgm_ci_high_s"], strict=True)])
+    shown.insert(shown.columns.get_loc("median_time_s") + 1, "median_ci", [
+        _ci(lo, hi) for lo, hi in zip(summary["median_ci_low_s"], summary["median_ci_high_s"], strict=True)])
+    shown = shown.drop(columns=["sgm_ci_low_s", "sgm_ci_high_s", "median_ci_low_s", "median_ci_high_s"])
+    return Table(name, shown, headers={
+        "solves": "solves", "success_rate": "success rate", "infeasible_detected": "infeasible detected",
+        "claims_true": "claims true", "false_optimal": "false optimal",
+        "false_infeasible": "false infeasible", "sgm_time_s": "SGM time (us)",
+        "sgm_ci": "SGM 95% CI (us)", "sgm_ratio": "SGM / best", "timed_solves": "timed solves",
+        "median_time_s": "median time (us)", "median_ci": "median 95% CI (us)", "p90_time_s": "p90 time (us)",
+        "median_iterations": "median iterations", "worst_objective_error": "worst objective error",
+        "build_median_s": "build median (us)"},
+        formats={"success_rate": _pct, "infeasible_detected": _pct, "claims_true": _pct, "sgm_time_s": _us,
+                 "sgm_ratio": _ratio, "median_time_s": _us, "p90_time_s": _us, "median_iterations": _int,
+                 "worst_objective_error": _sci, "build_median_s": _us})
+
+
 def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict,
                      families: Mapping[str, str]) -> tuple[Section, pd.DataFrame]:
     s = Section("summary", SECTION_TITLES["summary"])
-    summary = tables.summary_table(df, manifest)
+    # Two populations, never pooled (the verdict's and the profiles' too): cold solves of static
+    # problems, and warm-started steps along trajectories, where a method's ranking can differ.
+    cold, warm = df[df["static"]], df[~df["static"] & df["warm"].astype(bool)]
+    summary = tables.summary_table(cold, manifest)
     penalty = tables.time_penalty_s(df, manifest)
+    s.add(Text("Population: cold solves of static problems (each solved from scratch), as in the verdict and the "
+               "profiles; warm-started trajectory steps are summarized apart below, never pooled with them."))
     s.add(Text(
         "Success rate: share of solves of feasible problems whose status is optimal after the runner's independent "
         "check "
@@ -186,23 +212,11 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict
     if summary.empty:
         s.add(Text("This run has no result rows."))
         return s, summary
-    shown = summary.copy()
-    shown.insert(shown.columns.get_loc("sgm_time_s") + 1, "sgm_ci", [
-        _ci(lo, hi) for lo, hi in zip(summary["sgm_ci_low_s"], summary["sgm_ci_high_s"], strict=True)])
-    shown.insert(shown.columns.get_loc("median_time_s") + 1, "median_ci", [
-        _ci(lo, hi) for lo, hi in zip(summary["median_ci_low_s"], summary["median_ci_high_s"], strict=True)])
-    shown = shown.drop(columns=["sgm_ci_low_s", "sgm_ci_high_s", "median_ci_low_s", "median_ci_high_s"])
-    s.add(Table("summary", shown, headers={
-        "solves": "solves", "success_rate": "success rate", "infeasible_detected": "infeasible detected",
-        "claims_true": "claims true", "false_optimal": "false optimal",
-        "false_infeasible": "false infeasible", "sgm_time_s": "SGM time (us)",
-        "sgm_ci": "SGM 95% CI (us)", "sgm_ratio": "SGM / best", "timed_solves": "timed solves",
-        "median_time_s": "median time (us)", "median_ci": "median 95% CI (us)", "p90_time_s": "p90 time (us)",
-        "median_iterations": "median iterations", "worst_objective_error": "worst objective error",
-        "build_median_s": "build median (us)"},
-        formats={"success_rate": _pct, "infeasible_detected": _pct, "claims_true": _pct, "sgm_time_s": _us,
-                 "sgm_ratio": _ratio, "median_time_s": _us, "p90_time_s": _us, "median_iterations": _int,
-                 "worst_objective_error": _sci, "build_median_s": _us}))
+    s.add(_summary_shown("summary", summary))
+    if len(warm):
+        s.add(Text("Warm-started trajectory steps (each step starts from the method's previous answer): the same "
+                   "columns over these steps alone."))
+        s.add(_summary_shown("summary-warm", tables.summary_table(warm, manifest)))
     success = tables.success_by_faces(df)
     if not success.empty and success.shape[1] >= 1:
         s.add(Figure("success-vs-m", figures.render_png(figures.success_vs_faces, success, styles, families),
@@ -354,6 +368,7 @@ def _timing_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str])
 
 def _profile_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str]) -> Section:
     s = Section("profiles", SECTION_TITLES["profiles"])
+    df = df[df["static"]]  # the cold population, as the summary's first table and the verdict
     by_class = {c: tables.performance_ratios(df, c) for c in tables.problem_classes(df)}
     alone = [tables.class_name(c) for c, r in by_class.items() if r.shape[1] == 1]
     by_class = {c: r for c, r in by_class.items() if not r.empty and r.shape[1] > 1}
@@ -362,7 +377,8 @@ def _profile_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str]
                    f"{'; '.join(alone)}."))
     if not by_class:
         return s.add(Text("No problem class with two methods and a solved feasible instance: no profile."))
-    s.add(Text("Dolan-More profile, within each problem class (objective kind and cone: least-norm pyramid QPs are "
+    s.add(Text("Dolan-More profile of cold solves (static problems; warm trajectory steps are not pooled in), "
+               "within each problem class (objective kind and cone: least-norm pyramid QPs are "
                "not ranked against LPs or the exact cone): for each method, the share of the class's feasible "
                "instances it solves within tau times the fastest method's time on that instance. An instance is "
                "(problem, m, pyramid, accuracy, trajectory step) for pyramid methods and (problem, accuracy, step) "
@@ -519,7 +535,7 @@ def _comparison_section(this: pd.DataFrame, this_summary: pd.DataFrame, other: R
     if other is None:
         return s.add(Text("No other run given (graspbench report RUN --compare OTHER_RUN puts two runs side by side)."))
     other_df = tables.prepare(other.results)
-    other_summary = tables.summary_table(other_df, other.manifest)
+    other_summary = tables.summary_table(other_df[other_df["static"]], other.manifest)  # cold, as this summary
     compared = tables.compare_table(this_summary, other_summary)
     flagged = compared[compared["flag"].str.contains("REGRESSION")]
     this_name = run.name
