@@ -1,6 +1,6 @@
 """The compiled batch loop of ``methods.batched`` (imported only when a batch is solved: it imports
-numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems.setup_kernel``, ``methods.compiled.kernels``): clear ``__pycache__`` after changing them.
+numba at import time). Its cache is keyed on the sources of the kernels it calls
+(``methods.compiled.jit``), so an edit of any of them compiles it anew.
 
 Every array is allocated once per share of the grasps (again for R's workspace when a grasp's rank
 differs from the last one's), so the per-grasp cost is the arithmetic: the setup helpers and the active-set core
@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 from graspbench.problems.setup_kernel import compiled_kernels
-from numba import njit, prange
+from numba import prange
 
 from . import kernels as _kernels
 from . import setup_lanes
 from .codes import AS_INFEASIBLE, AS_NUMERICAL, AS_OPTIMAL, BATCH_UNBALANCEABLE
+from .jit import njit
 
 _setup = compiled_kernels()
 _factor = _setup.factor

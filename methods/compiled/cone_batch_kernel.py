@@ -1,7 +1,6 @@
 """The compiled batch loop of ``methods.batched_exact`` (imported only when a batch is solved: it
-imports numba at import time). numba's cache does not see edits to the kernels it calls
-(``problems.setup_kernel``, ``methods.compiled.cone_kernels``, ``methods.compiled.cone_newton``):
-clear ``__pycache__`` after changing them.
+imports numba at import time). Its cache is keyed on the sources of the kernels it calls
+(``methods.compiled.jit``), so an edit of any of them compiles it anew.
 
 Per grasp: ``dual-exact-newton``'s Newton method on G, w and mu as they are (G's blocks formed, from
 lam = 0, whose first step is the least-squares one): its answer, optimal or a certificate of
@@ -19,7 +18,7 @@ import math
 
 import numpy as np
 from graspbench.problems.setup_kernel import compiled_kernels
-from numba import njit, prange
+from numba import prange
 
 from . import cone_kernels as _cone_kernels
 from . import cone_newton as _cone_newton
@@ -34,6 +33,7 @@ from .codes import (
     NEWTON_INFEASIBLE,
     NEWTON_OPTIMAL,
 )
+from .jit import njit
 
 _setup = compiled_kernels()
 _factor = _setup.factor
