@@ -198,7 +198,7 @@ def test_a_fifo_as_a_problem_file_is_refused_not_waited_on(tmp_path) -> None:
     os.mkfifo(fifo)
     proc = subprocess.run(
         [sys.executable, "-m", "graspbench.runners.cli", "solve", str(fifo), "--method", "qp-clarabel"],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 2 and proc.stdout == ""
     assert "not a regular file" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

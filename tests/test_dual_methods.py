@@ -142,7 +142,7 @@ def test_numpy_backend_never_imports_numba() -> None:
         "    cls = get_method(name); m = cls(); o = cls.resolve_options(); m.prepare(o)\n"
         "    assert m.solve(f, o).status == 'optimal', name\n"
     )
-    subprocess.run([sys.executable, "-c", without_numba], check=True, timeout=120)
+    subprocess.run([sys.executable, "-c", without_numba], check=True, timeout=600)
     numpy_only = (
         "import sys\n"
         "from graspbench.methods.native.paper_dual import PaperDual\n"
@@ -153,7 +153,7 @@ def test_numpy_backend_never_imports_numba() -> None:
         "assert m.solve(f, o).iterations == 732\n"
         "assert 'graspbench.methods.compiled.kernels' not in sys.modules\n"
     )
-    subprocess.run([sys.executable, "-c", numpy_only], check=True, timeout=60)
+    subprocess.run([sys.executable, "-c", numpy_only], check=True, timeout=600)
 
 
 def test_numba_backend_without_numba_is_an_option_error(monkeypatch: pytest.MonkeyPatch) -> None:

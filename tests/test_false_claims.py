@@ -107,7 +107,7 @@ def test_osqp_chatter_never_reaches_solve_json_stdout(frictionless_limit) -> Non
     proc = subprocess.run(
         [sys.executable, "-m", "graspbench.runners.cli", "solve", frictionless_limit, "--method", "qp-osqp", "--json",
          "--faces", "4"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     (line,) = proc.stdout.splitlines()

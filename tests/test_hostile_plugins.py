@@ -136,20 +136,29 @@ def test_a_plugin_that_exits_at_import_is_one_line(tmp_path: Path, capsys: pytes
 
 
 @pytest.mark.parametrize(
-    ("body", "needle"),
+    ("body", "needle", "probe_s"),
     [
-        ("import os\nos._exit(3)\n", "ended the process (exit status 3)"),
-        ("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n", "ended the process"),
-        ("import time\ntime.sleep(60)\n", "did not finish within 0.5 s"),
+        # the probe's own deadline (60 s): a child that imports graspbench on a loaded machine
+        # must not be mistaken for a hang (a 0.5 s one failed these two under load)
+        ("import os\nos._exit(3)\n", "ended the process (exit status 3)", None),
+        ("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n", "ended the process", None),
+        # never finishes: any deadline gives the same answer, so a short one keeps the test short
+        ("import time\ntime.sleep(3600)\n", "did not finish within 0.5 s", 0.5),
     ],
     ids=["os-exit", "killed", "hangs"],
 )
 def test_a_plugin_whose_import_ends_the_process_or_hangs_is_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, body: str, needle: str
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    body: str,
+    needle: str,
+    probe_s: float | None,
 ) -> None:
     from graspbench.runners import sweep
 
-    monkeypatch.setattr(sweep, "PLUGIN_PROBE_TIMEOUT_S", 0.5)
+    if probe_s is not None:
+        monkeypatch.setattr(sweep, "PLUGIN_PROBE_TIMEOUT_S", probe_s)
     plugin = tmp_path / "dies.py"
     plugin.write_text(body)
     config = tmp_path / "dies.toml"
@@ -282,9 +291,10 @@ def test_under_dask_a_hanging_method_costs_only_its_own_cells(tmp_path: Path) ->
     from distributed import LocalCluster
 
     config = tmp_path / "dask.toml"
+    # a limit qp-clarabel meets on a loaded machine too; the hanging method takes any limit
     config.write_text(
         'methods = ["test-hang-c", "qp-clarabel"]\nfamilies = ["paper"]\nfaces = [4]\nproblems_per_cell = 1\n'
-        'repeats = 1\ntime_limit = 0.5\nkill_grace_s = 1.0\nplugins = ["tests.plugins.faulty"]\n'
+        'repeats = 1\ntime_limit = 3.0\nkill_grace_s = 2.0\nplugins = ["tests.plugins.faulty"]\n'
     )
     with LocalCluster(n_workers=1, processes=False, threads_per_worker=1, dashboard_address=None) as cluster:
         out = tmp_path / "dask"

@@ -404,7 +404,7 @@ def test_html_renders_in_headless_chromium(report_dir, tmp_path):
     flags = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
     shot = tmp_path / "shot.png"
     subprocess.run([*flags, f"--screenshot={shot}", "--window-size=1280,2000",
-                    (report_dir / "report.html").as_uri()], capture_output=True, timeout=120, check=False)
+                    (report_dir / "report.html").as_uri()], capture_output=True, timeout=600, check=False)
     assert shot.is_file() and shot.stat().st_size > 0
     pixels = mpimg.imread(shot)
     assert pixels.shape[:2] == (2000, 1280)
@@ -413,7 +413,7 @@ def test_html_renders_in_headless_chromium(report_dir, tmp_path):
     probe = tmp_path / "probe.html"
     probe.write_text((report_dir / "report.html").read_text().replace("</body>", IMAGE_PROBE + "</body>"))
     dom = subprocess.run([*flags, "--run-all-compositor-stages-before-draw", "--virtual-time-budget=5000",
-                          "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=120, check=False)
+                          "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=600, check=False)
     found = re.search(r'data-images="(\d+):(\d+)"', dom.stdout)
     assert found, dom.stderr[-2000:]
     assert int(found.group(1)) == len(EXPECTED_FIGURES)

@@ -30,7 +30,7 @@ from graspbench.runners.store import CONTRACT, RunLock, load_results
 from graspbench.runners.sweep import cell_tasks, expand_cases, load_config, validate_config
 from graspbench.runners.timing import timed_solves
 
-from tests.plugins.faulty import SLOW_ENV
+from tests.plugins.faulty import GATE_ENV
 
 ROOT = Path(__file__).resolve().parent.parent
 NON_TIMING = [
@@ -100,9 +100,9 @@ def _non_timing(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[NON_TIMING].sort_values(KEY).reset_index(drop=True)
 
 
-def _subprocess(args: list[str], slow_s: float | None = None) -> subprocess.Popen:
-    """``graspbench run`` in a child; ``slow_s``: test-slow's sleep a solve there."""
-    env = None if slow_s is None else {**os.environ, SLOW_ENV: str(slow_s)}
+def _subprocess(args: list[str], gate: Path | None = None) -> subprocess.Popen:
+    """``graspbench run`` in a child; ``gate``: the file that holds test-slow there (faulty.GATE_ENV)."""
+    env = None if gate is None else {**os.environ, GATE_ENV: str(gate)}
     return subprocess.Popen(
         [sys.executable, "-m", "graspbench.runners.cli", "run", *args],
         cwd=ROOT,
@@ -121,7 +121,7 @@ def _done(out: Path) -> int:
         return 0
 
 
-def _wait_for_cells(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 60.0) -> int:
+def _wait_for_cells(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 600.0) -> int:
     end = time.monotonic() + timeout
     while time.monotonic() < end and proc.poll() is None:
         done = _done(out)
@@ -211,26 +211,30 @@ def test_interrupt_then_kill_then_resume_equals_uninterrupted(
 ) -> None:
     out = tmp_path / "killed"
     common = ["--config", str(config_file), "--out", str(out), "--quiet"]
-    # Ctrl-C mid-sweep: a clean stop, a consistent store, a hint to resume. test-slow sleeps longer
-    # there, so that the signal cannot land after the last cell (under load the run once finished
-    # between the poll that saw 5 cells and the signal, and exited 0)
-    first = _subprocess(common, slow_s=0.15)
+    # Ctrl-C mid-sweep: a clean stop, a consistent store, a hint to resume. test-slow is held on the
+    # second case's problem (an event, not a sleep: under load a run once finished between the poll
+    # that saw 5 cells and the signal), so the signal lands mid-sweep: 14 cells come before it
+    gate = tmp_path / "gate"
+    gate.write_text("paper-example-2\n")
+    first = _subprocess(common, gate=gate)
     _wait_for_cells(first, out, 5)
     first.send_signal(signal.SIGINT)
-    _, err = first.communicate(timeout=60)
+    _, err = first.communicate(timeout=600)
     assert first.returncode == 130, err
     assert "--resume" in err
     after_interrupt = _done(out)
-    # SIGKILL mid-sweep of the resumed run
-    second = _subprocess([*common, "--resume"], slow_s=0.15)
+    # SIGKILL mid-sweep of the resumed run, held on the third case (10 cells after the first hold)
+    gate.write_text("pinch-\n")
+    second = _subprocess([*common, "--resume"], gate=gate)
     _wait_for_cells(second, out, after_interrupt + 5)
     os.kill(second.pid, signal.SIGKILL)
-    second.wait(timeout=30)
+    second.wait(timeout=600)
+    gate.unlink()  # releases the killed run's orphaned worker too
     killed_at = _done(out)
     assert after_interrupt < killed_at < len(baseline[0].task_key.unique()), "the kill must land mid-sweep"
     # finish
     third = _subprocess([*common, "--resume"])
-    _, err = third.communicate(timeout=120)
+    _, err = third.communicate(timeout=600)
     assert third.returncode == 0, err
     frame, manifest = load_results(out)
     assert not frame.duplicated(KEY).any()
@@ -284,14 +288,16 @@ def test_second_run_on_the_same_store_is_refused(tmp_path: Path, capsys: pytest.
 
 def test_faulty_methods_are_recorded_and_the_sweep_completes(tmp_path: Path) -> None:
     config = tmp_path / "faulty.toml"
+    # qp-clarabel's limit must not depend on the machine's load (its solve takes milliseconds, a
+    # first call in a loaded worker many times that); the hanging methods take any limit
     config.write_text(
         'methods = ["test-raise", "test-segfault", "test-hang", "test-hang-c", "test-hog", "qp-clarabel"]\n'
-        'families = ["pinch"]\nfaces = [4]\nproblems_per_cell = 1\nrepeats = 1\ntime_limit = 0.5\n'
-        'kill_grace_s = 1.0\nmemory_limit_mb = 3072\njobs = 2\nplugins = ["tests.plugins.faulty"]\n'
+        'families = ["pinch"]\nfaces = [4]\nproblems_per_cell = 1\nrepeats = 1\ntime_limit = 3.0\n'
+        'kill_grace_s = 2.0\nmemory_limit_mb = 3072\njobs = 2\nplugins = ["tests.plugins.faulty"]\n'
     )
     out = tmp_path / "faulty"
     proc = _subprocess(["--config", str(config), "--out", str(out), "--quiet"])
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     frame, _ = load_results(out)
     by_method = frame.set_index("method")

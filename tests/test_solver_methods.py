@@ -387,7 +387,7 @@ sys.stderr.write(json.dumps(statuses))
 def test_solvers_print_nothing() -> None:
     """HiGHS prints a banner on its first instance in a process; every adapter must stay silent."""
     out = subprocess.run(
-        [sys.executable, "-c", SILENT_SCRIPT, json.dumps(ALL)], capture_output=True, text=True, timeout=120, check=True
+        [sys.executable, "-c", SILENT_SCRIPT, json.dumps(ALL)], capture_output=True, text=True, timeout=600, check=True
     )
     assert out.stdout == ""
     assert json.loads(out.stderr) == ["optimal"] * len(ALL)

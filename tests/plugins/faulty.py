@@ -9,6 +9,7 @@ import os
 import signal
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -76,8 +77,20 @@ class Liar(_Faulty):
         return MethodResult(Status.OPTIMAL, np.array(formulation.particular), 1, "trust me")
 
 
-# The seconds test-slow sleeps a solve (a test that interrupts a sweep widens its window with it).
+# The seconds test-slow sleeps a solve.
 SLOW_ENV = "GRASPBENCH_TEST_SLOW_S"
+# A file whose lines are problem-name prefixes: test-slow waits on a problem of such a name for as
+# long as the line is there (an event, so that a test can interrupt a sweep mid-way whatever the load).
+GATE_ENV = "GRASPBENCH_TEST_GATE"
+
+
+def _held(name: str) -> bool:
+    gate = os.environ.get(GATE_ENV)
+    try:
+        prefixes = [line for line in Path(gate).read_text().splitlines() if line] if gate else []
+    except OSError:
+        return False
+    return any(name.startswith(prefix) for prefix in prefixes)
 
 
 class Slow(_Faulty):
@@ -89,5 +102,7 @@ class Slow(_Faulty):
         from graspbench.methods import get_method
 
         time.sleep(float(os.environ.get(SLOW_ENV, "0.03")))
+        while _held(formulation.problem.name):
+            time.sleep(0.02)
         cls = get_method("qp-clarabel")
         return cls().solve(formulation, cls.resolve_options())
