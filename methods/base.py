@@ -16,8 +16,9 @@ A method returns forces and a status; it never scores itself (the runner does, f
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, ClassVar
@@ -27,6 +28,7 @@ from graspbench.problems import Formulation
 
 # Declared once in problems.contract (the report reads them too); plugins import them from here.
 from graspbench.problems.contract import ACCURACY as ACCURACY
+from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.contract import Status as Status
 
 
@@ -65,8 +67,61 @@ class MethodResult:
         return cls(status, None, iterations, message, None, info)
 
 
+@dataclass(frozen=True)
+class Option:
+    """A declared option: its default (whose type a given value is parsed to), and what values it
+    accepts: one of ``choices``, a number above ``above`` (exclusive), at least ``minimum`` and at
+    most ``maximum``, and
+    whatever ``check`` accepts (it returns why not, or None). A method declares
+    ``options = {"max_iter": Option(100, above=0), "accuracy": accuracy_option("high")}``; a plain
+    value (``{"alpha": 0.7}``) keeps the declaration a base class made of that name (a new default),
+    else accepts any value of its type."""
+
+    default: Any
+    choices: tuple[Any, ...] | None = None
+    above: float | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+    check: Callable[[Any], str | None] | None = None
+    doc: str = ""
+
+    def validate(self, key: str, value: Any) -> None:
+        if self.choices is not None and value not in self.choices:
+            shown = ", ".join(str(c) for c in self.choices)
+            raise OptionError(f"option {key!r} must be one of {shown}, got {value!r}")
+        if self.above is not None and not value > self.above:
+            raise OptionError(f"option {key!r} must be > {self.above:g}, got {value!r}")
+        if self.minimum is not None and not value >= self.minimum:
+            raise OptionError(f"option {key!r} must be >= {self.minimum:g}, got {value!r}")
+        if self.maximum is not None and value > self.maximum:
+            raise OptionError(f"option {key!r} must be at most {self.maximum:g}, got {value!r}")
+        problem = self.check(value) if self.check is not None else None
+        if problem:
+            raise OptionError(f"option {key!r}: {problem}")
+
+
+def accuracy_option(default: str = DEFAULT_ACCURACY) -> Option:
+    """The ``accuracy`` option every method may declare: one of :data:`ACCURACY`'s presets."""
+    return Option(default, choices=tuple(ACCURACY), doc="the stopping tolerance preset (low, mid, high)")
+
+
+def accuracy_tolerance(options: Mapping[str, Any], tol_key: str = "tol") -> float:
+    """The tolerance a method stops at: its ``tol`` option when declared and > 0, else the
+    ``accuracy`` preset's (:data:`ACCURACY`): the one mapping a plugin needs."""
+    tol = options.get(tol_key, 0.0)
+    if isinstance(tol, int | float) and not isinstance(tol, bool) and tol > 0.0:
+        return float(tol)
+    return ACCURACY[options.get("accuracy", DEFAULT_ACCURACY)]
+
+
+# The ``tol`` option beside ``accuracy``: 0 means the accuracy preset's (accuracy_tolerance).
+TOL_OPTION = Option(0.0, minimum=0.0, doc="stopping tolerance; 0: the accuracy preset's")
+
+
 class Method:
-    """Base class of every method. Subclasses set the class attributes and implement ``solve``."""
+    """Base class of every method. Subclasses set the class attributes and implement ``solve``.
+    ``options`` may declare each option (:class:`Option`); a class's ``options`` then reads as the
+    defaults and ``option_specs`` holds the declarations (normalized when the class is made)."""
 
     name: ClassVar[str]
     description: ClassVar[str]
@@ -74,8 +129,23 @@ class Method:
     cone: ClassVar[Cone]
     objective: ClassVar[Objective] = Objective.L2
     options: ClassVar[Mapping[str, Any]] = {}
+    option_specs: ClassVar[Mapping[str, Option]] = {}
     requires: ClassVar[tuple[str, ...]] = ()  # importable modules the method needs
     supports_warm_start: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "options" in vars(cls):  # declared here: the specs, and the defaults every caller reads
+            declared = cls.options
+            if isinstance(declared, Mapping):
+                inherited = cls.option_specs  # the nearest base's
+                specs = {
+                    k: v if isinstance(v, Option) else dataclasses.replace(inherited[k], default=v)
+                    if k in inherited else Option(v)
+                    for k, v in declared.items()
+                }
+                cls.option_specs = specs
+                cls.options = {k: spec.default for k, spec in specs.items()}
 
     @classmethod
     def available(cls) -> bool:
@@ -83,19 +153,24 @@ class Method:
 
     @classmethod
     def resolve_options(cls, given: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Defaults overridden by ``given``; strings (from the CLI) are parsed to the default's type."""
+        """Defaults overridden by ``given``; strings (from the CLI) are parsed to the default's
+        type; every value checked against its declaration, then by :meth:`check_options`."""
         resolved = dict(cls.options)
         for key, value in (given or {}).items():
             if key not in cls.options:
                 known = ", ".join(sorted(cls.options)) or "none"
                 raise OptionError(f"method {cls.name!r} has no option {key!r} (options: {known})")
             resolved[key] = _coerce(cls.name, key, value, cls.options[key])
+        for key, spec in cls.option_specs.items():
+            if key in resolved:
+                spec.validate(key, resolved[key])
         cls.check_options(resolved)
         return resolved
 
     @classmethod
     def check_options(cls, options: Mapping[str, Any]) -> None:
-        """Reject out-of-range option values with an :class:`OptionError` (override as needed)."""
+        """Checks across options the declarations cannot say (override as needed): raise an
+        :class:`OptionError`."""
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         """One-time work before any timed solve (e.g. a JIT compile); never inside a timing."""

@@ -1,10 +1,22 @@
 """The conformance battery that ``graspbench check-method`` runs (``runners.commands.check_method``
 parses and prints), each check in a worker.
 
-Checks: agreement with the references on fixed grasps at several m and both pyramids; never
-``optimal`` on a grasp that cannot hold its wrench; a rank-deficient G; warm start gives the same
-answer; inputs are not mutated; two cold solves agree exactly. The references are ``qp-clarabel``
-(pyramid) and ``socp-clarabel`` (exact cone) at high accuracy; scoring is ``runners.scoring``.
+Each check is titled by the rule it enforces:
+
+- optimal answers match the references: on 3 fixed grasps at m = 4, 8, 12 and both pyramids (the
+  exact cone for an exact-cone method) every ``optimal`` answer passes the runner's own check and
+  its objective is the reference's within rtol; honest give-ups (iteration_limit, budget_exhausted,
+  time_limit) are accepted on at most half of the cases, any other status fails;
+- no optimal claim where no force holds the wrench: the accepted statuses are
+  :data:`NO_ANSWER_STATUSES` (infeasible, numerical_error, iteration_limit, budget_exhausted,
+  time_limit); optimal, inaccurate, error and crashed fail;
+- the same on a rank-deficient G (a two-finger pinch);
+- a warm start reaches the cold optimum (the same problem, and a 5% larger wrench);
+- the inputs (formulation arrays, options) are left unchanged;
+- two cold solves return the same status, iterations and forces.
+
+The references are ``qp-clarabel`` (pyramid) and ``socp-clarabel`` (exact cone) at high accuracy;
+scoring is ``runners.scoring``.
 """
 
 
@@ -26,7 +38,15 @@ from . import checking
 from .solving import KILL_GRACE_S, run_method
 from .tasks import CheckTask
 
-HONEST_GIVE_UPS = {Status.INFEASIBLE, Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT}
+# What a method may answer on a grasp that cannot hold its wrench: infeasible, or an honest "no
+# answer" (a numerical failure it reports is honest too); never optimal, inaccurate or an error.
+NO_ANSWER_STATUSES = (
+    Status.INFEASIBLE,
+    Status.NUMERICAL_ERROR,
+    Status.ITERATION_LIMIT,
+    Status.BUDGET_EXHAUSTED,
+    Status.TIME_LIMIT,
+)
 FEASIBILITY_TOLERANCE = ACCURACY[DEFAULT_ACCURACY]  # the floor of every rtol below
 
 
@@ -177,7 +197,7 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
     def infeasible() -> str:
         for m in faces_grid:
             result = solve_checked(method(), build_formulation(cannot_hold_grasp(), m), options)
-            if result.status not in HONEST_GIVE_UPS:
+            if result.status not in NO_ANSWER_STATUSES:
                 return f"m={m}: status {result.status} on a grasp that cannot hold its wrench ({result.message})"
         return ""
 
@@ -227,12 +247,14 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
         return ""
 
     where = "exact cone" if method_cls.cone is Cone.EXACT else "m = 4, 8, 12, " + "/".join(pyramids) + " pyramid"
-    yield f"agrees with the references (3 grasps, {where})", agrees
-    yield "never optimal on a grasp that cannot hold its wrench", infeasible
-    yield "rank-deficient G (two-finger pinch)", rank_deficient
-    yield "warm start gives the same answer" + ("" if method_cls.supports_warm_start else " (n/a)"), warm
-    yield "does not mutate its inputs", no_mutation
-    yield "deterministic", deterministic
+    accepted = ", ".join(NO_ANSWER_STATUSES)
+    yield f"optimal answers match the references (3 grasps, {where}; give-ups on at most half)", agrees
+    yield f"no optimal claim where no force holds the wrench (accepted: {accepted})", infeasible
+    yield "optimal answer matches the references on a rank-deficient G (two-finger pinch)", rank_deficient
+    warm_title = "a warm start reaches the cold optimum (same problem, 5% larger wrench)"
+    yield warm_title + ("" if method_cls.supports_warm_start else " (n/a)"), warm
+    yield "leaves its inputs (arrays, options) unchanged", no_mutation
+    yield "two cold solves return the same status, iterations and forces", deterministic
 
 
 def _run_check(fn: Callable[[], str]) -> str:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from graspbench.methods import ACCURACY, Method, all_methods, register
+from graspbench.methods import ACCURACY, Method, MethodContractError, all_methods, register
 from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
 from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
 from graspbench.problems.sets import find_set, pick_cases
@@ -278,7 +278,10 @@ def load_plugins(plugins: list[str], probe: bool = False) -> None:
                     raise ConfigError(f"plugin {spec!r}: method name {value.name!r} is not a printable name")
                 existing = all_methods().get(value.name)
                 if existing is None:
-                    register(value)
+                    try:
+                        register(value)
+                    except MethodContractError as err:
+                        raise ConfigError(f"plugin {spec!r}: {err}") from None
                 elif existing is not value and existing.__qualname__ != value.__qualname__:
                     raise ConfigError(f"plugin {spec!r}: a method named {value.name!r} is already registered")
 

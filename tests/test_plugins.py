@@ -118,6 +118,6 @@ def test_a_wrong_method_fails_the_battery(clean_registry):
 
     results = {r.check: r for r in run_battery(ParticularOnly, {})}
     failed = [name for name, r in results.items() if not r.passed]
-    assert any(name.startswith("agrees") for name in failed)
-    assert any(name.startswith("never optimal") for name in failed)
+    assert any(name.startswith("optimal answers match the references") for name in failed)
+    assert any(name.startswith("no optimal claim where no force holds") for name in failed)
     assert textwrap.shorten(results[failed[0]].detail, 200)

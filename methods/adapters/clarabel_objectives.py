@@ -17,8 +17,9 @@ import scipy.sparse as sp
 from graspbench.problems import Formulation
 
 from ..base import Cone, Objective, unbalanceable
+from ..external import SolverAdapter
 from .clarabel_solver import _ClarabelPhases, clarabel_build
-from .qp_data import SolverAdapter, cone_data
+from .qp_data import cone_data
 
 
 class _ExactConeLinear(_ClarabelPhases, SolverAdapter):

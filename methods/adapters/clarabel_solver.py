@@ -15,10 +15,9 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
+from ..external import ExternalQpMethod, SolverAdapter
 from .qp_data import (
-    ExternalQpMethod,
     QpData,
-    SolverAdapter,
     cone_data,
     cone_rhs,
     diagonal_csc,

@@ -20,8 +20,9 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import Cone, MethodResult, Status, unbalanceable
+from ..external import SolverAdapter
 from .clarabel_solver import clarabel_settings
-from .qp_data import SolverAdapter, cone_data, qp_data
+from .qp_data import cone_data, qp_data
 
 CACHE_SIZE = 64
 _problems: OrderedDict[tuple, tuple[Any, dict[str, Any], Any]] = OrderedDict()

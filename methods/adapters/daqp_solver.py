@@ -18,8 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from ..base import ACCURACY, MethodResult, Status, check_choice
-from .qp_data import BuiltQp, ExternalQpMethod, QpData, row_bounds, warm_key
+from ..base import ACCURACY, MethodResult, Option, Status
+from ..external import BuiltQp, ExternalQpMethod
+from .qp_data import QpData, row_bounds, warm_key
 
 DAQP_APIS = ("model", "call")
 ACTIVE_SENSE = 1  # DAQP's flag of a constraint in the working set
@@ -46,12 +47,7 @@ class QpDaqp(ExternalQpMethod):
     supports_warm_start = True
     # api: "model" (daqp.Model: setup in the build, an allocation-free solve; for repeated solves) or
     # "call" (the one-call daqp.solve on prebuilt arrays: its setup inside the solve; for one-off solves).
-    options = {"accuracy": "high", "form": "reduced", "max_iter": 10000, "api": "model"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        super().check_options(options)
-        check_choice(options, "api", DAQP_APIS)
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 10000, "api": Option("model", choices=DAQP_APIS)}
 
     def build_qp(self, data: QpData, options: Mapping[str, Any]) -> BuiltQp:
         import daqp

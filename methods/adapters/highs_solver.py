@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Objective, Status
-from .qp_data import ExternalQpMethod, QpData, QuietStdout, csc_parts, row_bounds, stacked_rows
+from ..external import ExternalQpMethod
+from .qp_data import QpData, QuietStdout, csc_parts, row_bounds, stacked_rows
 
 _banner_silenced = False
 

@@ -16,9 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
+from ..external import BuiltQp, ExternalQpMethod
 from .qp_data import (
-    BuiltQp,
-    ExternalQpMethod,
     QpData,
     diagonal_csc,
     row_bounds,

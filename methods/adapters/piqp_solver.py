@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
-from .qp_data import BuiltQp, ExternalQpMethod, QpData
+from ..external import BuiltQp, ExternalQpMethod
+from .qp_data import QpData
 
 
 def piqp_status(code: Any) -> Status:

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from ..base import ACCURACY, MethodResult, Status
-from .qp_data import BuiltQp, ExternalQpMethod, QpData, warm_key, warm_vectors
+from ..external import BuiltQp, ExternalQpMethod
+from .qp_data import QpData, warm_key, warm_vectors
 
 NO_LOWER_BOUND = -1e20  # ProxQP's "no lower bound"
 

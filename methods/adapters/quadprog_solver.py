@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..base import ACCURACY, MethodResult, Status, check_choice
-from .qp_data import FORMS, BuiltQp, ExternalQpMethod, QpData
+from ..base import MethodResult, Status
+from ..external import BuiltQp, ExternalQpMethod
+from .qp_data import QpData
 
 
 class QpQuadprog(ExternalQpMethod):
@@ -24,11 +25,6 @@ class QpQuadprog(ExternalQpMethod):
     family = "active-set"
     requires = ("quadprog",)
     options = {"accuracy": "high", "form": "reduced"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "form", FORMS)
 
     def build_qp(self, data: QpData, options: Mapping[str, Any]) -> BuiltQp:
         import quadprog

@@ -18,9 +18,9 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
+from ..external import SolverAdapter
 from .qp_data import (
     ConeData,
-    SolverAdapter,
     cone_data,
     cone_rhs,
     diagonal_csc,

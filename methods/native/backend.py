@@ -12,12 +12,23 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import OptionError, check_choice
+from ..base import Option, OptionError, check_choice
 
 # Most of our methods: ``auto`` is numba when it is installed, else numpy.
 BACKENDS = ("auto", "numba", "numpy")
 # The paper's two methods (paper-dual, paper-dual-exact): numpy unless numba is asked for.
 PAPER_BACKENDS = ("numpy", "numba")
+
+
+def _numba_installed(backend: str) -> str | None:
+    if backend == "numba" and importlib.util.find_spec("numba") is None:
+        return "backend=numba needs the optional package numba (pip install 'graspbench[fast]'); use backend=numpy"
+    return None
+
+
+def backend_option(default: str = "auto", backends: tuple[str, ...] = BACKENDS) -> Option:
+    """The declared ``backend`` option: one of ``backends``, and ``numba`` only where installed."""
+    return Option(default, choices=backends, check=_numba_installed, doc="compiled kernels (numba) or numpy")
 
 
 def check_backend(options: Mapping[str, Any], backends: tuple[str, ...]) -> None:

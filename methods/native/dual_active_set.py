@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Option, Status, accuracy_option, unbalanceable
 from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
-from .backend import BACKENDS, check_backend, resolve_backend
+from .backend import backend_option, resolve_backend
 from .reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
@@ -141,13 +141,7 @@ class DualActiveSet(Method):
     family = "active-set"
     cone = Cone.PYRAMID
     supports_warm_start = True
-    options = {"accuracy": "high", "max_iter": 10_000, "backend": "auto"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_positive(options, "max_iter")
-        check_backend(options, BACKENDS)
+    options = {"accuracy": accuracy_option("high"), "max_iter": Option(10_000, above=0), "backend": backend_option()}
 
     @staticmethod
     def kernel(options: Mapping[str, Any]) -> Callable[..., int]:

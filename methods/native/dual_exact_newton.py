@@ -49,14 +49,13 @@ from ..base import (
     Cone,
     Method,
     MethodResult,
-    OptionError,
+    Option,
     Status,
-    check_choice,
-    check_positive,
+    accuracy_option,
     unbalanceable,
 )
 from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
-from .backend import BACKENDS, canonical, check_backend, resolve_backend
+from .backend import backend_option, canonical, resolve_backend
 from .paper_dual_exact import project_dual_cone
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, trivial_exact
@@ -163,16 +162,12 @@ class DualExactNewton(Method):
     family = "newton"
     cone = Cone.EXACT
     supports_warm_start = True
-    options = {"accuracy": "high", "max_iter": 20, "backend": "auto", "fallback": "ipm"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "fallback", FALLBACK_CHOICES)
-        check_positive(options, "max_iter")
-        if options["max_iter"] > MAX_STEPS_LIMIT:
-            raise OptionError(f"option 'max_iter' must be at most {MAX_STEPS_LIMIT}, got {options['max_iter']!r}")
-        check_backend(options, BACKENDS)
+    options = {
+        "accuracy": accuracy_option("high"),
+        "max_iter": Option(20, above=0, maximum=MAX_STEPS_LIMIT),
+        "backend": backend_option(),
+        "fallback": Option("ipm", choices=FALLBACK_CHOICES),
+    }
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         """Compile (or load from numba's cache) the kernels, the interior point's with them."""

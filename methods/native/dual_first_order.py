@@ -32,18 +32,18 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import (
-    ACCURACY,
+    TOL_OPTION,
     Cone,
     Method,
     MethodResult,
-    OptionError,
+    Option,
     Status,
-    check_choice,
-    check_positive,
+    accuracy_option,
+    accuracy_tolerance,
     unbalanceable,
 )
 from ..compiled.codes import BLOWUP, CONVERGED, RAY, STALLED
-from .backend import BACKENDS, backend_kernel, check_backend, kernel_arrays, readonly
+from .backend import backend_kernel, backend_option, kernel_arrays, readonly
 from .reduced_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
@@ -63,23 +63,20 @@ def lipschitz(r: np.ndarray) -> float:
 
 
 def tolerance(options: Mapping[str, Any]) -> float:
-    return float(options["tol"]) if options["tol"] > 0.0 else ACCURACY[options["accuracy"]]
+    return accuracy_tolerance(options)
 
 
 class _DualFirstOrder(Method):
     family = "dual-first-order"
     cone = Cone.PYRAMID
     supports_warm_start = True
-    options = {"accuracy": "mid", "tol": 0.0, "max_iter": 50_000, "backend": "auto"}
+    options = {
+        "accuracy": accuracy_option("mid"),
+        "tol": TOL_OPTION,
+        "max_iter": Option(50_000, above=0),
+        "backend": backend_option(),
+    }
     kernel_name: ClassVar[str]
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_positive(options, "max_iter")
-        if options["tol"] < 0.0:
-            raise OptionError(f"option 'tol' must be >= 0 (0: use accuracy), got {options['tol']!r}")
-        check_backend(options, BACKENDS)
 
     def kernel(self, options: Mapping[str, Any]) -> Callable[..., tuple[np.ndarray, np.ndarray, int, int]]:
         return backend_kernel(self.kernel_name, options["backend"])

@@ -23,9 +23,9 @@ from typing import Any
 
 from graspbench.problems import Formulation
 
-from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Option, Status, accuracy_option, unbalanceable
 from ..compiled.codes import KKT_BUDGET, KKT_FOUND
-from .backend import BACKENDS, backend_kernel, check_backend
+from .backend import backend_kernel, backend_option
 from .dual_active_set import call_kernel, compile_for_formulations
 
 # A row within this relative distance of the span of the rows chosen before it is dependent.
@@ -37,13 +37,7 @@ class KktEnumeration(Method):
     description = "The paper's Section 3.2: active sets by size, least-norm systems, first KKT point (exact)"
     family = "enumeration"
     cone = Cone.PYRAMID
-    options = {"accuracy": "high", "budget": 200_000, "backend": "auto"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_positive(options, "budget")
-        check_backend(options, BACKENDS)
+    options = {"accuracy": accuracy_option("high"), "budget": Option(200_000, above=0), "backend": backend_option()}
 
     @staticmethod
     def kernel(options: Mapping[str, Any]) -> Callable[..., tuple]:

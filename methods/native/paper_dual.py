@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import Cone, Method, MethodResult, Status, check_positive, unbalanceable
+from ..base import Cone, Method, MethodResult, Option, Status, unbalanceable
 from ..compiled.codes import BLOWUP, CAPPED, CONVERGED, RAY
-from .backend import PAPER_BACKENDS, check_backend, kernel_arrays, readonly
+from .backend import PAPER_BACKENDS, backend_option, kernel_arrays, readonly
 from .reduced_dual import (
     BLOWUP_FACTOR,
     CERTIFICATE_RADIUS,
@@ -66,13 +66,13 @@ class PaperDual(Method):
     description = "The paper's fixed-step projected gradient ascent on the dual QP (Steps 1-3)"
     family = "dual-first-order"
     cone = Cone.PYRAMID
-    options = {"alpha": 0.7, "eps": 1e-4, "max_iter": 100_000, "backend": "numpy"}
+    options = {
+        "alpha": Option(0.7, above=0),
+        "eps": Option(1e-4, above=0),
+        "max_iter": Option(100_000, above=0),
+        "backend": backend_option("numpy", PAPER_BACKENDS),
+    }
     supports_warm_start = True
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_positive(options, "alpha", "eps", "max_iter")
-        check_backend(options, PAPER_BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":

@@ -31,18 +31,18 @@ import numpy as np
 from graspbench.problems import Formulation
 
 from ..base import (
-    ACCURACY,
+    TOL_OPTION,
     Cone,
     Method,
     MethodResult,
-    OptionError,
+    Option,
     Status,
-    check_choice,
-    check_positive,
+    accuracy_option,
+    accuracy_tolerance,
     unbalanceable,
 )
 from ..compiled.codes import EXACT_BLOWUP, EXACT_CAPPED, EXACT_CONVERGED, EXACT_RAY
-from .backend import BACKENDS, PAPER_BACKENDS, check_backend, cone_kernel
+from .backend import PAPER_BACKENDS, backend_option, cone_kernel
 from .paper_dual import CHECK_EVERY
 from .reduced_dual import BLOWUP_FACTOR, CERTIFICATE_RADIUS, RAY_CHECK_EVERY, force_scale
 from .socp_ipm import cone_arrays
@@ -158,13 +158,13 @@ class PaperDualExact(Method):
     description = "The paper's fixed-step projected dual ascent on the exact cones (multipliers in the dual cones)"
     family = "dual-first-order"
     cone = Cone.EXACT
-    options = {"alpha": 0.7, "eps": 1e-4, "max_iter": 100_000, "backend": "numpy"}
+    options = {
+        "alpha": Option(0.7, above=0),
+        "eps": Option(1e-4, above=0),
+        "max_iter": Option(100_000, above=0),
+        "backend": backend_option("numpy", PAPER_BACKENDS),
+    }
     supports_warm_start = True
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_positive(options, "alpha", "eps", "max_iter")
-        check_backend(options, PAPER_BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         if options["backend"] == "numba":
@@ -207,16 +207,13 @@ class DualExactFista(Method):
     description = "FISTA with adaptive restart on the exact cones' dual (step 2 = 1/L), duality-gap stop"
     family = "dual-first-order"
     cone = Cone.EXACT
-    options = {"accuracy": "mid", "tol": 0.0, "max_iter": 50_000, "backend": "auto"}
+    options = {
+        "accuracy": accuracy_option("mid"),
+        "tol": TOL_OPTION,
+        "max_iter": Option(50_000, above=0),
+        "backend": backend_option(),
+    }
     supports_warm_start = True
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_positive(options, "max_iter")
-        if options["tol"] < 0.0:
-            raise OptionError(f"option 'tol' must be >= 0 (0: use accuracy), got {options['tol']!r}")
-        check_backend(options, BACKENDS)
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         compile_exact(cone_kernel("dual_exact_fista", options["backend"]), 2.0, 1e-6, 1e-6, 3, 16, 1e6, 1e12)
@@ -225,7 +222,7 @@ class DualExactFista(Method):
         early = unbalanceable(formulation)
         if early is not None:
             return early
-        tol = float(options["tol"]) if options["tol"] > 0.0 else ACCURACY[options["accuracy"]]
+        tol = accuracy_tolerance(options)
         max_iter = int(options["max_iter"])
         tol_viol = tol * max(1.0, float(np.linalg.norm(formulation.wrench)))
         scale = force_scale(formulation)

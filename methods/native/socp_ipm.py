@@ -58,9 +58,9 @@ from typing import Any
 import numpy as np
 from graspbench.problems import Formulation
 
-from ..base import ACCURACY, Cone, Method, MethodResult, Status, check_choice, check_positive, unbalanceable
+from ..base import ACCURACY, Cone, Method, MethodResult, Option, Status, accuracy_option, unbalanceable
 from ..compiled.codes import IPM_CAPPED, IPM_INFEASIBLE, IPM_OPTIMAL
-from .backend import BACKENDS, canonical, check_backend, cone_kernel
+from .backend import backend_option, canonical, cone_kernel
 from .reduced_dual import CERTIFICATE_RADIUS
 
 # f = f_p with no null space: accepted when it leaves the cones by at most this times tol.
@@ -203,14 +203,12 @@ class SocpIpm(Method):
     supports_warm_start = True
     # newton: the semismooth Newton stage before the interior point: auto (from NEWTON_FROM_CONTACTS
     # contacts on, where it measured faster), on, off.
-    options = {"accuracy": "high", "max_iter": 100, "backend": "auto", "newton": "auto"}
-
-    @classmethod
-    def check_options(cls, options: Mapping[str, Any]) -> None:
-        check_choice(options, "accuracy", tuple(ACCURACY))
-        check_choice(options, "newton", NEWTON_CHOICES)
-        check_positive(options, "max_iter")
-        check_backend(options, BACKENDS)
+    options = {
+        "accuracy": accuracy_option("high"),
+        "max_iter": Option(100, above=0),
+        "backend": backend_option(),
+        "newton": Option("auto", choices=NEWTON_CHOICES),
+    }
 
     def prepare(self, options: Mapping[str, Any]) -> None:
         prepare_ipm(options["backend"])

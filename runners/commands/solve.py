@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from graspbench.methods import MethodResult, Status, get_method
+from graspbench.methods import MethodResult, Status, get_method, installed_method
 from graspbench.problems import (
     Formulation,
     GraspProblem,
@@ -47,6 +47,7 @@ def add_parser(sub: Any) -> None:
         "--threads", type=int, help="with --batch: threads that share the grasps (default: every core numba may use)"
     )
     add_time_limit(p)
+    add_plugin(p)
     p.add_argument(
         "--cone",
         choices=("pyramid", "exact"),
@@ -64,6 +65,28 @@ def add_time_limit(parser: Any) -> None:
         help=f"seconds per solve (default {DEFAULT_TIME_LIMIT_S:g}); the method runs in a worker process "
         "that is killed past it",
     )
+
+
+def add_plugin(parser: Any) -> None:
+    parser.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="MODULE_OR_FILE",
+        help="import a plugin (a module name or a .py file) and register its methods first, as a sweep "
+        "config's plugins (repeatable)",
+    )
+
+
+def load_plugin_args(args: argparse.Namespace) -> None:
+    """``--plugin``: the sweep's loader (a child process tries each import first, under a deadline)."""
+    if args.plugin:
+        from ..sweep import ConfigError, load_plugins
+
+        try:
+            load_plugins(list(args.plugin), probe=True)
+        except ConfigError as err:
+            raise UsageError(str(err)) from None
 
 
 def check_time_limit(value: Any) -> float:
@@ -181,13 +204,12 @@ def run(args: argparse.Namespace) -> int:
         args.method = batch_method
     elif args.method is None:
         raise UsageError("the following arguments are required: --method")
-    method_cls = get_method(args.method)
+    load_plugin_args(args)
+    method_cls = installed_method(args.method)
     time_limit = check_time_limit(args.time_limit)
     faces = check_faces(args.faces)
     pyramid = str(check_pyramid(args.pyramid))
     options = method_cls.resolve_options(parse_key_values(args.option))
-    if not method_cls.available():
-        raise UsageError(f"method {method_cls.name!r} needs {', '.join(method_cls.requires)}, not installed")
     if args.batch and importlib.util.find_spec("numba") is None:
         raise UsageError("--batch needs numba (the extra graspbench[fast]), not installed")
     if args.batch and options.get("backend", "auto") not in ("auto", "numba"):
