@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench lint reference readme-bench clean
+.PHONY: test test-fast bench lint reference readme-bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The tests not marked slow (sweeps, the bench and the browser are): the quick loop while editing.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # The default sweep (quick.toml, a few minutes on 2 cores) and its report in results/latest/report/,
 # with a progress line per step on stderr. JOBS=N sets the worker count (default: the config's 2);

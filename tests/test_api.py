@@ -19,6 +19,7 @@ from graspbench.runners import api, worker
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.slow  # the README example runs sweeps
 def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
     text = (ROOT / "README.md").read_text()
     match = re.search(r"<!-- library-example -->\s*```python\n(.*?)```", text, re.S)
@@ -37,6 +38,7 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
     assert len(times) == 3 and all(t[2] != "nan" and float(t[2]) > 0 for t in times), out  # three settings, timed
 
 
+@pytest.mark.slow  # the README example runs sweeps
 def test_the_readme_example_runs_as_a_script(tmp_path: Path) -> None:
     """As a user runs it: a script whose sweep spawns workers (they import the script again)."""
     text = (ROOT / "README.md").read_text()

@@ -6,6 +6,8 @@ import json
 import pytest
 from graspbench.runners.cli import main
 
+pytestmark = pytest.mark.slow  # the bench runs its targets
+
 pytest.importorskip("numba")
 
 

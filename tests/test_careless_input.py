@@ -276,6 +276,7 @@ def test_the_manifest_of_a_careless_run_is_never_written(tmp_path, capsys) -> No
     assert list(out.iterdir()) == [] and read_manifest(out) == {}
 
 
+@pytest.mark.slow  # a sweep
 def test_a_config_files_jobs_beyond_the_cores_are_capped_with_a_note(tmp_path, capsys) -> None:
     config = tmp_path / "many.toml"
     config.write_text('methods = ["qp-clarabel"]\nfamilies = ["pinch"]\nfaces = [4]\nproblems_per_cell = 1\n'

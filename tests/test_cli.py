@@ -140,6 +140,7 @@ def test_near_misses_get_a_suggestion(example_files, tmp_path, capsys, args, nee
     assert "null" not in err.replace("null method", "")  # the harness's own method is never offered
 
 
+@pytest.mark.slow  # a sweep
 def test_run_says_cells_and_method_settings(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "--methods", "paper-dual", "--families", "pinch", "--faces", "4", "--pyramids", "outer",

@@ -182,6 +182,7 @@ def test_the_worker_rows_have_exactly_the_declared_columns() -> None:
     assert set(worker.base_row(tasks[0], 0, None)) == set(contract.columns_from("cell"))
 
 
+@pytest.mark.slow  # a sweep
 def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     assert main(["run", "--methods", "qp-clarabel", "--families", "pinch", "--faces", "4", "--pyramids", "outer",

@@ -22,6 +22,8 @@ from graspbench.runners.sweep import ConfigError, row_keys, validate_config
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+pytestmark = pytest.mark.slow  # sweeps, resumed and exported
+
 SMALL = ["--methods", "qp-clarabel,socp-clarabel", "--families", "pinch,paper", "--faces", "4,8", "--repeats", "1"]
 SMALL += ["--problems-per-cell", "1", "--time-limit", "5", "--quiet"]
 NON_TIMING = ["problem_id", "method", "options", "faces", "pyramid", "status", "objective", "iterations", "message"]

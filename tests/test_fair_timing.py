@@ -198,6 +198,7 @@ steps = 3
 """
 
 
+@pytest.mark.slow  # a sweep
 def test_sweep_rows_and_manifest_carry_the_phases_and_the_calibration(tmp_path: Path) -> None:
     config = tmp_path / "sweep.toml"
     config.write_text(SWEEP)
@@ -268,6 +269,7 @@ def test_the_report_marks_solves_with_fewer_repeats() -> None:
     assert "Every solve got its configured repeats" in full
 
 
+@pytest.mark.slow  # a sweep
 def test_a_sweep_prints_no_solver_chatter_on_stdout(tmp_path: Path) -> None:
     """OSQP's C code prints "Polishing not needed" on fd 1; a sweep worker's fd 1 goes nowhere."""
     import subprocess

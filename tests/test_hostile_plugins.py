@@ -20,6 +20,8 @@ from graspbench.runners.store import load_results
 
 from tests.plugins.hostile import RETURN_VALUE_BREAKERS
 
+pytestmark = pytest.mark.slow  # sweeps of hostile plugins
+
 ROOT = Path(__file__).resolve().parent.parent
 HONEST = ["test-liar", "qp-clarabel", "socp-clarabel"]
 POISONERS = ["test-prepare-poisoner", "test-poisoner", "test-wrench-shrinker"]

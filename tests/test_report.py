@@ -399,6 +399,7 @@ IMAGE_PROBE = ("<script>window.addEventListener('load',function(){var im=documen
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium not installed (apt-get install chromium)")
+@pytest.mark.slow  # a browser
 def test_html_renders_in_headless_chromium(report_dir, tmp_path):
     chromium = shutil.which("chromium")
     flags = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
@@ -434,6 +435,7 @@ def test_reference_command_parses():
 # ------------------------------------------------------------------ the bracket on a real sweep
 
 
+@pytest.mark.slow  # a sweep
 def test_bracket_holds_on_every_problem_of_a_sweep():
     """The references of a small sweep (every static family, both pyramids, m = 3..16, n = 3 and 5):
     J_exact(mu/cos(pi/m)) <= J_outer <= J_exact(mu) <= J_inner <= J_exact(mu cos(pi/m)) on every problem,

@@ -32,6 +32,8 @@ from graspbench.runners.timing import timed_solves
 
 from tests.plugins.faulty import GATE_ENV
 
+pytestmark = pytest.mark.slow  # sweeps end to end
+
 ROOT = Path(__file__).resolve().parent.parent
 NON_TIMING = [
     "problem_id",

@@ -11,9 +11,13 @@ The library entry point (see the README's "From Python"):
 ``runners/_package/__init__.py``: the four folders stay at the top level and map into this package.)
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from __future__ import annotations
 
-from graspbench.runners.api import Result, list_methods, load_problem, run_sweep, solve
+from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from graspbench.runners.api import Result, list_methods, load_problem, run_sweep, solve
 
 try:
     __version__ = version("graspbench")
@@ -21,3 +25,18 @@ except PackageNotFoundError:  # running from an uninstalled checkout
     __version__ = "0+unknown"
 
 __all__ = ["Result", "__version__", "list_methods", "load_problem", "run_sweep", "solve"]
+_API = frozenset(__all__) - {"__version__"}
+
+
+def __getattr__(name: str) -> Any:
+    # The API is loaded on first use, so that ``import graspbench.problems`` (or any one part) loads
+    # that part alone, not the runners and methods behind the API.
+    if name in _API:
+        from graspbench.runners import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'graspbench' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_API])
