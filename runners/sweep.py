@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from graspbench.methods import ACCURACY, Method, MethodContractError, all_methods, register
+from graspbench.methods.registry import stdout_to_stderr
 from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
 from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
 from graspbench.problems.sets import find_set, pick_cases
@@ -265,7 +266,8 @@ def load_plugins(plugins: list[str], probe: bool = False) -> None:
     for spec in plugins:
         if probe:
             _probe_plugin(spec)
-        module = _import_plugin(spec)
+        with stdout_to_stderr():  # what a plugin prints at import never lands in a command's output
+            module = _import_plugin(spec)
         for value in vars(module).values():
             if (
                 isinstance(value, type)

@@ -184,6 +184,17 @@ def test_solve_and_check_method_take_plugin(example: str, no_family: str, capsys
     assert "6 passed, 0 failed" in capsys.readouterr().out
 
 
+def test_a_plugin_flag_whose_import_prints_leaves_json_clean(example: str, tmp_path: Path) -> None:
+    plugin = tmp_path / "chatty.py"
+    plugin.write_text("import os\nprint('hello from import')\nos.write(1, b'raw\\n')\n" + NO_FAMILY)
+    code = "import sys; from graspbench.runners.cli import main; sys.exit(main(sys.argv[1:]))"
+    args = ["solve", example, "--plugin", str(plugin), "--method", "test-no-family", "--json"]
+    proc = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (line,) = proc.stdout.splitlines()
+    assert json.loads(line)["status"] == "optimal" and "hello from import" in proc.stderr
+
+
 def test_a_plugin_flag_that_cannot_be_imported_is_one_line(example: str, tmp_path: Path, capsys) -> None:
     missing = str(tmp_path / "missing.py")
     assert main(["solve", example, "--plugin", missing, "--method", "qp-clarabel"]) == 2
