@@ -113,28 +113,44 @@ def solve(
 
 def list_methods() -> list[dict[str, Any]]:
     """Every registered method: name, cone, objective, family, availability, options, description."""
-    from .commands.listing import method_rows
+    from .catalog import method_rows
 
     return method_rows()
+
+
+# run_sweep's own keywords beside the configuration's settings (engine.OVERRIDE_KEYS)
+_REQUEST_FLAGS = ("resume", "overwrite", "quiet", "dask")
 
 
 def run_sweep(config: str | os.PathLike[str] = "quick", out: str | os.PathLike[str] | None = None, **settings: Any):
     """Run a sweep (a built-in configuration name or a TOML file) and return its rows as a pandas
     DataFrame; ``settings`` override the configuration like the command line's flags
-    (``methods="qp-daqp,dual-active-set"``, ``families="sphere"``, ``faces="4,8"``, ``jobs=1``...).
-    Without ``out`` the run goes to a temporary folder that is removed afterwards."""
-    from .cli import main
+    (``methods="qp-daqp,dual-active-set"`` or a list, ``families="sphere"``, ``faces=[4, 8]``,
+    ``jobs=1``...), and ``overwrite=True``, ``resume=True``, ``quiet=False``, ``dask=ADDRESS`` say
+    what the command's flags say. Without ``out`` the run goes to a temporary folder that is
+    removed afterwards. A sweep that cannot run raises ``ValueError`` (``SweepError``) with its
+    one-line reason; an interrupted one raises ``KeyboardInterrupt``."""
+    from .engine import OVERRIDE_KEYS, SweepError, SweepRequest
+    from .engine import run_sweep as run_engine
     from .store import load_results
 
-    argv = ["run", "--config", str(config), "--quiet"]
-    for key, value in settings.items():
-        if isinstance(value, list | tuple):
-            value = ",".join(str(v) for v in value)
-        argv += [f"--{key.replace('_', '-')}", str(value)]
+    flags = {"quiet": True, **{key: settings.pop(key) for key in _REQUEST_FLAGS if key in settings}}
+    unknown = sorted(set(settings) - set(OVERRIDE_KEYS))
+    if unknown:
+        known = ", ".join([*OVERRIDE_KEYS, *_REQUEST_FLAGS])
+        raise SweepError(f"run_sweep got unknown settings {', '.join(unknown)} (known: {known})")
+    # a list setting is a list or the flag's comma-separated text; any other is the flag's value
+    listed = ("methods", "families", "pyramids", "sets", "faces", "n", "mu")
+    overrides = {
+        key: list(value) if isinstance(value, list | tuple) else str(value) if key in listed else value
+        for key, value in settings.items()
+    }
     with tempfile.TemporaryDirectory(prefix="graspbench-sweep-") as scratch:
         target = Path(out) if out is not None else Path(scratch) / "run"
-        code = main([*argv, "--out", str(target)])
-        if code != 0:
-            raise RuntimeError(f"the sweep failed (exit status {code}); its one-line error is on standard error")
+        request = SweepRequest(config=str(config), overrides=overrides, out=target, **flags)
+        outcome = run_engine(request)
+        if outcome.interrupted:
+            hint = f"run_sweep(out={str(target)!r}, resume=True)"
+            raise KeyboardInterrupt(f"the sweep was interrupted; resume with {hint}")
         frame, _ = load_results(target)
     return frame

@@ -15,7 +15,7 @@ from graspbench.problems import save_problem
 from graspbench.problems.paper import paper_example
 from graspbench.runners import worker
 from graspbench.runners.cli import main
-from graspbench.runners.commands.run import available_cores
+from graspbench.runners.engine import available_cores
 from graspbench.runners.store import load_results, read_manifest
 from graspbench.runners.sweep import INTEGER_BOUNDS, MAX_CONTACTS, ConfigError, apply_overrides, load_config
 from hypothesis import HealthCheck, given, settings

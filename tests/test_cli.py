@@ -184,7 +184,7 @@ def _import_faults(source: str, path: Path) -> list[str]:
 def test_no_command_module_imports_the_cli_and_the_engine_imports_no_command() -> None:
     """The CLI imports the command modules and none imports it back; the engine they share
     (runners/*.py) never imports a command module (no import cycle hidden in a function)."""
-    front_ends = {ROOT / "runners" / "cli.py", ROOT / "runners" / "api.py"}  # api runs sweeps through main
+    front_ends = {ROOT / "runners" / "cli.py"}  # the library's api calls the engine, as the commands do
     for path in sorted((ROOT / "runners").rglob("*.py")):
         if path not in front_ends:
             faults = _import_faults(path.read_text(), path)

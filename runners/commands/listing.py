@@ -7,23 +7,9 @@ import json
 import sys
 from typing import Any
 
-from graspbench.methods import all_methods, plugin_errors
+from graspbench.methods import plugin_errors
 
-
-def method_rows() -> list[dict[str, Any]]:
-    return [
-        {
-            "name": name,
-            "cone": str(cls.cone),
-            "objective": str(cls.objective),
-            "family": cls.family,
-            "available": cls.available(),
-            "warm_start": cls.supports_warm_start,
-            "options": dict(cls.options),
-            "description": cls.description,
-        }
-        for name, cls in all_methods().items()
-    ]
+from ..catalog import method_rows
 
 
 def add_parser(sub: Any) -> None:
