@@ -14,6 +14,7 @@ import contextlib
 import importlib
 import importlib.util
 import inspect
+import json
 import os
 import pkgutil
 import subprocess
@@ -36,6 +37,7 @@ plugin_errors: list[str] = []  # one line per plugin that could not be loaded
 # An entry-point plugin's import, tried first in a child process, must end within this.
 ENTRY_POINT_PROBE_TIMEOUT_S = 60.0
 _PROBE_MARK = "graspbench-entry-point-probe-done"
+_PROBED_ENV = "GRASPBENCH_PROBED_ENTRY_POINTS"  # the probes' answers, for the workers of this process
 DEFAULT_FAMILY = "other"  # the family of a method that declares none
 _not_installed: dict[str, str] = {}  # entry-point name -> why it could not be loaded
 
@@ -157,7 +159,23 @@ def _load() -> dict[str, type[Method]]:
 
 def probe_entry_point(ep: EntryPoint) -> str | None:
     """Load ``ep`` in a child process first: None when its import came back (raising or not: the
-    real load reports that), else why not (it hung past the deadline, or ended its process)."""
+    real load reports that), else why not (it hung past the deadline, or ended its process). The
+    answer is kept in the environment, so the workers this process starts do not probe again."""
+    key = f"{ep.group}:{ep.name}={ep.value}"
+    try:
+        known = json.loads(os.environ.get(_PROBED_ENV, "{}"))
+    except ValueError:
+        known = {}
+    if not isinstance(known, dict):
+        known = {}
+    if key in known and (known[key] is None or isinstance(known[key], str)):
+        return known[key]
+    problem = _probe_in_child(ep)
+    os.environ[_PROBED_ENV] = json.dumps({**known, key: problem})
+    return problem
+
+
+def _probe_in_child(ep: EntryPoint) -> str | None:
     code = (
         "import sys\nfrom importlib.metadata import EntryPoint\n"
         "try:\n    EntryPoint(sys.argv[1], sys.argv[2], sys.argv[3]).load()\n"
@@ -233,4 +251,5 @@ def reload_plugins() -> None:
     _registry.clear()
     plugin_errors.clear()
     _not_installed.clear()
+    os.environ.pop(_PROBED_ENV, None)  # probe again: the installed plugins may have changed
     _loaded = False

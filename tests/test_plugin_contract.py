@@ -274,3 +274,21 @@ def test_an_entry_point_that_prints_at_import_leaves_json_clean(tmp_path: Path, 
     (line,) = proc.stdout.splitlines()  # nothing but the record on fd 1
     assert json.loads(line)["method"] == "gb_chatty"
     assert "raw chatter on fd 1" in proc.stderr and "chatter 156" in proc.stderr
+
+
+def test_an_entry_point_is_probed_once_per_process_tree(tmp_path: Path, monkeypatch) -> None:
+    from importlib.metadata import EntryPoint
+
+    from graspbench.methods import registry
+
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    monkeypatch.delenv(registry._PROBED_ENV, raising=False)
+    log = tmp_path / "imports.log"
+    (tmp_path / "gb_counted.py").write_text(f"with open({str(log)!r}, 'a') as f:\n    f.write('import\\n')\n")
+    ep = EntryPoint("gb_counted", "gb_counted:Thing", "graspbench.methods")
+    assert registry.probe_entry_point(ep) is None
+    assert registry.probe_entry_point(ep) is None  # a worker of this process: the recorded answer
+    assert log.read_text().splitlines() == ["import"]
+    reload_plugins()  # forgets the answers with the registry
+    assert registry.probe_entry_point(ep) is None
+    assert log.read_text().splitlines() == ["import", "import"]
