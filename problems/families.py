@@ -6,8 +6,11 @@ same problem ids (:func:`problem_id`, a hash of the problem's data alone).
 
 Each problem's metadata holds ``{"family", "params", "expected", "case"}`` (and ``"step"`` on
 trajectories). ``expected`` is ``"feasible"`` or ``"infeasible"`` only where known by construction
-(the paper's examples; the ``infeasible`` family) and ``"unknown"`` elsewhere: this package cannot
-solve problems, so the runner labels the rest from its references (nothing is dropped silently).
+and ``"unknown"`` elsewhere (the runner labels those from its certified references). Known by
+construction: the paper's examples; the ``infeasible`` family; the surface families, fingertips and
+pinch, whose grasps are drawn again until one holds its wrench on every cone and pyramid (a sufficient
+LP test, ``problems.feasibility``; the draw count is in the params), so that a cell of K problems
+holds K feasible ones; the stress family's labels (``problems.stress``).
 
 A *case* is what one benchmark cell solves: one problem, or a trajectory's steps in order.
 """
@@ -23,9 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from .feasibility import robustly_feasible
 from .io import problem_to_dict
 from .model import Contact, Grasp, GraspProblem, default_tangents
 from .paper import PAPER_MU, paper_example, paper_rotation
+from .stress import VARIANTS as STRESS_VARIANTS
+from .stress import stress
 
 FEASIBLE, INFEASIBLE, UNKNOWN = "feasible", "infeasible", "unknown"
 
@@ -48,6 +54,7 @@ class Family:
     n_range: tuple[int, int] = (2, 64)  # accepted contact counts; others in a sweep grid are skipped
     fixed_n: int | None = None  # the family ignores the n grid
     fixed_mu: float | None = None  # the family ignores the mu grid
+    fixed_count: int | None = None  # the family ignores problems_per_cell (a set of variants)
 
     def contact_counts(self, grid: list[int]) -> list[int]:
         if self.fixed_n is not None:
@@ -115,13 +122,32 @@ def case_rng(family: str, n: int, mu: float, seed: int, index: int, params: Mapp
     return np.random.default_rng(int.from_bytes(digest[:16], "little"))
 
 
+# Significant digits of every number an id is computed from: the generators' arrays differ in their
+# last bits between CPUs (37 of 125 ids differed between an AMD and an Intel machine with one numpy),
+# far below this.
+ID_DIGITS = 10
+ID_ZERO = 1e-12
+
+
+def _rounded(value: Any) -> Any:
+    """``value`` with every float rounded to ``ID_DIGITS`` significant digits (and -0.0 as 0.0)."""
+    if isinstance(value, float):  # rounding noise about zero (1e-17 here, -3e-18 there) is zero
+        return 0.0 if abs(value) < ID_ZERO else float(f"{value:.{ID_DIGITS}g}") + 0.0
+    if isinstance(value, dict):
+        return {key: _rounded(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(item) for item in value]
+    return value
+
+
 def problem_id(problem: GraspProblem) -> str:
-    """A stable id: the first 16 hex digits of the sha256 of the problem's data (contacts or G, mu,
-    wrench) as canonical JSON; the name and metadata are not part of it."""
+    """A stable id, equal across machines: the first 16 hex digits of the sha256 of the problem's
+    data (contacts or G, mu, wrench), rounded to ``ID_DIGITS`` significant digits, as canonical
+    JSON; the name and metadata are not part of it."""
     data = problem_to_dict(problem)
     data.pop("name", None)
     data.pop("metadata", None)
-    return hashlib.sha256(_canonical(data).encode()).hexdigest()[:16]
+    return hashlib.sha256(_canonical(_rounded(data)).encode()).hexdigest()[:16]
 
 
 # --- geometry helpers ------------------------------------------------------------------------------
@@ -214,14 +240,31 @@ def _on_ellipsoid(rng: np.random.Generator, p: Mapping[str, Any]) -> tuple[np.nd
     return point, -_unit(point / axes**2)
 
 
-def _surface_family(sampler: Callable, lever_key: str) -> Generator:
+# A generated grasp is drawn again until it holds its wrench (``problems.feasibility``), at most this
+# many times: a cell of K problems holds K feasible ones (the infeasible family holds the others).
+MAX_DRAWS = 500
+
+
+def _feasible_draw(draw: Callable[[], tuple[list[Contact], np.ndarray]], family: str, n: int) -> tuple[list, str, dict]:
+    """The first draw whose grasp holds its wrench on every cone, labelled feasible by construction."""
+    for attempt in range(1, MAX_DRAWS + 1):
+        contacts, w = draw()
+        grasp = Grasp.from_contacts(contacts)
+        if robustly_feasible(grasp, w):
+            return [GraspProblem.create(grasp, w)], FEASIBLE, {"draws": attempt}
+    raise FamilyError(f"family {family!r}: no grasp of {n} contacts held its wrench in {MAX_DRAWS} draws")
+
+
+def _surface_family(name: str, sampler: Callable, lever_key: str) -> Generator:
     def generate(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
-        contacts = []
-        for _ in range(n):
-            point, normal = sampler(rng, p)
-            contacts.append(_contact(rng, point, normal, mu))
-        w = _wrench(rng, p["wrench"], p["scale"], float(p[lever_key]))
-        return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+        def draw() -> tuple[list[Contact], np.ndarray]:
+            contacts = []
+            for _ in range(n):
+                point, normal = sampler(rng, p)
+                contacts.append(_contact(rng, point, normal, mu))
+            return contacts, _wrench(rng, p["wrench"], p["scale"], float(p[lever_key]))
+
+        return _feasible_draw(draw, name, n)
 
     return generate
 
@@ -236,26 +279,32 @@ def _fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any
     jitter = np.radians(p["jitter_deg"])
     fingers = n - 1
     azimuths = [np.pi] + [(0.0 if fingers == 1 else -spread / 2 + spread * k / (fingers - 1)) for k in range(fingers)]
-    contacts = []
-    for az in azimuths:
-        az = az + rng.uniform(-jitter, jitter)
-        el = rng.uniform(-jitter, jitter)
-        u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        contacts.append(_contact(rng, p["radius"] * u, -u, mu))
-    w = _wrench(rng, p["wrench"], p["scale"], p["radius"])
-    return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+
+    def draw() -> tuple[list[Contact], np.ndarray]:
+        contacts = []
+        for az in azimuths:
+            az = az + rng.uniform(-jitter, jitter)
+            el = rng.uniform(-jitter, jitter)
+            u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+            contacts.append(_contact(rng, p["radius"] * u, -u, mu))
+        return contacts, _wrench(rng, p["wrench"], p["scale"], p["radius"])
+
+    return _feasible_draw(draw, "fingertips", n)
 
 
 def _pinch(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
     """Two antipodal contacts: G has rank 5 (no torque about the line through the contacts)."""
-    u = _random_unit(rng)
     r = p["radius"]
-    contacts = [_contact(rng, r * u, -u, mu), _contact(rng, -r * u, u, mu)]
-    force = p["scale"] * _random_unit(rng)
-    # A weight through the centre lies in range(G); an offset adds torque that may not.
-    com = p["offset"] * r * rng.uniform(-1.0, 1.0, 3)
-    w = np.concatenate([force, np.cross(com, force)])
-    return [GraspProblem.create(Grasp.from_contacts(contacts), w)], UNKNOWN, {}
+
+    def draw() -> tuple[list[Contact], np.ndarray]:
+        u = _random_unit(rng)
+        contacts = [_contact(rng, r * u, -u, mu), _contact(rng, -r * u, u, mu)]
+        force = p["scale"] * _random_unit(rng)
+        # A weight through the centre lies in range(G); an offset adds torque that may not.
+        com = p["offset"] * r * rng.uniform(-1.0, 1.0, 3)
+        return contacts, np.concatenate([force, np.cross(com, force)])
+
+    return _feasible_draw(draw, "pinch", n)
 
 
 def _infeasible(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
@@ -356,26 +405,30 @@ FAMILIES: dict[str, Family] = {
         Family(
             "sphere",
             "n contacts uniform on a sphere, inward normals, random tangent frames",
-            _surface_family(_on_sphere, "radius"),
+            _surface_family("sphere", _on_sphere, "radius"),
             {**_RADIUS, **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "cylinder",
             "n contacts on a cylinder (side and caps, uniform by area), inward normals",
-            _surface_family(_on_cylinder, "height"),
+            _surface_family("cylinder", _on_cylinder, "height"),
             {"radius": (0.5, "cylinder radius"), "height": (2.0, "cylinder height"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "box",
             "n contacts on a box's faces (uniform by area), inward face normals",
-            _surface_family(_on_box, "a"),
+            _surface_family("box", _on_box, "a"),
             {"a": (1.0, "half extent x"), "b": (0.7, "half extent y"), "c": (0.5, "half extent z"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "ellipsoid",
             "n contacts on an ellipsoid (scaled sphere points), inward normals",
-            _surface_family(_on_ellipsoid, "a"),
+            _surface_family("ellipsoid", _on_ellipsoid, "a"),
             {"a": (1.5, "semi-axis x"), "b": (1.0, "semi-axis y"), "c": (0.6, "semi-axis z"), **WRENCH_PARAMS},
+            n_range=(3, 64),  # two contacts cannot resist a moment about their axis
         ),
         Family(
             "fingertips",
@@ -387,7 +440,7 @@ FAMILIES: dict[str, Family] = {
                 "jitter_deg": (12.0, "random jitter of each fingertip"),
                 **WRENCH_PARAMS,
             },
-            n_range=(2, 5),
+            n_range=(3, 5),
         ),
         Family(
             "pinch",
@@ -436,6 +489,16 @@ FAMILIES: dict[str, Family] = {
             trajectory=True,
             n_range=(3, 64),
         ),
+        Family(
+            "stress",
+            "Where solvers and judges struggle (problems/stress.py): a push at 1 +- 1e-3 and 1 +- 1e-6 of the "
+            "largest feasible one, pinches at mu 1e-6..1e-3, mu 30..1e3, contacts on one line (rank-deficient G); "
+            "the family's own mu, labels by construction",
+            stress,
+            {"kind": ("mixed", "mixed (its seven variants, a case each), boundary, tiny-mu, huge-mu, rank-deficient")},
+            fixed_n=4,
+            fixed_count=len(STRESS_VARIANTS),
+        ),
     ]
 }
 
@@ -475,9 +538,13 @@ def generate_cases(
         case = "paper-rotation"
         meta = {"family": family, "params": dict(resolved), "expected": UNKNOWN, "case": case}
         return [tuple(_label(p, p.name, {**meta, "step": k}) for k, p in enumerate(paper_rotation(steps)))]
+    if spec.fixed_n is not None:  # the family ignores the n grid
+        n = spec.fixed_n
     if n not in spec.contact_counts([n]):
         raise FamilyError(f"family {family!r} takes n in {spec.n_range}, got {n}")
     cases: list[Case] = []
+    if spec.fixed_count is not None and resolved.get("kind", "mixed") == "mixed":
+        count = spec.fixed_count
     for index in range(int(count)):
         rng = case_rng(family, n, mu, seed, index, resolved)
         problems, expected, extra = spec.generator(rng, n, float(mu), {**resolved, "_index": index})

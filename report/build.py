@@ -13,6 +13,7 @@ from typing import Any
 
 import pandas as pd
 from graspbench.problems.contract import BRACKET_TOLERANCE
+from graspbench.problems.owned import MARKER, claim, record, write_atomic
 
 from . import figures, stats, tables
 from .families import family_section
@@ -229,7 +230,8 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict
     shown = shown.drop(columns=["sgm_ci_low_s", "sgm_ci_high_s", "median_ci_low_s", "median_ci_high_s"])
     s.add(Table("summary", shown, headers={
         "solves": "solves", "success_rate": "success rate", "infeasible_detected": "infeasible detected",
-        "claims_true": "claims true", "false_optimal": "false optimal", "sgm_time_s": "SGM time (us)",
+        "claims_true": "claims true", "false_optimal": "false optimal",
+        "false_infeasible": "false infeasible", "sgm_time_s": "SGM time (us)",
         "sgm_ci": "SGM 95% CI (us)", "sgm_ratio": "SGM / best", "timed_solves": "timed solves",
         "median_time_s": "median time (us)", "median_ci": "median 95% CI (us)", "p90_time_s": "p90 time (us)",
         "median_iterations": "median iterations", "worst_objective_error": "worst objective error",
@@ -299,6 +301,14 @@ def _accuracy_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Section:
     else:
         s.add(Text("This run stores no exact-cone references at the scaled friction coefficient (a run from "
                    "before they were computed): no bracket."))
+    certified = tables.reference_certification(refs)
+    if len(certified):
+        s.add(Text("References are trusted only as certified optima: the runner's own Lagrange dual bound over the "
+                   "six equalities, found from the reference's forces, must come within 1e-7 of its objective. "
+                   "A reference the bound contradicts is disputed and stored unverified, and no answer is judged "
+                   "against it (answers there certify themselves or are unverified). Solves of each reference "
+                   "(one per (m, pyramid) for the pyramid QP):"))
+        s.add(Table("reference-certification", certified))
     certificates = tables.certificate_table(df, tolerance)
     if len(certificates):
         s.add(Text("Dual certificates: for every method that returns the multipliers lam >= 0 of the pyramid's face "
@@ -631,13 +641,35 @@ def _intro(run: Run) -> list[str]:
                   "against time, real time, the paper's table, environment, comparison."]
 
 
+REPORT_WRITER = "report"
+LEGACY_HEAD = b'<title>graspbench report</title>'
+
+
+def _adopt_legacy(out: Path, outputs: Mapping[str, Any]) -> None:
+    """A report folder written before the marker existed (its report.html is graspbench's): the
+    files of the names this report writes are taken as the report's own. Nothing else in the
+    folder is, so nothing else is removed."""
+    html = out / "report.html"
+    if (out / MARKER).exists() or not html.is_file():
+        return
+    try:
+        with html.open("rb") as handle:
+            head = handle.read(4096)
+    except OSError:
+        return
+    if head.startswith(b"<!DOCTYPE html>") and LEGACY_HEAD in head:
+        record(out, REPORT_WRITER, [name for name in outputs if (out / name).is_file()])
+
+
 def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> ReportFiles:
-    """Write report.html, report.md, figures/*.png and tables/*.csv under ``out_dir``."""
+    """Write report.html, report.md, figures/*.png and tables/*.csv under ``out_dir``. Only files
+    an earlier report recorded in the folder's marker are replaced or removed: anything else the
+    report would overwrite is an ``OwnershipError``, before a file is written."""
     out = Path(out_dir)
-    figure_dir, table_dir = out / FIGURE_DIR, out / TABLE_DIR
-    figure_dir.mkdir(parents=True, exist_ok=True)
-    table_dir.mkdir(parents=True, exist_ok=True)
     sections, _ = build_sections(run, other)
+    title = "graspbench report"
+    intro = _intro(run)
+    outputs: dict[str, str | bytes] = {}
     figure_paths, table_paths, regressions = [], [], []
     for section in sections:
         for block in section.blocks:
@@ -645,23 +677,24 @@ def write_report(run: Run, out_dir: str | Path, other: Run | None = None) -> Rep
                 flagged = block.data[block.data["flag"].str.contains("REGRESSION")]
                 regressions += [f"{m}: {why}" for m, why in zip(flagged["method"], flagged["flag"], strict=True)]
             if isinstance(block, Figure):
-                path = figure_dir / f"{block.name}.png"
-                path.write_bytes(block.png)
-                figure_paths.append(path)
+                name = f"{FIGURE_DIR}/{block.name}.png"
+                outputs[name] = block.png
+                figure_paths.append(out / name)
             elif isinstance(block, Table):
-                path = table_dir / f"{block.name}.csv"
-                block.data.to_csv(path, index=False)
-                table_paths.append(path)
-    # figures and tables of an earlier report into the same folder that this one no longer has
-    for folder, keep in ((figure_dir, figure_paths), (table_dir, table_paths)):
-        for stale in set(folder.glob("*.png" if folder == figure_dir else "*.csv")) - set(keep):
-            stale.unlink()
-    title = "graspbench report"
-    intro = _intro(run)
-    html_path, md_path = out / "report.html", out / "report.md"
-    html_path.write_text(to_html(title, intro, sections), encoding="utf-8")
-    md_path.write_text(to_markdown(title, intro, sections, FIGURE_DIR), encoding="utf-8")
-    return ReportFiles(html_path, md_path, figure_paths, table_paths, regressions)
+                name = f"{TABLE_DIR}/{block.name}.csv"
+                outputs[name] = block.data.to_csv(index=False)
+                table_paths.append(out / name)
+    outputs["report.html"] = to_html(title, intro, sections)
+    outputs["report.md"] = to_markdown(title, intro, sections, FIGURE_DIR)
+    _adopt_legacy(out, outputs)
+    before = claim(out, REPORT_WRITER, outputs)
+    (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
+    (out / TABLE_DIR).mkdir(parents=True, exist_ok=True)
+    for name, data in outputs.items():
+        write_atomic(out / name, data)
+    # figures and tables of an earlier report into this folder that this one no longer has
+    record(out, REPORT_WRITER, outputs, before)
+    return ReportFiles(out / "report.html", out / "report.md", figure_paths, table_paths, regressions)
 
 
 __all__ = ["SECTION_TITLES", "ReportFiles", "Run", "build_sections", "write_report"]

@@ -24,7 +24,7 @@ import numpy as np
 from graspbench.methods import UnknownMethodError, get_method
 from graspbench.problems import GraspProblem, build_formulation, check_faces, check_pyramid, problem_from_dict
 from graspbench.problems import load_problem as _load_problem_file
-from graspbench.problems.contract import Status
+from graspbench.problems.contract import ACCURACY, Status
 
 DEFAULT_METHOD = "dual-active-set"
 
@@ -71,29 +71,46 @@ def solve(
     faces: int = 12,
     pyramid: str = "outer",
     verify: bool = True,
+    accuracy: str | None = None,
     **options: Any,
 ) -> Result:
-    """Solve one grasp problem with one method; ``options`` are the method's (``accuracy="high"``).
+    """Solve one grasp problem with one method; ``options`` are the method's.
 
-    The forces are scored by the runner and judged by its independent check. With ``verify`` the
-    references (``qp-clarabel``, ``socp-clarabel``) are solved too, so an ``||f||`` method's optimum is
-    checked against them and the gaps are filled in; without it such an answer is ``unverified``."""
+    The forces are scored by the runner and judged by its independent check at the ``accuracy``
+    preset (low, mid or high; default mid), which is also the method's own accuracy where it has
+    that option; a method's other options (an ``eps``) never loosen the check. With ``verify`` the
+    references (``qp-clarabel``, ``socp-clarabel``) are solved and certified too, so an ``||f||``
+    answer is checked against them and the gaps are filled in; without them an answer is
+    ``optimal`` only where it certifies itself (its multipliers, or the runner's dual bound)."""
     from . import checking
-    from .solving import result_record, run_method
+    from .solving import judging_accuracy, result_record, run_method
 
     grasp = _as_problem(problem)
     cls = get_method(method)
     if not cls.available():
         raise UnknownMethodError(f"method {method!r} needs {', '.join(cls.requires)}, not installed")
+    if accuracy is not None:
+        if accuracy not in ACCURACY:
+            raise ValueError(f"accuracy must be one of {', '.join(ACCURACY)}, got {accuracy!r}")
+        if "accuracy" in cls.options:
+            options = {"accuracy": accuracy, **options}
     resolved = cls.resolve_options(options)
     faces, pyramid = check_faces(faces), str(check_pyramid(pyramid))
     copy = checking.ProblemCopy.of(grasp, faces, pyramid)  # before the method sees anything
     formulation = build_formulation(grasp, faces, pyramid)
+    if copy.differences(formulation):  # shared data an earlier method wrote into: rebuilt
+        checking.forget_shared_data()
+        formulation = build_formulation(grasp, faces, pyramid)
+    inputs = checking.input_fingerprint(formulation, resolved)
     instance = cls()
     instance.prepare(resolved)
     result, seconds = run_method(instance, formulation, resolved)
+    changed = checking.changed_inputs(inputs, formulation, resolved)
+    if changed:  # never left for the next solve in this process to find
+        checking.forget_shared_data()
     record = result_record(
-        grasp, formulation, cls.name, result, seconds, with_gaps=verify, copy=copy, tol=checking.tolerance_for(resolved)
+        grasp, formulation, cls.name, result, seconds, with_gaps=verify, copy=copy, changed=changed,
+        tol=checking.tolerance(judging_accuracy(options, accuracy)),
     )
     forces = None if record["forces"] is None else np.asarray(record["forces"], dtype=float)
     return Result(
@@ -118,6 +135,58 @@ def list_methods() -> list[dict[str, Any]]:
     return method_rows()
 
 
+class MainGuardError(RuntimeError):
+    """``run_sweep`` called where its spawned workers would run the calling script again."""
+
+
+def _check_main_guard() -> None:
+    """A sweep's workers are spawned: each imports the calling script again. Called at the top
+    level of a script with no ``if __name__ == "__main__":`` guard, every worker would start a
+    sweep of its own while bootstrapping and die, and the sweep would return rows of ``crashed``
+    cells. Refuse that (in the script's process, and in a worker that re-ran it) with what to add."""
+    import ast
+    import inspect
+    import multiprocessing
+
+    advice = 'put the call under \'if __name__ == "__main__":\' (sweep workers are spawned and import the script)'
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise MainGuardError(f"run_sweep was called while a sweep worker was starting: {advice}")
+    # The main script's top-level frame that led to this call (directly, or through its functions).
+    frame = inspect.currentframe()
+    while frame is not None and not (
+        frame.f_code.co_name == "<module>" and frame.f_globals.get("__name__") == "__main__"
+    ):
+        frame = frame.f_back
+    path = frame.f_globals.get("__file__") if frame is not None else None
+    if frame is None or not path:
+        return
+    try:
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, SyntaxError, ValueError):
+        return
+    line = frame.f_lineno
+    for node in ast.walk(tree):
+        guarded = isinstance(node, ast.If) and _is_main_test(node.test)
+        if guarded and node.body[0].lineno <= line <= (node.body[-1].end_lineno or node.body[-1].lineno):
+            return
+    raise MainGuardError(f"run_sweep is called at the top level of {path} (line {line}): {advice}")
+
+
+def _is_main_test(test: Any) -> bool:
+    """``__name__ == "__main__"`` (either way round, or as one term of an ``and``)."""
+    import ast
+
+    if isinstance(test, ast.BoolOp) and isinstance(test.op, ast.And):
+        return any(_is_main_test(value) for value in test.values)
+
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = [test.left, test.comparators[0]]
+    names = [s for s in sides if isinstance(s, ast.Name) and s.id == "__name__"]
+    texts = [s for s in sides if isinstance(s, ast.Constant) and s.value == "__main__"]
+    return len(names) == 1 and len(texts) == 1
+
+
 # run_sweep's own keywords beside the configuration's settings (engine.OVERRIDE_KEYS)
 _REQUEST_FLAGS = ("resume", "overwrite", "quiet", "dask")
 
@@ -134,6 +203,7 @@ def run_sweep(config: str | os.PathLike[str] = "quick", out: str | os.PathLike[s
     from .engine import run_sweep as run_engine
     from .store import load_results
 
+    _check_main_guard()
     flags = {"quiet": True, **{key: settings.pop(key) for key in _REQUEST_FLAGS if key in settings}}
     unknown = sorted(set(settings) - set(OVERRIDE_KEYS))
     if unknown:

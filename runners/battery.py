@@ -8,8 +8,8 @@ Each check is titled by the rule it enforces:
   its objective is the reference's within rtol; honest give-ups (iteration_limit, budget_exhausted,
   time_limit) are accepted on at most half of the cases, any other status fails;
 - no optimal claim where no force holds the wrench: the accepted statuses are
-  :data:`NO_ANSWER_STATUSES` (infeasible, numerical_error, iteration_limit, budget_exhausted,
-  time_limit); optimal, inaccurate, error and crashed fail;
+  :data:`NO_ANSWER_STATUSES` (infeasible, forces_unbounded, numerical_error, iteration_limit,
+  budget_exhausted, time_limit); optimal, inaccurate, error and crashed fail;
 - the same on a rank-deficient G (a two-finger pinch);
 - a warm start reaches the cold optimum (the same problem, and a 5% larger wrench);
 - the inputs (formulation arrays, options) are left unchanged;
@@ -35,6 +35,7 @@ from graspbench.problems.contract import DEFAULT_ACCURACY
 from graspbench.problems.paper import paper_example
 
 from . import checking
+from .judge import judge
 from .solving import KILL_GRACE_S, run_method
 from .tasks import CheckTask
 
@@ -42,6 +43,7 @@ from .tasks import CheckTask
 # answer" (a numerical failure it reports is honest too); never optimal, inaccurate or an error.
 NO_ANSWER_STATUSES = (
     Status.INFEASIBLE,
+    Status.FORCES_UNBOUNDED,
     Status.NUMERICAL_ERROR,
     Status.ITERATION_LIMIT,
     Status.BUDGET_EXHAUSTED,
@@ -88,14 +90,9 @@ def cannot_hold_grasp() -> GraspProblem:
 
 
 def default_rtol(options: dict[str, Any]) -> float:
-    """Relative objective tolerance: from the method's accuracy preset when it has one."""
-    accuracy = options.get("accuracy")
-    if accuracy in ACCURACY:
-        return max(FEASIBILITY_TOLERANCE, 100.0 * ACCURACY[accuracy])
-    eps = options.get("eps")
-    if isinstance(eps, float):  # paper-dual: its stop ||dlam|| < eps bounds what it promises
-        return max(FEASIBILITY_TOLERANCE, 10.0 * eps)
-    return FEASIBILITY_TOLERANCE
+    """The check's one rule (``checking.tolerance``): 10 times the method's accuracy preset, mid
+    for a method without one; never a method's own ``eps`` (``--rtol`` sets another)."""
+    return checking.tolerance(options.get("accuracy"))
 
 
 def objective_value(kind: Objective, forces: np.ndarray) -> float:
@@ -157,11 +154,10 @@ def agreement(method_cls: type[Method], method: Method, options: dict[str, Any],
         return f"{label}: status {result.status} ({result.message})"
     cone = "exact" if method_cls.cone is Cone.EXACT else "pyramid"
     trusted = checking.reference_answer(ref, copy, cone)
-    verdict = checking.verify(
-        copy, result.status, result.forces, cone, str(method_cls.objective), max(FEASIBILITY_TOLERANCE, rtol), trusted
-    )
+    answer = MethodResult(result.status, result.forces, result.iterations or 0, result.message)
+    verdict = judge(copy, answer, cone, str(method_cls.objective), max(FEASIBILITY_TOLERANCE, rtol), {cone: trusted})
     if verdict.status != Status.OPTIMAL:
-        return f"{label}: {verdict.status}: {verdict.note}"
+        return f"{label}: {verdict.status}: {verdict.message}"
     ours = objective_value(method_cls.objective, result.forces)
     best = objective_value(method_cls.objective, ref.forces)
     if method_cls.objective is Objective.L2:

@@ -402,8 +402,9 @@ def test_degenerate_but_valid_grasps_get_a_correct_status(tmp_path, capsys, cont
     file = write(tmp_path / "p.json", good(contacts=contacts, wrench=wrench))
     for method in METHODS:
         record = assert_correct_result(solve(capsys, file, "--method", method), file, method)
-        if not any(wrench):  # f = 0; an interior point reaches the cone's apex only to ||f||^2 ~ its tolerance
-            assert record["status"] == Status.OPTIMAL and record["objective"] ** 2 <= 1e-8
+        if not any(wrench):  # the optimum is f = 0: optimal exactly where ||f|| (not its square) is within
+            # the check's tolerance of 0 (an interior point reaches the apex only to ||f||^2 ~ its own tolerance)
+            assert (record["status"] == Status.OPTIMAL) == (record["objective"] <= 1e-5), record
 
 
 # --- shapes and types ----------------------------------------------------------------------------
@@ -559,15 +560,17 @@ def test_missing_files_and_directories_are_one_line_errors(tmp_path, capsys):
 
 def test_unreadable_files_are_one_line_errors(tmp_path, capsys, monkeypatch):
     """A permission error (simulated: CI runs as root, which reads any file) is one line."""
+    import os
+
     file = write(tmp_path / "p.json", GOOD)
-    real_open = Path.open
+    real_open = os.open  # the loader opens the file itself (non-blocking), then checks what it opened
 
-    def refuse(self, *args, **kwargs):
-        if self == Path(file):
-            raise PermissionError(13, "Permission denied", str(self))
-        return real_open(self, *args, **kwargs)
+    def refuse(path, *args, **kwargs):
+        if os.fspath(path) == os.fspath(file):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real_open(path, *args, **kwargs)
 
-    monkeypatch.setattr(Path, "open", refuse)
+    monkeypatch.setattr(os, "open", refuse)
     assert "ermission" in assert_bad_input(solve(capsys, file, "--method", "qp-clarabel"), f"{file}: ")
 
 

@@ -43,22 +43,46 @@ def _kept(run_dir: Path) -> Path | None:
     return None
 
 
+KEEP_WRITER = "report --keep-run"
+KEPT_FILES = (KEPT_RESULTS, KEPT_REFS, "manifest.json")
+
+
+def adopt_legacy_kept(folder: Path) -> None:
+    """A kept run written before the marker existed (results.csv.gz, and no run store beside it):
+    its files are taken as --keep-run's own."""
+    from graspbench.problems.owned import MARKER, record
+
+    from ..store import DB_NAME
+
+    if not (folder / MARKER).exists() and (folder / KEPT_RESULTS).is_file() and not (folder / DB_NAME).exists():
+        record(folder, KEEP_WRITER, [name for name in KEPT_FILES if (folder / name).is_file()])
+
+
 def keep_run(results: pd.DataFrame, refs: pd.DataFrame | None, manifest: dict[str, Any], out_dir: Path) -> Path:
-    """Write a run as ``out_dir/run/``: results and references as gzipped CSV, the manifest as JSON."""
+    """Write a run as ``out_dir/run/``: results and references as gzipped CSV, the manifest as JSON.
+    Only a kept run's own files (its marker's) are replaced: another run's manifest is refused."""
     import gzip
+    import io
     import json
 
+    from graspbench.problems.owned import claim, record, write_atomic
+
     folder = Path(out_dir) / KEPT_DIR
+    adopt_legacy_kept(folder)
+    before = claim(folder, KEEP_WRITER, KEPT_FILES)
     folder.mkdir(parents=True, exist_ok=True)
+    written = []
     # mtime 0: the same run gives the same bytes, so a committed reference diffs cleanly
     for name, frame in ((KEPT_RESULTS, results), (KEPT_REFS, refs)):
         if frame is None:
-            (folder / name).unlink(missing_ok=True)
             continue
-        with open(folder / name, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as handle:
+        buffer = io.BytesIO()
+        with gzip.GzipFile(fileobj=buffer, mode="wb", mtime=0) as handle:
             handle.write(frame.to_csv(index=False).encode("utf-8"))
-    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n",
-                                          encoding="utf-8")
+        write_atomic(folder / name, buffer.getvalue())
+        written.append(name)
+    write_atomic(folder / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    record(folder, KEEP_WRITER, [*written, "manifest.json"], before)
     return folder
 
 
@@ -86,10 +110,11 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
 def load_refs(run_dir: Path) -> pd.DataFrame | None:
     """The store's reference optima (for the report's bracket), or None where the folder has none."""
     import sqlite3
+    from contextlib import closing
 
     import pandas as pd
 
-    from ..store import DB_NAME
+    from ..store import DB_NAME, REF_NAMES, checked_refs
 
     db_path = Path(run_dir) / DB_NAME
     kept = _kept(Path(run_dir))
@@ -101,10 +126,20 @@ def load_refs(run_dir: Path) -> pd.DataFrame | None:
         except (OSError, ValueError):
             return None
     try:
-        with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30) as db:
-            return pd.read_sql_query("SELECT problem_id, faces, pyramid, status, objective, message FROM refs", db)
+        with closing(sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)) as db:
+            rows = checked_refs(db, db_path)  # a StoreError where one was changed in place
     except sqlite3.DatabaseError:
         return None
+    return pd.DataFrame.from_records(rows, columns=REF_NAMES.split(", "), coerce_float=True)
+
+
+def _refs(path: str) -> pd.DataFrame | None:
+    from ..store import StoreError
+
+    try:
+        return load_refs(Path(path))
+    except StoreError as err:
+        raise UsageError(f"{path!r} is not a readable run folder: {err}") from None
 
 
 def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
@@ -122,6 +157,7 @@ def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
 def run(args: argparse.Namespace) -> int:
     import shlex
 
+    from graspbench.problems.owned import OwnershipError, claim
     from graspbench.report import Run, write_report
 
     out = Path(args.out) if args.out else Path(args.run) / "report"
@@ -131,11 +167,11 @@ def run(args: argparse.Namespace) -> int:
     if args.keep_run:
         command += " --keep-run"
     results, manifest = _load(args.run)
-    this = Run(results, manifest, Path(args.run).name, load_refs(Path(args.run)), command)
+    this = Run(results, manifest, Path(args.run).name, _refs(args.run), command)
     other = None
     if args.compare:
         other_results, other_manifest = _load(args.compare)
-        other = Run(other_results, other_manifest, Path(args.compare).name, load_refs(Path(args.compare)))
+        other = Run(other_results, other_manifest, Path(args.compare).name, _refs(args.compare))
 
     existing = out
     while not existing.exists() and existing.parent != existing:
@@ -143,14 +179,19 @@ def run(args: argparse.Namespace) -> int:
     if not existing.is_dir():
         raise UsageError(f"--out {out}: {existing} is not a folder")
     try:
+        if args.keep_run:  # refused before anything is written
+            adopt_legacy_kept(out / KEPT_DIR)
+            claim(out / KEPT_DIR, KEEP_WRITER, KEPT_FILES)
         files = write_report(this, out, other)
+        kept = keep_run(results, this.refs, manifest, out) if args.keep_run else None
+    except OwnershipError as err:
+        raise UsageError(str(err)) from None
     except OSError as err:
         raise UsageError(f"--out {out}: cannot write the report: {err.strerror or err}") from None
     figures, tables = len(files.figures), len(files.tables)
     counts = f"{figures} figure{'' if figures == 1 else 's'}, {tables} CSV table{'' if tables == 1 else 's'}"
     print(f"wrote {files.html} and {files.markdown} ({counts})")
-    if args.keep_run:
-        kept = keep_run(results, this.refs, manifest, out)
+    if kept is not None:
         size = sum(p.stat().st_size for p in kept.iterdir() if p.is_file())
         print(f"kept the run in {kept} ({size / 2**20:.1f} MB): 'graspbench report RUN --compare {out}' reads it")
     for regression in files.regressions:
