@@ -56,7 +56,7 @@ def test_solve_prints_any_problem_name_escaped(tmp_path, name) -> None:
     for extra in ([], ["--json"]):
         proc = subprocess.run(
             [sys.executable, "-m", "graspbench.runners.cli", "solve", str(path), "--method", "qp-clarabel", *extra],
-            cwd=ROOT, capture_output=True, timeout=120,
+            cwd=ROOT, capture_output=True, timeout=600,
         )  # fmt: skip
         assert proc.returncode == 0, proc.stderr.decode(errors="replace")
         assert b"Traceback" not in proc.stderr

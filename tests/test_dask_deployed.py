@@ -9,6 +9,8 @@ from graspbench.runners import worker
 from graspbench.runners.cli import main
 from graspbench.runners.store import load_results
 
+pytestmark = pytest.mark.slow  # a sweep on a Dask cluster
+
 SMALL = ["--methods", "qp-clarabel,socp-clarabel", "--families", "paper", "--faces", "4", "--pyramids", "outer"]
 SMALL += ["--repeats", "1", "--time-limit", "10", "--quiet"]
 

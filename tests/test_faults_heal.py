@@ -16,10 +16,12 @@ from pathlib import Path
 import pytest
 from graspbench.methods import Cone, Method, MethodResult, Status, register
 from graspbench.methods.registry import reload_plugins
+from graspbench.runners import engine as run_mod  # the sweep's orchestration
 from graspbench.runners import worker
 from graspbench.runners.cli import main
-from graspbench.runners.commands import run as run_mod
 from graspbench.runners.store import DB_NAME, Store, load_results
+
+pytestmark = pytest.mark.slow  # sweeps killed and resumed
 
 PLUGIN = '''
 import os, signal

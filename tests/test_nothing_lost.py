@@ -16,6 +16,8 @@ from graspbench.runners.cli import main
 from graspbench.runners.store import DB_NAME, Store, load_results
 from graspbench.runners.sweep import cell_tasks, expand_cases, load_plugins, validate_config
 
+pytestmark = pytest.mark.slow  # sweeps
+
 FAST = ["--methods", "qp-clarabel", "--faces", "4", "--pyramids", "outer", "--repeats", "1", "--quiet"]
 
 
