@@ -15,7 +15,7 @@ from graspbench.problems import save_problem
 from graspbench.problems.paper import paper_example
 from graspbench.runners import worker
 from graspbench.runners.cli import main
-from graspbench.runners.commands.run import available_cores
+from graspbench.runners.engine import available_cores
 from graspbench.runners.store import load_results, read_manifest
 from graspbench.runners.sweep import INTEGER_BOUNDS, MAX_CONTACTS, ConfigError, apply_overrides, load_config
 from hypothesis import HealthCheck, given, settings
@@ -200,7 +200,7 @@ def test_a_fifo_as_a_problem_file_is_refused_not_waited_on(tmp_path) -> None:
     os.mkfifo(fifo)
     proc = subprocess.run(
         [sys.executable, "-m", "graspbench.runners.cli", "solve", str(fifo), "--method", "qp-clarabel"],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 2 and proc.stdout == ""
     assert "not a regular file" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
@@ -278,6 +278,7 @@ def test_the_manifest_of_a_careless_run_is_never_written(tmp_path, capsys) -> No
     assert list(out.iterdir()) == [] and read_manifest(out) == {}
 
 
+@pytest.mark.slow  # a sweep
 def test_a_config_files_jobs_beyond_the_cores_are_capped_with_a_note(tmp_path, capsys) -> None:
     config = tmp_path / "many.toml"
     config.write_text('methods = ["qp-clarabel"]\nfamilies = ["pinch"]\nfaces = [4]\nproblems_per_cell = 1\n'

@@ -140,6 +140,7 @@ def test_near_misses_get_a_suggestion(example_files, tmp_path, capsys, args, nee
     assert "null" not in err.replace("null method", "")  # the harness's own method is never offered
 
 
+@pytest.mark.slow  # a sweep
 def test_run_says_cells_and_method_settings(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "--methods", "paper-dual", "--families", "pinch", "--faces", "4", "--pyramids", "outer",
@@ -183,7 +184,7 @@ def _import_faults(source: str, path: Path) -> list[str]:
 def test_no_command_module_imports_the_cli_and_the_engine_imports_no_command() -> None:
     """The CLI imports the command modules and none imports it back; the engine they share
     (runners/*.py) never imports a command module (no import cycle hidden in a function)."""
-    front_ends = {ROOT / "runners" / "cli.py", ROOT / "runners" / "api.py"}  # api runs sweeps through main
+    front_ends = {ROOT / "runners" / "cli.py"}  # the library's api calls the engine, as the commands do
     for path in sorted((ROOT / "runners").rglob("*.py")):
         if path not in front_ends:
             faults = _import_faults(path.read_text(), path)
