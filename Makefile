@@ -37,9 +37,9 @@ reference: $(STAMP)
 	$(BIN)/graspbench run --config quick.toml --out results/reference-run --overwrite --jobs 1
 	$(BIN)/graspbench report results/reference-run --out results/reference --keep-run
 
-# The README's performance table, regenerated from a full `graspbench bench` run (a few minutes).
+# The performance table of docs/performance.md, regenerated from a full `graspbench bench` run (a few minutes).
 readme-bench: $(STAMP)
-	$(BIN)/graspbench bench --readme README.md
+	$(BIN)/graspbench bench --readme docs/performance.md
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -122,3 +122,18 @@ def add_pick(s: Section, df: pd.DataFrame) -> None:
                          "solve_p99_s": "solve p99 (us)", "whole_median_s": "whole call median (us)",
                          "whole_p99_s": "whole call p99 (us)", "fits_1000": "fits 1 ms", "fits_100": "fits 100 us",
                          "fits_10": "fits 10 us", "why": "no pick because"}))
+
+
+def pick_markdown(picks: pd.DataFrame) -> str:
+    """The pick table as the README shows it (from a report's ``tables/pick.csv``)."""
+    lines = ["| n | error target | population | method | m, pyramid | solve median (us) | whole call p99 (us) "
+             "| fits 1 ms / 100 us / 10 us |", "|---|---|---|---|---|---|---|---|"]
+    for row in picks.itertuples(index=False):
+        if not isinstance(row.method, str) or not row.method:
+            why = row.why if isinstance(row.why, str) else ""
+            lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | none: {why} | | | | |")
+            continue
+        fits = " / ".join(str(getattr(row, f"fits_{b}")) for b in ("1000", "100", "10"))
+        lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | {row.method} | {row.m} "
+                     f"| {row.solve_median_s * 1e6:.3g} | {row.whole_p99_s * 1e6:.3g} | {fits} |")
+    return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""The library entry point (runners.api): the README's example runs as shown, answers are judged by
+"""The library entry point (runners.api): docs/library.md's example runs as shown, answers are judged by
 the runner's check, and bad input raises one-line errors."""
 
 from __future__ import annotations
@@ -19,14 +19,14 @@ from graspbench.runners import api, worker
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.slow  # the README example runs sweeps
+@pytest.mark.slow  # the docs/library.md example runs sweeps
 def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "library.md").read_text()
     match = re.search(r"<!-- library-example -->\s*```python\n(.*?)```", text, re.S)
-    assert match, "README.md has no library example block"
+    assert match, "docs/library.md has no library example block"
     monkeypatch.chdir(ROOT)
     try:
-        exec(compile(match.group(1), "README.md", "exec"), {"__name__": "__main__"})
+        exec(compile(match.group(1), "docs/library.md", "exec"), {"__name__": "__main__"})
     finally:
         reload_plugins()
         worker._state.update(initialized=False, prepared={})
@@ -39,10 +39,10 @@ def test_the_readme_example_runs_as_shown(monkeypatch, capsys) -> None:
     assert len(times) == 3 and all(t[2] != "nan" and float(t[2]) > 0 for t in times), out  # three settings, timed
 
 
-@pytest.mark.slow  # the README example runs sweeps
+@pytest.mark.slow  # the docs/library.md example runs sweeps
 def test_the_readme_example_runs_as_a_script(tmp_path: Path) -> None:
     """As a user runs it: a script whose sweep spawns workers (they import the script again)."""
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "library.md").read_text()
     block = re.search(r"<!-- library-example -->\s*```python\n(.*?)```", text, re.S).group(1)
     script = tmp_path / "example.py"
     script.write_text(block)

@@ -215,9 +215,9 @@ def test_the_report_fixture_is_the_declared_row_of_an_older_store() -> None:
 
 
 def test_the_readme_column_table_is_the_declared_row() -> None:
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    readme = (ROOT / "docs" / "sweeps.md").read_text(encoding="utf-8")
     found = re.search(r"<!-- result-row:start -->\n(.*?)\n<!-- result-row:end -->", readme, flags=re.S)
-    assert found, "README.md has no <!-- result-row:start --> ... <!-- result-row:end --> table"
+    assert found, "docs/sweeps.md has no <!-- result-row:start --> ... <!-- result-row:end --> table"
     expected = contract.columns_markdown()
     assert found.group(1) == expected, (
         "README's column table differs from problems.contract.RESULT_ROW; paste the output of\n"

@@ -1,4 +1,4 @@
-"""Plugins: the README's example runs as shown, and entry points are discovered (issue 3, section 7)."""
+"""Plugins: docs/methods.md's example runs as shown, and entry points are discovered (issue 3, section 7)."""
 
 import re
 import sys
@@ -14,7 +14,7 @@ from graspbench.problems.paper import paper_example
 from graspbench.runners.battery import run_battery
 from graspbench.runners.cli import main
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "methods.md"
 METHODS_README = Path(__file__).resolve().parents[1] / "methods" / "README.md"
 
 
@@ -48,7 +48,7 @@ def install_plugin(tmp_path: Path, module: str, source: str, entry_points: str) 
 
 def test_readme_plugin_runs_as_shown(tmp_path, clean_registry, monkeypatch):
     namespace: dict = {}
-    exec(compile(readme_plugin_source(), "README.md", "exec"), namespace)
+    exec(compile(readme_plugin_source(), "docs/methods.md", "exec"), namespace)
     plugin = namespace["LeastDistanceNNLS"]
     register(plugin)
     f = build_formulation(paper_example(1), 12)
