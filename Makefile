@@ -35,7 +35,7 @@ bench: $(STAMP)
 # results/reference/run/ (gzipped CSV), so 'graspbench report MY_RUN --compare results/reference' works.
 reference: $(STAMP)
 	$(BIN)/graspbench run --config quick.toml --out results/reference-run --overwrite --jobs 1
-	$(BIN)/graspbench report results/reference-run --out results/reference --keep-run
+	$(BIN)/graspbench report results/reference-run --out results/reference --keep-run --readme README.md
 
 # The performance table of docs/performance.md, regenerated from a full `graspbench bench` run (a few minutes).
 readme-bench: $(STAMP)

@@ -93,6 +93,22 @@ def pick_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def pick_shown(picks: pd.DataFrame) -> pd.DataFrame:
+    """The pick table as the report writes it (``tables/pick.csv``): the budgets as yes/no."""
+    yes = {True: "yes", False: "no"}
+    shown = pd.DataFrame({
+        "n": picks["n"], "target": picks["target"], "population": picks["population"],
+        "problems": picks["problems"], "method": picks["method"], "m": picks.get("where", ""),
+        "solve_median_s": picks.get("solve_median_s", np.nan), "solve_p99_s": picks.get("solve_p99_s", np.nan),
+        "whole_median_s": picks.get("whole_median_s", np.nan), "whole_p99_s": picks.get("whole_p99_s", np.nan),
+    })
+    for budget in ("1000", "100", "10"):
+        column = picks.get(f"fits_{budget}us")
+        shown[f"fits_{budget}"] = ["" if pd.isna(v) else yes[bool(v)] for v in column] if column is not None else ""
+    shown["why"] = picks["why"]
+    return shown
+
+
 def add_pick(s: Section, df: pd.DataFrame) -> None:
     """The pick table (``report.pick``), first on the report's first screen."""
     picks = pick_table(df)
@@ -105,23 +121,17 @@ def add_pick(s: Section, df: pd.DataFrame) -> None:
         "and population (every feasible one optimal within the target, every infeasible one detected), by the "
         "median solve time. Whole call: build + solve, what a new grasp pays; the budgets are met when the "
         "whole call's p99 fits them. The p99 rests on the number of problems shown."))
-    yes = {True: "yes", False: "no"}
-    shown = pd.DataFrame({
-        "n": picks["n"], "target": picks["target"], "population": picks["population"],
-        "problems": picks["problems"], "method": picks["method"], "m": picks.get("where", ""),
-        "solve_median_s": picks.get("solve_median_s", np.nan), "solve_p99_s": picks.get("solve_p99_s", np.nan),
-        "whole_median_s": picks.get("whole_median_s", np.nan), "whole_p99_s": picks.get("whole_p99_s", np.nan),
-    })
-    for budget in ("1000", "100", "10"):
-        column = picks.get(f"fits_{budget}us")
-        shown[f"fits_{budget}"] = ["" if pd.isna(v) else yes[bool(v)] for v in column] if column is not None else ""
-    shown["why"] = picks["why"]
+    shown = pick_shown(picks)
     s.add(Table("pick", shown, formats={"target": _sci, "solve_median_s": _us, "solve_p99_s": _us,
                                         "whole_median_s": _us, "whole_p99_s": _us},
                 headers={"target": "error target", "m": "m, pyramid", "solve_median_s": "solve median (us)",
                          "solve_p99_s": "solve p99 (us)", "whole_median_s": "whole call median (us)",
                          "whole_p99_s": "whole call p99 (us)", "fits_1000": "fits 1 ms", "fits_100": "fits 100 us",
                          "fits_10": "fits 10 us", "why": "no pick because"}))
+
+
+README_BEGIN = "<!-- pick:begin (from results/reference/tables/pick.csv; a test keeps the two equal) -->"
+README_END = "<!-- pick:end -->"
 
 
 def pick_markdown(picks: pd.DataFrame) -> str:
@@ -137,3 +147,11 @@ def pick_markdown(picks: pd.DataFrame) -> str:
         lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | {row.method} | {row.m} "
                      f"| {row.solve_median_s * 1e6:.3g} | {row.whole_p99_s * 1e6:.3g} | {fits} |")
     return "\n".join(lines)
+
+
+def replace_pick(text: str, picks: pd.DataFrame) -> str:
+    """``text`` (the README) with the part between the pick markers replaced by the pick table."""
+    start, end = text.find(README_BEGIN), text.find(README_END)
+    if start < 0 or end < start:
+        raise ValueError(f"no pick markers ({README_BEGIN} ... {README_END})")
+    return text[: start + len(README_BEGIN)] + "\n" + pick_markdown(picks) + "\n" + text[end:]

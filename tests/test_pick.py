@@ -7,7 +7,15 @@ from pathlib import Path
 
 import pandas as pd
 from graspbench.report import tables
-from graspbench.report.pick import TARGETS, pick_table
+from graspbench.report.pick import (
+    README_BEGIN,
+    README_END,
+    TARGETS,
+    pick_markdown,
+    pick_shown,
+    pick_table,
+    replace_pick,
+)
 
 _spec = importlib.util.spec_from_file_location(
     "report_synthetic", Path(__file__).parent / "fixtures" / "report" / "synthetic.py")
@@ -47,3 +55,29 @@ def test_no_pick_says_why() -> None:
     df = _prepared(synthetic.make_results(seed=1, problems_per_size=1))
     picks = pick_table(df)
     assert (picks.loc[picks["method"] == "", "why"] != "").all()
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_readme_pick_table_is_the_reference_reports() -> None:
+    """The README's pick block is written by `make reference` (report --readme); a hand edit, or a
+    reference regenerated without it, shows here."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    picks = pd.read_csv(ROOT / "results" / "reference" / "tables" / "pick.csv")
+    assert replace_pick(readme, picks) == readme, "README pick block != reference: run make reference"
+    assert pick_markdown(picks) in readme
+
+
+def test_the_pick_block_is_replaced_between_its_markers_only() -> None:
+    picks = pick_shown(pick_table(_prepared(synthetic.make_results(seed=2, problems_per_size=4))))
+    text = f"# top\n\nprose\n\n{README_BEGIN}\nOLD-BLOCK\n{README_END}\n\nafter\n"
+    new = replace_pick(text, picks)
+    assert new.startswith("# top\n\nprose\n\n") and new.endswith(f"{README_END}\n\nafter\n") and "OLD-BLOCK" not in new
+    assert replace_pick(new, picks) == new  # idempotent
+    try:
+        replace_pick("no markers", picks)
+    except ValueError as err:
+        assert "pick markers" in str(err)
+    else:
+        raise AssertionError("a text without markers was accepted")

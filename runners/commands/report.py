@@ -27,6 +27,8 @@ def add_parser(sub: Any) -> None:
                         "regressions flagged")
     p.add_argument("--keep-run", action="store_true",
                    help="also keep the run's results, references and manifest in DIR/run/ (gzipped CSV) for --compare")
+    p.add_argument("--readme", metavar="FILE",
+                   help="also write the pick table into FILE between its pick markers (make reference: README.md)")
     p.set_defaults(handler=run)
 
 
@@ -154,6 +156,19 @@ def _load(path: str) -> tuple[pd.DataFrame, dict[str, Any]]:
         raise UsageError(f"{path!r} is not a readable run folder: {err}") from None
 
 
+def _write_readme(readme: Path, text: str, out: Path) -> None:
+    import pandas as pd
+    from graspbench.problems.owned import write_atomic
+    from graspbench.report.pick import replace_pick
+
+    try:
+        picks = pd.read_csv(out / "tables" / "pick.csv")
+        write_atomic(readme, replace_pick(text, picks).encode("utf-8"))
+    except (OSError, ValueError) as err:
+        raise UsageError(f"--readme {readme}: cannot write the pick table: {err}") from None
+    print(f"wrote the pick table into {readme}")
+
+
 def run(args: argparse.Namespace) -> int:
     import shlex
 
@@ -166,6 +181,16 @@ def run(args: argparse.Namespace) -> int:
         command += f" --compare {shlex.quote(args.compare)}"
     if args.keep_run:
         command += " --keep-run"
+    readme = Path(args.readme) if args.readme else None
+    if readme is not None:
+        from graspbench.report.pick import README_BEGIN, README_END
+
+        try:
+            readme_text = readme.read_text(encoding="utf-8")
+        except OSError as err:
+            raise UsageError(f"--readme {args.readme}: cannot read it: {err.strerror or err}") from None
+        if README_BEGIN not in readme_text or README_END not in readme_text:
+            raise UsageError(f"--readme {args.readme}: no pick markers ({README_BEGIN} ... {README_END})")
     results, manifest = _load(args.run)
     this = Run(results, manifest, Path(args.run).name, _refs(args.run), command)
     other = None
@@ -188,6 +213,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     except OSError as err:
         raise UsageError(f"--out {out}: cannot write the report: {err.strerror or err}") from None
+    if readme is not None:
+        _write_readme(readme, readme_text, out)
     figures, tables = len(files.figures), len(files.tables)
     counts = f"{figures} figure{'' if figures == 1 else 's'}, {tables} CSV table{'' if tables == 1 else 's'}"
     print(f"wrote {files.html} and {files.markdown} ({counts})")
