@@ -1,0 +1,127 @@
+"""``dual-exact-newton`` on soft-finger contacts and normal-force bounds: the data its general kernel
+(``methods.compiled.contact_newton``) takes, in scaled coordinates, and the way back.
+
+A soft contact's force (fn, ft1, ft2, tn) enters as (fn, ft1, ft2, s), s = mu tn / mu_t, and its tn
+column of G times mu_t / mu: then G_s f_s = G f, the elliptic cone is the Lorentz cone
+||(ft1, ft2, s)|| <= mu fn, and ||f_s||^2 is the model's objective fn^2 + ft^2 + (mu tn / mu_t)^2.
+A point contact is (fn, ft1, ft2) as it is. Bounds: lo = min_normal (0 without), hi = max_normal
+(inf without)."""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .backend import resolve_backend
+
+SOLVE_SIGNATURE = "int64(float64[::1])"
+WARM_SIGNATURE = "int64(float64[::1], float64[::1])"
+
+
+@dataclass(frozen=True, slots=True)
+class ContactLayout:
+    """Per contact: mu, mu_t (0 for a point contact), lo, hi; the column offsets (n + 1) and the
+    column scales (1, or mu_t / mu on a soft contact's tn)."""
+
+    mu: np.ndarray
+    torsion: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    offsets: np.ndarray
+    column_scale: np.ndarray
+
+    @property
+    def cols(self) -> int:
+        return int(self.offsets[-1])
+
+
+def contact_layout(
+    mu: Sequence[float],
+    torsion: Sequence[float | None] | None = None,
+    lo: Sequence[float | None] | None = None,
+    hi: Sequence[float | None] | None = None,
+) -> ContactLayout:
+    n = len(mu)
+    mu_a = np.ascontiguousarray(mu, dtype=np.float64)
+    tors = np.array([0.0 if t is None else float(t) for t in (torsion or [None] * n)])
+    lo_a = np.array([0.0 if v is None else float(v) for v in (lo or [None] * n)])
+    hi_a = np.array([math.inf if v is None else float(v) for v in (hi or [None] * n)])
+    dims = np.where(tors > 0.0, 4, 3)
+    offsets = np.concatenate([[0], np.cumsum(dims)]).astype(np.int64)
+    scale = np.ones(int(offsets[-1]))
+    for i in np.flatnonzero(tors > 0.0):
+        scale[offsets[i] + 3] = tors[i] / mu_a[i]
+    return ContactLayout(mu_a, tors, lo_a, hi_a, offsets, scale)
+
+
+@dataclass(frozen=True, slots=True)
+class ContactKernels:
+    setup: Callable[..., None]
+    set_wrench: Callable[..., None]
+    solve: Callable[[np.ndarray], int]
+    solve_warm: Callable[[np.ndarray, np.ndarray], int]
+    work_size: Callable[[int, int], int]
+    outputs_at: Callable[[int, int], int]
+
+
+@functools.cache
+def contact_kernels(backend: str) -> ContactKernels:
+    from ..compiled import contact_newton as cn
+
+    if resolve_backend(backend) == "numba" and hasattr(cn.contact_solve, "compile"):
+        solve, warm = cn.contact_solve.compile(SOLVE_SIGNATURE), cn.contact_solve_warm.compile(WARM_SIGNATURE)
+        setup, set_wrench = cn.contact_setup, cn.contact_set_wrench
+    else:
+        setup, set_wrench, solve, warm = (
+            cn.interpreted(k) for k in (cn.contact_setup, cn.contact_set_wrench, cn.contact_solve, cn.contact_solve_warm)
+        )
+    return ContactKernels(setup, set_wrench, solve, warm, cn.contact_work_size, cn.outputs_offset)
+
+
+def start_and_scale(grasp: np.ndarray, wrench: np.ndarray, pinv: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """The cold start lam_p (G^T lam_p = f_p, the least-norm balancing force of the unscaled G: a
+    dual point like any, near the answer where no bound binds) and the certificate's force scale
+    max(||w||, ||f_p||); pinv(G) from the shared setup when given, else computed."""
+    p = np.linalg.pinv(grasp) if pinv is None else pinv
+    f_p = -(p @ wrench)
+    return np.ascontiguousarray(p.T @ f_p), max(float(np.linalg.norm(wrench)), float(np.linalg.norm(f_p)))
+
+
+def contact_buffer(
+    kernels: ContactKernels,
+    layout: ContactLayout,
+    grasp: np.ndarray,
+    wrench: np.ndarray,
+    tol: float,
+    max_steps: int,
+    radius: float,
+    pinv: np.ndarray | None = None,
+) -> np.ndarray:
+    """The build: the scaled G and the layout in one buffer (``contact_setup``)."""
+    n = layout.mu.shape[0]
+    work = np.empty(kernels.work_size(n, layout.cols))
+    start, scale = start_and_scale(grasp, wrench, pinv)
+    scaled = np.ascontiguousarray(grasp * layout.column_scale[None, :])
+    w = np.ascontiguousarray(wrench, dtype=np.float64)
+    kernels.setup(
+        scaled, w, layout.mu, layout.lo, layout.hi, layout.offsets, start, scale, tol, max_steps, radius, work
+    )
+    return work
+
+
+def unscaled_forces(layout: ContactLayout, scaled: np.ndarray) -> np.ndarray:
+    """(fn, ft1, ft2, s) back to (fn, ft1, ft2, tn)."""
+    return scaled * layout.column_scale
+
+
+def contact_outputs(kernels: ContactKernels, layout: ContactLayout, work: np.ndarray) -> tuple[np.ndarray, ...]:
+    """lam, the forces (unscaled) and the certificate's v, copied out of the buffer."""
+    at = kernels.outputs_at(layout.mu.shape[0], layout.cols)
+    lam = work[at : at + 6].copy()
+    forces = unscaled_forces(layout, work[at + 6 : at + 6 + layout.cols])
+    ray = work[at + 6 + layout.cols : at + 12 + layout.cols].copy()
+    return lam, forces, ray
