@@ -402,11 +402,11 @@ def contact_newton(
             piece = int(state[3 * i])
             t = state[3 * i + 1]
             m = mu[i]
-            z, w1, cc, k = jacobian_weights(piece, t, state[3 * i + 2], m)
+            z, w1, cc, _ = jacobian_weights(piece, t, state[3 * i + 2], m)
             j0 = int(off[i])
             j1 = int(off[i + 1])
             packed = 42 * i
-            if piece == INSIDE or piece == CAP:
+            if piece in (INSIDE, CAP):
                 for p in range(6):
                     for c in range(p + 1):
                         h[p, c] += z * gram[packed] + gram[packed + 21]

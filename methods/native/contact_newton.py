@@ -76,9 +76,8 @@ def contact_kernels(backend: str) -> ContactKernels:
         solve, warm = cn.contact_solve.compile(SOLVE_SIGNATURE), cn.contact_solve_warm.compile(WARM_SIGNATURE)
         setup, set_wrench = cn.contact_setup, cn.contact_set_wrench
     else:
-        setup, set_wrench, solve, warm = (
-            cn.interpreted(k) for k in (cn.contact_setup, cn.contact_set_wrench, cn.contact_solve, cn.contact_solve_warm)
-        )
+        kernels = (cn.contact_setup, cn.contact_set_wrench, cn.contact_solve, cn.contact_solve_warm)
+        setup, set_wrench, solve, warm = (cn.interpreted(k) for k in kernels)
     return ContactKernels(setup, set_wrench, solve, warm, cn.contact_work_size, cn.outputs_offset)
 
 
