@@ -47,7 +47,8 @@ import math
 
 import numpy as np
 
-from .bounded_cone import CAP, INSIDE, SURFACE, jacobian_weights, project_bounded, support
+# every name the bounded cone's kernels read: the interpreted copies (``interpreter``) run in this namespace
+from .bounded_cone import CAP, INSIDE, RIM, SURFACE, jacobian_weights, project_bounded, support
 from .codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_NUMERICAL, NEWTON_OPTIMAL
 from .cone_newton import (
     ARMIJO,
@@ -63,6 +64,7 @@ from .cone_newton import (
 from .jit import interpreter, njit
 
 interpreted = interpreter(globals())
+__all__ = ["CAP", "INSIDE", "RIM", "SURFACE", "contact_newton", "contact_setup", "contact_solve", "project_bounded"]
 
 HEADER = 11
 H_CONTACTS, H_COLS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_NORM, H_SCALE, H_REACH = range(HEADER)

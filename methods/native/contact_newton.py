@@ -124,3 +124,108 @@ def contact_outputs(kernels: ContactKernels, layout: ContactLayout, work: np.nda
     forces = unscaled_forces(layout, work[at + 6 : at + 6 + layout.cols])
     ray = work[at + 6 + layout.cols : at + 12 + layout.cols].copy()
     return lam, forces, ray
+
+
+def has_contact_model(problem: object) -> bool:
+    """Whether a problem's grasp uses a soft contact or a normal bound (the general kernel's
+    work); the point cone without bounds keeps ``cone_newton``'s specialized kernel."""
+    grasp = getattr(problem, "grasp", None)
+    torsion = getattr(grasp, "torsion", None)
+    lo, hi = getattr(grasp, "min_normal", None), getattr(grasp, "max_normal", None)
+    return bool(
+        (torsion is not None and np.any(np.asarray(torsion) > 0.0))
+        or (lo is not None and np.any(np.asarray(lo) > 0.0))
+        or (hi is not None and np.any(np.isfinite(np.asarray(hi))))
+    )
+
+
+def has_torque_rows(problem: object) -> bool:
+    rows = getattr(getattr(problem, "grasp", None), "torque_rows", None)
+    return rows is not None and np.asarray(rows).shape[0] > 0
+
+
+def problem_layout(problem: object) -> ContactLayout:
+    grasp = problem.grasp  # type: ignore[attr-defined]
+    n = len(grasp.mu)
+    torsion = getattr(grasp, "torsion", np.zeros(n))
+    lo = getattr(grasp, "min_normal", np.zeros(n))
+    hi = getattr(grasp, "max_normal", np.full(n, math.inf))
+    return contact_layout(
+        grasp.mu,
+        [float(t) if t > 0.0 else None for t in torsion],
+        [float(v) for v in lo],
+        [float(v) for v in hi],
+    )
+
+
+@dataclass(eq=False, slots=True)
+class BuiltContactNewton:
+    """A soft or bounded problem in ``contact_newton``'s buffer."""
+
+    formulation: object
+    layout: ContactLayout
+    work: np.ndarray
+    kernels: ContactKernels
+    max_steps: int
+
+
+def least_squares_start(scaled: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, float]:
+    """lam_p = -(G_s G_s^T)^-1 w (a ridge of 1e-13 trace for a rank-deficient G): G_s^T lam_p is the
+    least-norm balancing force of the scaled problem, the point the first Newton step from 0 reaches
+    where no bound binds; and the certificate's force scale max(||w||, ||G_s^T lam_p||)."""
+    gram = scaled @ scaled.T
+    gram[np.diag_indices(6)] += 1e-13 * max(float(np.trace(gram)), 1e-300)
+    lam = -np.linalg.solve(gram, wrench)
+    return np.ascontiguousarray(lam), max(float(np.linalg.norm(wrench)), float(np.linalg.norm(scaled.T @ lam)))
+
+
+def build_contact_newton(
+    formulation: object, backend: str, tol: float, max_steps: int, radius: float
+) -> BuiltContactNewton:
+    kernels = contact_kernels(backend)
+    layout = problem_layout(formulation.problem)  # type: ignore[attr-defined]
+    grasp = np.asarray(formulation.grasp_matrix, dtype=np.float64)  # type: ignore[attr-defined]
+    wrench = np.ascontiguousarray(formulation.wrench, dtype=np.float64)  # type: ignore[attr-defined]
+    scaled = np.ascontiguousarray(grasp * layout.column_scale[None, :])
+    start, scale = least_squares_start(scaled, wrench)
+    work = np.empty(kernels.work_size(layout.mu.shape[0], layout.cols))
+    kernels.setup(
+        scaled, wrench, layout.mu, layout.lo, layout.hi, layout.offsets, start, scale, tol, max_steps, radius, work
+    )
+    return BuiltContactNewton(formulation, layout, work, kernels, max_steps)
+
+
+def update_contact_newton(built: BuiltContactNewton, formulation: object) -> None:
+    """A new wrench on the same grasp: w, the start and the scale."""
+    wrench = np.ascontiguousarray(formulation.wrench, dtype=np.float64)  # type: ignore[attr-defined]
+    scaled = np.asarray(formulation.grasp_matrix) * built.layout.column_scale[None, :]  # type: ignore[attr-defined]
+    start, scale = least_squares_start(scaled, wrench)
+    built.kernels.set_wrench(wrench, start, scale, built.work)
+    built.formulation = formulation
+
+
+def contact_certificate(built: BuiltContactNewton, v: np.ndarray) -> tuple[float, float]:
+    """(N, D) of ``contact_newton``'s module text for v, evaluated again in plain Python from the
+    buffer's data (the driver's own check of a kernel's certificate)."""
+    from ..compiled import contact_newton as cn
+
+    layout, work = built.layout, built.work
+    cols = layout.cols
+    g = work[cn.HEADER : cn.HEADER + 6 * cols].reshape(6, cols)
+    w = np.asarray(built.formulation.wrench, dtype=np.float64)  # type: ignore[attr-defined]
+    u = np.empty(cols)
+    offsets = layout.offsets.astype(np.float64)
+    return cn.interpreted(cn.certificate)(g, w, layout.mu, layout.lo, layout.hi, offsets, v, u)
+
+
+def certificate_verdict(built: BuiltContactNewton, v: np.ndarray) -> tuple[bool, float]:
+    """(a Farkas certificate, the radius): every balancing f in C has ||f|| >= radius (inf: none)."""
+    from ..compiled.contact_newton import REACH_FLOOR
+
+    numerator, denominator = contact_certificate(built, v)
+    w_norm = float(np.linalg.norm(built.formulation.wrench))  # type: ignore[attr-defined]
+    if not numerator > REACH_FLOOR * float(np.linalg.norm(v)) * max(w_norm, 1e-300):
+        return False, 0.0
+    if denominator == 0.0:
+        return True, math.inf
+    return False, numerator / denominator

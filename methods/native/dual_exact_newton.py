@@ -56,6 +56,15 @@ from ..base import (
 )
 from ..compiled.codes import NEWTON_GAVE_UP, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .backend import backend_option, canonical, resolve_backend
+from .contact_newton import (
+    BuiltContactNewton,
+    build_contact_newton,
+    certificate_verdict,
+    contact_outputs,
+    has_contact_model,
+    has_torque_rows,
+    update_contact_newton,
+)
 from .paper_dual_exact import project_dual_cone
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm, ray_result, trivial_exact
@@ -162,6 +171,9 @@ class DualExactNewton(Method):
     family = "newton"
     cone = Cone.EXACT
     supports_warm_start = True
+    # soft contacts and normal bounds through ``contact_newton`` (the bounded cone's projection);
+    # joint-torque rows are no cone and no bound of one contact: not expressible in this dual
+    supports = frozenset({"soft", "normal_bounds"})
     options = {
         "accuracy": accuracy_option("high"),
         "max_iter": Option(20, above=0, maximum=MAX_STEPS_LIMIT),
@@ -188,6 +200,7 @@ class DualExactNewton(Method):
                 kernel.disable_compile()
         if options["fallback"] == "ipm":
             SocpIpm().prepare(self._ipm_options(options))
+        prepare_contact_newton(kernels_backend=options["backend"])
 
     @staticmethod
     def _ipm_options(options: Mapping[str, Any]) -> dict[str, Any]:
@@ -200,6 +213,11 @@ class DualExactNewton(Method):
         if early is not None:
             return early
         tol = ACCURACY[options["accuracy"]]
+        if has_torque_rows(formulation.problem):
+            return unsupported_result("joint-torque rows")
+        if has_contact_model(formulation.problem):
+            steps = int(options["max_iter"])
+            return build_contact_newton(formulation, options["backend"], tol, steps, CERTIFICATE_RADIUS)
         if formulation.null_dim == 0:
             return trivial_exact(formulation, tol)
         kernels = newton_kernels(options["backend"])
@@ -208,6 +226,9 @@ class DualExactNewton(Method):
 
     def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
         """A new wrench for the same grasp: only w changes in the buffer."""
+        if type(built) is BuiltContactNewton and unbalanceable(formulation) is None:
+            update_contact_newton(built, formulation)
+            return True
         if type(built) is not BuiltNewton or unbalanceable(formulation) is not None:
             return False
         _, wrench, _, pinv, particular = newton_arrays(formulation)
@@ -217,6 +238,8 @@ class DualExactNewton(Method):
         return True
 
     def solve_built(self, built: BuiltNewton, options: Mapping[str, Any], warm_start: Any = None) -> int:
+        if type(built) is BuiltContactNewton:
+            return solve_contact(built, warm_start)
         kernels = built.kernels
         if warm_start is None:
             code = kernels.solve(built.work)
@@ -238,6 +261,8 @@ class DualExactNewton(Method):
         return code
 
     def to_result(self, built: BuiltNewton, raw: int, options: Mapping[str, Any]) -> MethodResult:
+        if type(built) is BuiltContactNewton:
+            return contact_result(built, raw)
         work, formulation, kernels = built.work, built.formulation, built.kernels
         steps = int(work[kernels.steps_at])
         if built.fallback is not None:
@@ -270,3 +295,74 @@ class DualExactNewton(Method):
             f"the Newton matrix lost definiteness or phi overflowed after {plural(steps, 'step')} (fallback=off)",
             steps,
         )
+
+
+def unsupported_result(what: str) -> MethodResult:
+    """A model this method cannot express (the runner never sends one: ``supports``)."""
+    status = getattr(Status, "UNSUPPORTED", Status.ERROR)
+    return MethodResult.failure(status, f"dual-exact-newton cannot express {what}")
+
+
+def prepare_contact_newton(kernels_backend: str) -> None:
+    """Compile (or load) the soft/bounded kernel on a small soft, bounded problem."""
+    from ..compiled.contact_newton import contact_work_size
+    from .contact_newton import contact_buffer, contact_kernels, contact_layout
+
+    kernels = contact_kernels(kernels_backend)
+    layout = contact_layout([0.5, 0.5], [0.01, None], [0.1, None], [5.0, None])
+    rng = np.random.default_rng(0)
+    grasp = rng.normal(size=(6, layout.cols))
+    work = contact_buffer(kernels, layout, grasp, rng.normal(size=6), 1e-9, 5, CERTIFICATE_RADIUS)
+    assert work.shape[0] == contact_work_size(2, layout.cols)
+    kernels.solve(work)
+    kernels.solve_warm(work, np.zeros(6))
+    kernels.set_wrench(np.zeros(6), np.zeros(6), 1.0, work)
+
+
+def solve_contact(built: BuiltContactNewton, warm_start: Any) -> int:
+    kernels = built.kernels
+    if warm_start is not None:
+        warm = np.asarray(warm_start, dtype=np.float64) if np.ndim(warm_start) == 1 else None
+        if warm is not None and warm.shape == (6,) and np.all(np.isfinite(warm)):
+            code = kernels.solve_warm(built.work, np.ascontiguousarray(warm))
+            if code in (NEWTON_OPTIMAL, NEWTON_INFEASIBLE):
+                return code
+    return kernels.solve(built.work)
+
+
+def contact_result(built: BuiltContactNewton, raw: int) -> MethodResult:
+    """The statuses of the module text for a soft or bounded problem. No interior point behind it
+    (``socp-ipm`` expresses neither model): where the Newton method gives up, that is the answer."""
+    from ..compiled.contact_newton import H_STEPS
+
+    steps = int(built.work[H_STEPS])
+    lam, forces, ray = contact_outputs(built.kernels, built.layout, built.work)
+    if raw == NEWTON_OPTIMAL:
+        from ..compiled.contact_newton import H_GAP, H_RESIDUAL
+
+        info = {"gap": float(built.work[H_GAP]), "residual": float(built.work[H_RESIDUAL])}
+        return MethodResult(Status.OPTIMAL, forces, steps, CONVERGED_MESSAGE, lam, info)
+    if raw == NEWTON_INFEASIBLE:
+        farkas, radius = certificate_verdict(built, ray)
+        if farkas:
+            return MethodResult.failure(
+                Status.INFEASIBLE,
+                "Farkas certificate: the wrench lies beyond what forces within the normal bounds can balance",
+                steps,
+            )
+        if radius > CERTIFICATE_RADIUS * certificate_scale(built.formulation):
+            return ray_result(radius, steps)
+        return MethodResult.failure(
+            Status.NUMERICAL_ERROR, f"a dual ray that did not survive the exact check (radius {radius:.3g})", steps
+        )
+    if raw == NEWTON_GAVE_UP:
+        return MethodResult.failure(
+            Status.ITERATION_LIMIT,
+            f"the Newton method stopped at max_iter={built.max_steps} steps (no interior point for this contact model)",
+            steps,
+        )
+    return MethodResult.failure(
+        Status.NUMERICAL_ERROR,
+        f"the Newton matrix lost definiteness or phi overflowed after {plural(steps, 'step')}",
+        steps,
+    )
