@@ -132,6 +132,9 @@ class Method:
     option_specs: ClassVar[Mapping[str, Option]] = {}
     requires: ClassVar[tuple[str, ...]] = ()  # importable modules the method needs
     supports_warm_start: ClassVar[bool] = False
+    # The contact-model features it can express (problems.model.FEATURES: "soft", "normal_bounds",
+    # "torque_limits"); a problem using any other is an ``unsupported`` cell, never solved.
+    supports: ClassVar[frozenset[str]] = frozenset()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -199,6 +202,11 @@ class Method:
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         """All phases in one call: build, solve, result (for callers that do not time phases)."""
         return run_phases(self, self.build(formulation, options), options, warm_start)
+
+
+def unsupported_features(method: type[Method] | Method, formulation_or_problem: Any) -> frozenset[str]:
+    """The features of a problem (or formulation) that ``method`` cannot express (empty: it can)."""
+    return frozenset(formulation_or_problem.features) - frozenset(method.supports)
 
 
 def run_phases(method: Method, built: Any, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:

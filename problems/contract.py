@@ -35,6 +35,9 @@ class Status(StrEnum):
     REFUTED = "refuted"  # claimed infeasible (or no forces below a radius); a certified optimum exists
     CRASHED = "crashed"  # the worker process died (a signal, or no answer)
     UNAVAILABLE = "unavailable"  # a reference solver that is not installed
+    # The method cannot express the problem's contact model (soft cones, bounds, torque rows; its
+    # ``supports``): never solved, counted apart from failures.
+    UNSUPPORTED = "unsupported"
 
     @property
     def runner_only(self) -> bool:

@@ -6,6 +6,17 @@
 - Dual of the reduction: max lam^T S lam + b^T lam, lam >= 0, S = -R R^T / 4; h = -R^T lam / 2
 - Exact-cone SOCP:      min ||f||^2   s.t.  G f = -w,  ||ft_i|| <= mu_i fn_i
 
+Contact models (problems/model.py): a soft contact's force has 4 entries and 2m faces
+(problems/soft_cone.py), so F is block diagonal with blocks of 3 or 4 columns; the normal bounds
+and torque rows are the linear limits ``L f <= u`` (``limit_matrix``, ``limit_upper``), the same for
+every face count. The compiled setup assumes m x 3 blocks: soft grasps take the numpy path.
+
+Soft grasps are formulated in the scaled variables ``x = W f`` (``weights``, W = 1 except
+``mu / mu_t`` at each tn; problems/model.py): the objective ``||W f||^2`` becomes ``||x||^2``, a soft
+cone the Lorentz cone ``||x[1:4]|| <= mu x[0]``, so every least-norm method applies unchanged. Every
+array here (G, F, N, f_p, R, b, L) is in x; ``forces_from_reduced``/``forces_from_dual`` and
+``to_forces`` return the contacts' own forces ``f = x / W``. For point grasps W = 1 and nothing changes.
+
 One decomposition of G gives its rank, the pseudo-inverse applied to w and the null space: a
 compiled pivoted QR of G^T when numba is installed (``problems.setup_kernel``), numpy's SVD
 otherwise. The wrench is
@@ -26,6 +37,7 @@ import numpy as np
 from .model import GraspProblem
 from .pyramid import PyramidKind, check_faces, check_pyramid, pyramid_faces, pyramid_matrix
 from .setup_kernel import QR_RANK_RTOL, compiled_kernels, compiled_setup, unpack_setup
+from .soft_cone import grasp_face_matrix
 
 # Singular values (or pivoted-QR diagonal entries) below RANK_RTOL times the largest count as zero.
 RANK_RTOL = QR_RANK_RTOL
@@ -100,6 +112,10 @@ class Formulation:
     reduced_matrix: np.ndarray  # R = F N
     reduced_offset: np.ndarray  # b = F f_p
     range_residual: float  # ||G f_p + w|| / max(1, ||w||, ||G||_F ||f_p||)
+    limit_matrix: np.ndarray  # L, the normal bounds and torque rows: L f <= u (0 rows without them)
+    limit_upper: np.ndarray  # u
+    weights: np.ndarray  # W: x = W f (all ones without soft contacts)
+    scaled: bool  # whether W differs from 1 (a soft contact)
 
     @property
     def n_contacts(self) -> int:
@@ -107,7 +123,11 @@ class Formulation:
 
     @property
     def n_vars(self) -> int:
-        return 3 * self.n_contacts
+        return self.grasp_matrix.shape[1]
+
+    @property
+    def features(self) -> frozenset[str]:
+        return self.problem.grasp.features
 
     @property
     def null_dim(self) -> int:
@@ -133,8 +153,12 @@ class Formulation:
     def same_grasp(self, problem: GraspProblem) -> bool:
         """Whether ``problem`` has this formulation's grasp (G and mu), so :meth:`with_wrench` applies."""
         grasp = problem.grasp
-        return grasp is self.problem.grasp or (
-            np.array_equal(grasp.grasp_matrix, self.grasp_matrix) and np.array_equal(grasp.mu, self.mu)
+        mine = self.problem.grasp
+        return grasp is mine or (
+            np.array_equal(grasp.grasp_matrix, mine.grasp_matrix)
+            and np.array_equal(grasp.mu, self.mu)
+            and np.array_equal(grasp.torsion, mine.torsion)
+            and all(np.array_equal(a, b) for a, b in zip(grasp.limit_rows(), mine.limit_rows(), strict=True))
         )
 
     def with_wrench(self, problem: GraspProblem) -> Formulation:
@@ -159,9 +183,13 @@ class Formulation:
         fields.update(problem=problem, wrench=w, particular=f_p, reduced_offset=offset, range_residual=residual)
         return _frozen(Formulation, fields)
 
+    def to_forces(self, x: np.ndarray) -> np.ndarray:
+        """The contacts' own forces f = x / W of the formulation's variables x."""
+        return x / self.weights if self.scaled else x
+
     def forces_from_reduced(self, h: np.ndarray) -> np.ndarray:
-        """f = f_p + N h."""
-        return self.particular + self.null_space.basis @ h
+        """f = (x_p + N h) / W."""
+        return self.to_forces(self.particular + self.null_space.basis @ h)
 
     def forces_from_dual(self, lam: np.ndarray) -> np.ndarray:
         """The primal forces of a dual point: h = -R^T lam / 2, f = f_p + N h."""
@@ -179,8 +207,14 @@ def _range_residual(g: np.ndarray, f_p: np.ndarray, w: np.ndarray, grasp_norm: f
 
 
 @lru_cache(maxsize=256)
-def _cached_faces(faces: int, mu: tuple[float, ...], kind: PyramidKind) -> tuple[np.ndarray, np.ndarray]:
+def _cached_faces(
+    faces: int, mu: tuple[float, ...], kind: PyramidKind, torsion: tuple[float, ...] | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     # Sweeps build thousands of formulations with the same (m, mu, pyramid): build F once.
+    if torsion is not None:  # soft contacts: blocks of unequal shapes, no compiled setup
+        face_matrix = grasp_face_matrix(faces, np.array(mu), np.array(torsion), kind, scaled=True)
+        face_matrix.setflags(write=False)
+        return face_matrix, None
     face_matrix = pyramid_matrix(faces, np.array(mu), kind)
     blocks = np.array([pyramid_faces(faces, m, kind) for m in mu])
     face_matrix.setflags(write=False)
@@ -195,11 +229,21 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer",
     """
     faces = check_faces(faces)
     kind = check_pyramid(pyramid)
-    g = problem.grasp.grasp_matrix
+    grasp = problem.grasp
     w = problem.wrench
-    mu = problem.grasp.mu
-    face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind)
-    kernel = compiled_setup() if compiled else None
+    mu = grasp.mu
+    scaled = grasp.has_soft
+    weights = grasp.weights
+    g = grasp.grasp_matrix
+    limits = grasp.limit_rows()
+    if scaled:  # the variables x = W f (see the module's docstring)
+        g = g / weights
+        limits = (limits[0] / weights, limits[1])
+        for arr in (g, *limits):
+            arr.setflags(write=False)
+    torsion = tuple(grasp.torsion.tolist()) if scaled else None
+    face_matrix, blocks = _cached_faces(faces, tuple(mu.tolist()), kind, torsion)
+    kernel = compiled_setup() if compiled and blocks is not None else None
     if kernel is not None:
         rank, packed, residual, g_norm = kernel(g, w, blocks, RANK_RTOL)
         packed.setflags(write=False)  # its views below are read-only too
@@ -228,6 +272,10 @@ def build_formulation(problem: GraspProblem, faces: int, pyramid: str = "outer",
             "reduced_matrix": reduced,
             "reduced_offset": offset,
             "range_residual": residual,
+            "limit_matrix": limits[0],
+            "limit_upper": limits[1],
+            "weights": weights,
+            "scaled": scaled,
         },
     )
 

@@ -7,6 +7,12 @@
 or ``"grasp_matrix": [[... 6 rows of 3n ...]]`` with ``"mu"`` a number or a list instead of contacts.
 A contact's ``mu`` overrides the top-level one; ``tangents`` are optional (see
 :func:`problems.model.default_tangents`).
+
+The contact models (docs/formats.md): a contact may carry ``"torsion": mu_t`` (m, > 0: a soft
+finger, force ``[fn, ft1, ft2, tn]``), ``"min_normal"`` and ``"max_normal"`` (N, 0 <= min <= max);
+with ``grasp_matrix`` these are top-level, a number or one per contact (null for none), and a soft
+contact has 4 columns. A problem may carry ``"torque_rows"`` (k x len(f)) and ``"max_torque"`` (k, > 0):
+``|T f| <= max_torque``. A problem without them is written exactly as before (same file, same id).
 """
 
 from __future__ import annotations
@@ -23,8 +29,13 @@ import numpy as np
 
 from .model import Contact, Grasp, GraspProblem, ProblemError, check_mu, one_line
 
-TOP_LEVEL_KEYS = {"name", "mu", "contacts", "grasp_matrix", "wrench", "metadata"}
-CONTACT_KEYS = {"position", "normal", "tangents", "mu"}
+TOP_LEVEL_KEYS = {
+    "name", "mu", "contacts", "grasp_matrix", "wrench", "metadata", "torque_rows", "max_torque",
+    "torsion", "min_normal", "max_normal",
+}  # fmt: skip
+CONTACT_KEYS = {"position", "normal", "tangents", "mu", "torsion", "min_normal", "max_normal"}
+# The per-contact model fields: per contact with contacts, top-level with a raw grasp matrix.
+CONTACT_MODEL_KEYS = ("torsion", "min_normal", "max_normal")
 # A problem file is small (a 1000-contact grasp is well under 1 MiB); reading stops beyond this,
 # so a device such as /dev/zero or a huge file cannot exhaust memory.
 MAX_FILE_BYTES = 16 * 2**20
@@ -81,6 +92,9 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
             raise ProblemError("contacts", "must be a non-empty list")
         if isinstance(data.get("mu"), list):
             raise ProblemError("mu", "must be a number with contacts (give a contact its own mu instead)")
+        for key in CONTACT_MODEL_KEYS:
+            if key in data:
+                raise ProblemError(key, "with contacts, give it per contact (a top-level one is for grasp_matrix)")
         contacts = []
         for i, raw in enumerate(raw_contacts):
             where = f"contacts[{i}]"
@@ -100,14 +114,39 @@ def problem_from_dict(data: Any, default_name: str = "problem") -> GraspProblem:
                 raise ProblemError(f"{where}.mu", "missing (give it per contact or at the top level)")
             if "tangents" in raw and raw["tangents"] is None:
                 raise ProblemError(f"{where}.tangents", "must be two vectors (or left out for the default)")
-            contacts.append(Contact.create(raw["position"], raw["normal"], mu, raw.get("tangents"), where))
+            for key in CONTACT_MODEL_KEYS:
+                if key in raw and raw[key] is None:
+                    raise ProblemError(f"{where}.{key}", "must be a number (or left out)")
+            contacts.append(
+                Contact.create(
+                    raw["position"],
+                    raw["normal"],
+                    mu,
+                    raw.get("tangents"),
+                    where,
+                    raw.get("torsion"),
+                    raw.get("min_normal"),
+                    raw.get("max_normal"),
+                )
+            )
         if "mu" in data and all("mu" in raw for raw in raw_contacts):
             check_mu(data["mu"], "mu")  # unused by every contact, but a bad value is still an error
-        grasp = Grasp.from_contacts(contacts)
+        grasp = Grasp.from_contacts(contacts, data.get("torque_rows"), data.get("max_torque"))
     else:
         if "mu" not in data:
             raise ProblemError("mu", "missing field (a number or one per contact)")
-        grasp = Grasp.from_matrix(data["grasp_matrix"], data["mu"])
+        for key in (*CONTACT_MODEL_KEYS, "torque_rows", "max_torque"):
+            if key in data and data[key] is None:
+                raise ProblemError(key, "must be given (or left out)")
+        grasp = Grasp.from_matrix(
+            data["grasp_matrix"],
+            data["mu"],
+            data.get("torsion"),
+            data.get("min_normal"),
+            data.get("max_normal"),
+            data.get("torque_rows"),
+            data.get("max_torque"),
+        )
     return GraspProblem.create(grasp, data["wrench"], name, metadata)
 
 
@@ -116,25 +155,41 @@ def _plain(arr: Any) -> list:
     return (np.asarray(arr, dtype=float) + 0.0).tolist()
 
 
+def _contact_dict(c: Contact) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "position": _plain(c.position),
+        "normal": _plain(c.normal),
+        "tangents": [_plain(c.t1), _plain(c.t2)],
+        "mu": c.mu,
+    }
+    for key in CONTACT_MODEL_KEYS:
+        value = getattr(c, key)
+        if value is not None:
+            out[key] = float(value)
+    return out
+
+
 def problem_to_dict(problem: GraspProblem) -> dict[str, Any]:
     """The JSON document of a problem; tangents are always written so reloading is exact, and a
     negative zero is written 0.0 (files and ids equal across machines)."""
     out: dict[str, Any] = {"name": problem.name}
     grasp = problem.grasp
     if grasp.contacts is not None:
-        out["contacts"] = [
-            {
-                "position": _plain(c.position),
-                "normal": _plain(c.normal),
-                "tangents": [_plain(c.t1), _plain(c.t2)],
-                "mu": c.mu,
-            }
-            for c in grasp.contacts
-        ]
+        out["contacts"] = [_contact_dict(c) for c in grasp.contacts]
     else:
         out["grasp_matrix"] = _plain(grasp.grasp_matrix)
         mu = grasp.mu.tolist()
         out["mu"] = mu[0] if len(set(mu)) == 1 else mu
+        # Only what a grasp has is written: a point-contact file stays byte for byte as before.
+        if grasp.has_soft:
+            out["torsion"] = [float(v) if v > 0.0 else None for v in grasp.torsion]
+        if np.any(grasp.min_normal > 0.0):
+            out["min_normal"] = [float(v) if v > 0.0 else None for v in grasp.min_normal]
+        if np.any(np.isfinite(grasp.max_normal)):
+            out["max_normal"] = [float(v) if np.isfinite(v) else None for v in grasp.max_normal]
+    if grasp.has_torque_limits:
+        out["torque_rows"] = _plain(grasp.torque_rows)
+        out["max_torque"] = _plain(grasp.max_torque)
     out["wrench"] = _plain(problem.wrench)
     if problem.metadata:
         out["metadata"] = problem.metadata

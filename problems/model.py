@@ -1,10 +1,16 @@
 """The grasp data model: contacts, grasps and problems as frozen dataclasses over numpy arrays.
 
 Conventions (see the README):
-- A contact force is expressed in its contact frame as ``[fn, ft1, ft2]``; ``fn`` along the inward
-  normal, ``ft1``/``ft2`` along the tangents. Frames may be right- or left-handed.
+- A point contact's force is expressed in its contact frame as ``[fn, ft1, ft2]``; ``fn`` along the
+  inward normal, ``ft1``/``ft2`` along the tangents. Frames may be right- or left-handed.
+- A soft-finger contact (``torsion`` mu_t > 0, metres) adds ``tn``, the moment about the normal:
+  ``[fn, ft1, ft2, tn]`` in the elliptic cone ``(ft1^2 + ft2^2) / mu^2 + tn^2 / mu_t^2 <= fn^2``.
+  With ``s = mu tn / mu_t`` that is the Lorentz cone ``||(ft1, ft2, s)|| <= mu fn``.
 - The grasp matrix maps stacked contact-frame forces to the object wrench:
-  ``G_i = [R_i ; [p_i]x R_i]`` with ``R_i = [n t1 t2]`` (columns).
+  ``G_i = [R_i ; [p_i]x R_i]`` with ``R_i = [n t1 t2]`` (columns); a soft contact's fourth column
+  is ``[0; n]``. Contact i's force occupies ``f[offsets[i]:offsets[i+1]]`` (3 or 4 entries).
+- Optional limits: ``min_normal <= fn <= max_normal`` per contact, and joint-torque rows
+  ``|T f| <= max_torque`` (T: k x len(f), in the contacts' own force coordinates).
 - Equilibrium is ``G f = -w`` for the external wrench ``w = [fx, fy, fz, tx, ty, tz]``.
 """
 
@@ -114,6 +120,28 @@ def check_mu(mu: Any, field_name: str) -> float:
     return value
 
 
+def check_positive(value: Any, field_name: str, what: str, allow_zero: bool = False) -> float:
+    """A finite number > 0 (or >= 0 with ``allow_zero``) in the accepted magnitude range."""
+    if not _only_numbers(value, 0):
+        raise ProblemError(field_name, f"{what} must be a number")
+    try:
+        out = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError(field_name, f"{what} is out of range (at most {MAX_MAGNITUDE:g})") from None
+    if not np.isfinite(out):
+        raise ProblemError(field_name, f"{what} must be finite (no NaN or inf), got {out:g}")
+    if out < 0.0 or (out == 0.0 and not allow_zero):
+        raise ProblemError(field_name, f"{what} must be {'>= 0' if allow_zero else '> 0'}, got {out:g}")
+    if out > MAX_MAGNITUDE or 0.0 < out < MIN_MAGNITUDE:
+        raise ProblemError(field_name, f"{what} must be in [{MIN_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {out:g}")
+    return out
+
+
+def _check_bounds(min_normal: float | None, max_normal: float | None, field_name: str) -> None:
+    if min_normal is not None and max_normal is not None and min_normal > max_normal:
+        raise ProblemError(f"{field_name}.min_normal", f"must be <= max_normal ({max_normal:g}), got {min_normal:g}")
+
+
 def default_tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Deterministic right-handed tangents for a unit normal.
 
@@ -135,13 +163,21 @@ def skew(p: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Contact:
-    """A point contact with Coulomb friction; ``frame`` is ``R = [n t1 t2]`` (columns)."""
+    """A contact with Coulomb friction; ``frame`` is ``R = [n t1 t2]`` (columns).
+
+    ``torsion`` (mu_t, metres) makes it a soft-finger contact with force ``[fn, ft1, ft2, tn]``;
+    None is a point contact ``[fn, ft1, ft2]``. ``min_normal``/``max_normal`` (N) bound fn; None is
+    no bound (0 and +inf).
+    """
 
     position: np.ndarray
     normal: np.ndarray
     t1: np.ndarray
     t2: np.ndarray
     mu: float
+    torsion: float | None = None
+    min_normal: float | None = None
+    max_normal: float | None = None
 
     @classmethod
     def create(
@@ -151,8 +187,18 @@ class Contact:
         mu: Any,
         tangents: Any | None = None,
         field_name: str = "contact",
+        torsion: Any | None = None,
+        min_normal: Any | None = None,
+        max_normal: Any | None = None,
     ) -> Contact:
         """Validate and build a contact; tangents default to :func:`default_tangents`."""
+        mu_t = None if torsion is None else check_positive(torsion, f"{field_name}.torsion", "torsion (m)")
+        low = high = None
+        if min_normal is not None:
+            low = check_positive(min_normal, f"{field_name}.min_normal", "min_normal", True)
+        if max_normal is not None:
+            high = check_positive(max_normal, f"{field_name}.max_normal", "max_normal", True)
+        _check_bounds(low, high, field_name)
         p = _frozen_array(position, (3,), f"{field_name}.position")
         n = _frozen_array(normal, (3,), f"{field_name}.normal")
         if abs(np.linalg.norm(n) - 1.0) > FRAME_TOLERANCE:
@@ -173,28 +219,113 @@ class Contact:
                 )
             t1.setflags(write=False)
             t2.setflags(write=False)
-        return cls(p, n, t1, t2, mu_value)
+        return cls(p, n, t1, t2, mu_value, mu_t, low, high)
 
     @property
     def frame(self) -> np.ndarray:
         return np.column_stack([self.normal, self.t1, self.t2])
 
+    @property
+    def soft(self) -> bool:
+        return self.torsion is not None
+
+    @property
+    def dim(self) -> int:
+        """The length of this contact's force: 3 (point) or 4 (soft finger)."""
+        return 3 if self.torsion is None else 4
+
     def grasp_block(self) -> np.ndarray:
-        """This contact's 6 x 3 block ``[R ; [p]x R]`` of the grasp matrix."""
+        """This contact's 6 x 3 block ``[R ; [p]x R]`` of the grasp matrix; 6 x 4 for a soft
+        contact, whose moment about the normal adds the column ``[0; n]``."""
         frame = self.frame
-        return np.vstack([frame, skew(self.position) @ frame])
+        block = np.vstack([frame, skew(self.position) @ frame])
+        if self.torsion is None:
+            return block
+        return np.column_stack([block, np.concatenate([np.zeros(3), self.normal])])
+
+
+def _per_contact(value: Any, n: int, field_name: str) -> list:
+    """A per-contact optional field of a raw-matrix grasp: a number (every contact), a list of n
+    numbers or nulls (null: the contact lacks it), or None (none has it)."""
+    if value is None:
+        return [None] * n
+    if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim > 0):
+        if len(value) != n:
+            raise ProblemError(field_name, f"expected {n} values (one per contact, null for none), got {len(value)}")
+        return list(value)
+    return [value] * n
+
+
+def _torque_limits(rows: Any, limits: Any, n_vars: int) -> tuple[np.ndarray, np.ndarray]:
+    """T (k x n_vars) and max_torque (k, > 0); both absent is k = 0."""
+    if rows is None and limits is None:
+        empty_rows, empty = np.zeros((0, n_vars)), np.zeros(0)
+        empty_rows.setflags(write=False)
+        empty.setflags(write=False)
+        return empty_rows, empty
+    if rows is None or limits is None:
+        missing = "torque_rows" if rows is None else "max_torque"
+        raise ProblemError(missing, "missing field (torque_rows and max_torque come together)")
+    if not _only_numbers(rows, 2):
+        raise ProblemError("torque_rows", f"expected k rows of {n_vars} numbers (the length of f)")
+    try:
+        raw = np.array(rows, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError("torque_rows", f"expected k rows of {n_vars} numbers (ragged rows?)") from None
+    if raw.ndim != 2 or raw.shape[0] == 0 or raw.shape[1] != n_vars:
+        shape = "x".join(str(s) for s in raw.shape) or "a scalar"
+        raise ProblemError("torque_rows", f"expected k rows of {n_vars} numbers (the length of f), got shape {shape}")
+    t = _frozen_array(raw, raw.shape, "torque_rows")
+    k = t.shape[0]
+    limit_list = _per_contact(limits, k, "max_torque") if not isinstance(limits, (int, float)) else [limits] * k
+    lim = np.array([check_positive(v, f"max_torque[{i}]", "max_torque") for i, v in enumerate(limit_list)])
+    lim.setflags(write=False)
+    return t, lim
 
 
 @dataclass(frozen=True, eq=False)
 class Grasp:
-    """A grasp: contacts (which define G), or a raw grasp matrix with mu per contact."""
+    """A grasp: contacts (which define G), or a raw grasp matrix with mu per contact.
+
+    Per contact i (arrays of length n): ``mu``, ``torsion`` (0.0 for a point contact),
+    ``min_normal`` (0.0 when unbounded) and ``max_normal`` (inf when unbounded); ``dims[i]`` is 3 or
+    4 and contact i's force is ``f[offsets[i]:offsets[i+1]]``. ``torque_rows`` T (k x n_vars, k = 0
+    when absent) and ``max_torque`` (k) mean ``|T f| <= max_torque``.
+    """
 
     grasp_matrix: np.ndarray
     mu: np.ndarray
     contacts: tuple[Contact, ...] | None = None
+    torsion: np.ndarray = None  # type: ignore[assignment]  # filled by __post_init__
+    min_normal: np.ndarray = None  # type: ignore[assignment]
+    max_normal: np.ndarray = None  # type: ignore[assignment]
+    torque_rows: np.ndarray = None  # type: ignore[assignment]
+    max_torque: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        n = len(self.mu)
+        defaults = {
+            "torsion": np.zeros(n),
+            "min_normal": np.zeros(n),
+            "max_normal": np.full(n, np.inf),
+            "torque_rows": np.zeros((0, self.grasp_matrix.shape[1])),
+            "max_torque": np.zeros(0),
+        }
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                value.setflags(write=False)
+                object.__setattr__(self, name, value)
+        dims = np.where(self.torsion > 0.0, 4, 3)
+        offsets = np.concatenate([[0], np.cumsum(dims)])
+        for arr in (dims, offsets):
+            arr.setflags(write=False)
+        object.__setattr__(self, "dims", dims)
+        object.__setattr__(self, "offsets", offsets)
 
     @classmethod
-    def from_contacts(cls, contacts: list[Contact] | tuple[Contact, ...]) -> Grasp:
+    def from_contacts(
+        cls, contacts: list[Contact] | tuple[Contact, ...], torque_rows: Any = None, max_torque: Any = None
+    ) -> Grasp:
         contacts = tuple(contacts)
         if not contacts:
             raise ProblemError("contacts", "at least one contact is needed")
@@ -202,12 +333,30 @@ class Grasp:
             raise ProblemError("contacts", f"at most {MAX_CONTACTS} contacts, got {len(contacts)}")
         g = np.hstack([c.grasp_block() for c in contacts])
         g.setflags(write=False)
-        mu = np.array([c.mu for c in contacts])
-        mu.setflags(write=False)
-        return cls(g, mu, contacts)
+        arrays = [
+            np.array([c.mu for c in contacts]),
+            np.array([c.torsion or 0.0 for c in contacts]),
+            np.array([c.min_normal or 0.0 for c in contacts]),
+            np.array([np.inf if c.max_normal is None else c.max_normal for c in contacts]),
+        ]
+        for arr in arrays:
+            arr.setflags(write=False)
+        t, lim = _torque_limits(torque_rows, max_torque, g.shape[1])
+        return cls(g, arrays[0], contacts, arrays[1], arrays[2], arrays[3], t, lim)
 
     @classmethod
-    def from_matrix(cls, grasp_matrix: Any, mu: Any) -> Grasp:
+    def from_matrix(
+        cls,
+        grasp_matrix: Any,
+        mu: Any,
+        torsion: Any = None,
+        min_normal: Any = None,
+        max_normal: Any = None,
+        torque_rows: Any = None,
+        max_torque: Any = None,
+    ) -> Grasp:
+        """A raw G; ``torsion``/``min_normal``/``max_normal`` are a number or one per contact (null
+        for none), and a contact with torsion has 4 columns, the others 3, in order."""
         if not _only_numbers(grasp_matrix, 2):
             raise ProblemError("grasp_matrix", "expected a 6 x 3n matrix of numbers")
         try:
@@ -216,10 +365,32 @@ class Grasp:
             raise ProblemError("grasp_matrix", f"a number is out of range (at most {MAX_MAGNITUDE:g})") from None
         except (TypeError, ValueError):
             raise ProblemError("grasp_matrix", "expected 6 rows of 3n numbers (ragged rows?)") from None
-        if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] == 0 or raw.shape[1] % 3:
+        if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] == 0:
             shape = "x".join(str(s) for s in raw.shape) or "a scalar"
             raise ProblemError("grasp_matrix", f"expected 6 rows of 3n numbers, got shape {shape}")
-        n = raw.shape[1] // 3
+        if torsion is None:
+            if raw.shape[1] % 3:
+                shape = "x".join(str(s) for s in raw.shape)
+                raise ProblemError("grasp_matrix", f"expected 6 rows of 3n numbers, got shape {shape}")
+            n = raw.shape[1] // 3
+            mu_t = [None] * n
+        else:
+            if isinstance(torsion, (list, tuple)):
+                n = len(torsion)
+            elif isinstance(mu, (list, tuple)):
+                n = len(mu)
+            else:
+                n = raw.shape[1] // 4
+            mu_t = [
+                None if v is None else check_positive(v, f"torsion[{i}]", "torsion (m)")
+                for i, v in enumerate(_per_contact(torsion, n, "torsion"))
+            ]
+            width = sum(3 if v is None else 4 for v in mu_t)
+            if raw.shape[1] != width:
+                got = raw.shape[1]
+                raise ProblemError(
+                    "grasp_matrix", f"expected {width} columns (3 per point, 4 per soft contact), got {got}"
+                )
         if n > MAX_CONTACTS:
             raise ProblemError("grasp_matrix", f"at most {MAX_CONTACTS} contacts (3n columns), got {n}")
         g = _frozen_array(raw, raw.shape, "grasp_matrix")
@@ -229,13 +400,135 @@ class Grasp:
             mus = [check_mu(v, f"mu[{i}]") for i, v in enumerate(mu)]
         else:
             mus = [check_mu(mu, "mu")] * n
-        mu_arr = np.array(mus)
-        mu_arr.setflags(write=False)
-        return cls(g, mu_arr, None)
+        lows = [
+            0.0 if v is None else check_positive(v, f"min_normal[{i}]", "min_normal", True)
+            for i, v in enumerate(_per_contact(min_normal, n, "min_normal"))
+        ]
+        highs = [
+            np.inf if v is None else check_positive(v, f"max_normal[{i}]", "max_normal", True)
+            for i, v in enumerate(_per_contact(max_normal, n, "max_normal"))
+        ]
+        for i, (low, high) in enumerate(zip(lows, highs, strict=True)):
+            if low > high:
+                raise ProblemError(f"min_normal[{i}]", f"must be <= max_normal ({high:g}), got {low:g}")
+        arrays = [np.array(mus), np.array([v or 0.0 for v in mu_t]), np.array(lows), np.array(highs)]
+        for arr in arrays:
+            arr.setflags(write=False)
+        t, lim = _torque_limits(torque_rows, max_torque, g.shape[1])
+        return cls(g, arrays[0], None, arrays[1], arrays[2], arrays[3], t, lim)
 
     @property
     def n_contacts(self) -> int:
-        return self.grasp_matrix.shape[1] // 3
+        return len(self.mu)
+
+    @property
+    def n_vars(self) -> int:
+        """The length of f: 3 per point contact, 4 per soft one."""
+        return self.grasp_matrix.shape[1]
+
+    @property
+    def soft(self) -> np.ndarray:
+        """Per contact: whether it is a soft-finger contact."""
+        return self.dims == 4
+
+    @property
+    def has_soft(self) -> bool:
+        return bool(np.any(self.dims == 4))
+
+    @property
+    def has_normal_bounds(self) -> bool:
+        return bool(np.any(self.min_normal > 0.0) or np.any(np.isfinite(self.max_normal)))
+
+    @property
+    def has_torque_limits(self) -> bool:
+        return self.torque_rows.shape[0] > 0
+
+    @property
+    def features(self) -> frozenset[str]:
+        """The contact-model features this grasp uses (a subset of ``FEATURES``); empty for the
+        plain point-contact model every method supports."""
+        out = set()
+        if self.has_soft:
+            out.add(SOFT)
+        if self.has_normal_bounds:
+            out.add(NORMAL_BOUNDS)
+        if self.has_torque_limits:
+            out.add(TORQUE_LIMITS)
+        return frozenset(out)
+
+    def split_forces(self, forces: Any) -> list[np.ndarray]:
+        """Stacked forces as one array per contact (3 or 4 entries each)."""
+        f = np.asarray(forces, dtype=float).reshape(-1)
+        return [f[a:b] for a, b in zip(self.offsets[:-1], self.offsets[1:], strict=True)]
+
+    @property
+    def weights(self) -> np.ndarray:
+        """W (n_vars): 1, except ``mu_i / mu_t_i`` at a soft contact's tn. The objective is
+        ``||W f||^2`` (torsion weighed like tangential force at equal use of the cone), and in
+        ``x = W f`` a soft cone is the Lorentz cone ``||x[1:4]|| <= mu x[0]``."""
+        cached = self.__dict__.get("_weights")
+        if cached is None:
+            cached = np.ones(self.n_vars)
+            soft = np.flatnonzero(self.dims == 4)
+            cached[self.offsets[soft] + 3] = self.mu[soft] / self.torsion[soft]
+            cached.setflags(write=False)
+            object.__setattr__(self, "_weights", cached)
+        return cached
+
+    def objective(self, forces: Any) -> float:
+        """``||W f||``, the least-norm objective of any contact model."""
+        x = np.asarray(forces, dtype=float).reshape(-1)
+        if self.has_soft:
+            x = x * self.weights
+        return float(np.sqrt(x @ x))
+
+    def normal_indices(self) -> np.ndarray:
+        """The index of each contact's fn in f."""
+        return self.offsets[:-1]
+
+    def limit_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The linear limits as rows ``L f <= u`` (read-only; 0 rows without limits), in this
+        order: ``fn_i <= max_normal_i`` (finite ones), ``-fn_i <= -min_normal_i`` (positive ones),
+        ``T f <= max_torque``, ``-T f <= max_torque``."""
+        cached = self.__dict__.get("_limit_rows")
+        if cached is not None:
+            return cached
+        nv, idx = self.n_vars, self.normal_indices()
+        upper = np.flatnonzero(np.isfinite(self.max_normal))
+        lower = np.flatnonzero(self.min_normal > 0.0)
+        rows = np.zeros((len(upper) + len(lower), nv))
+        rows[np.arange(len(upper)), idx[upper]] = 1.0
+        rows[len(upper) + np.arange(len(lower)), idx[lower]] = -1.0
+        t = self.torque_rows
+        matrix = np.vstack([rows, t, -t])
+        bound = np.concatenate([self.max_normal[upper], -self.min_normal[lower], self.max_torque, self.max_torque])
+        for arr in (matrix, bound):
+            arr.setflags(write=False)
+        object.__setattr__(self, "_limit_rows", (matrix, bound))
+        return matrix, bound
+
+
+# The features of the contact models beyond hard point contacts (``Grasp.features``); a method
+# declares the ones it can express (``Method.supports``).
+SOFT = "soft"
+NORMAL_BOUNDS = "normal_bounds"
+TORQUE_LIMITS = "torque_limits"
+FEATURES = (SOFT, NORMAL_BOUNDS, TORQUE_LIMITS)
+
+
+def contact_model(features: frozenset[str] | set[str]) -> str:
+    """The report's label of a feature set: ``point``, or the features joined by ``+``."""
+    return "+".join(f for f in FEATURES if f in features) or "point"
+
+
+def split_forces(forces: Any, dims: Any) -> list[list[float]]:
+    """Stacked forces as per-contact lists of ``dims[i]`` entries (the ``solve --json`` layout)."""
+    f = np.asarray(forces, dtype=float).reshape(-1)
+    out, start = [], 0
+    for d in dims:
+        out.append(f[start : start + int(d)].tolist())
+        start += int(d)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,6 +547,22 @@ class GraspProblem:
     @property
     def n_contacts(self) -> int:
         return self.grasp.n_contacts
+
+    @property
+    def n_vars(self) -> int:
+        return self.grasp.n_vars
+
+    @property
+    def features(self) -> frozenset[str]:
+        return self.grasp.features
+
+    @property
+    def torque_rows(self) -> np.ndarray:
+        return self.grasp.torque_rows
+
+    @property
+    def max_torque(self) -> np.ndarray:
+        return self.grasp.max_torque
 
     def with_wrench(self, wrench: Any, name: str | None = None) -> GraspProblem:
         """The same grasp under another wrench (a trajectory step)."""

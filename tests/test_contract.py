@@ -54,7 +54,8 @@ def test_one_status_enum_holds_the_methods_and_the_runners_statuses() -> None:
     assert {str(s) for s in METHOD_STATUSES} == {
         "optimal", "infeasible", "iteration_limit", "time_limit", "budget_exhausted", "numerical_error",
         "forces_unbounded", "error"}
-    assert {str(s) for s in RUNNER_STATUSES} == {"inaccurate", "unverified", "refuted", "crashed", "unavailable"}
+    assert {str(s) for s in RUNNER_STATUSES} == {"inaccurate", "unverified", "refuted", "crashed", "unavailable",
+                                                 "unsupported"}
     assert set(Status) == METHOD_STATUSES | RUNNER_STATUSES
     assert all(s.runner_only for s in RUNNER_STATUSES) and not any(s.runner_only for s in METHOD_STATUSES)
     assert checking.INACCURATE == "inaccurate" and checking.UNVERIFIED == "unverified"

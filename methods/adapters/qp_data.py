@@ -13,6 +13,10 @@ Every adapter solves one of two equivalent forms (``form`` option):
 
 The objective is always x^T P x / 2 with P = 2 I (the same scale as ``qp-clarabel``), so
 tolerances mean the same thing across solvers.
+
+Contact models: x lives in the formulation's scaled variables (x = W f; problems/formulation.py),
+``to_forces`` returns the contacts' own forces. The normal bounds and torque rows (L f <= u) follow
+the faces as more inequality rows (``n_faces`` counts the face rows alone).
 """
 
 from __future__ import annotations
@@ -48,9 +52,12 @@ class QpData:
     in_upper: np.ndarray
     basis: np.ndarray  # forces f = offset + basis x: the identity (full form) or N (reduced)
     offset: np.ndarray  # 0 (full form) or f_p (reduced)
+    weights: np.ndarray | None = None  # W of a soft grasp: the forces are (offset + basis x) / W
+    n_faces: int = -1  # the face rows of in_matrix (the rest are limits); -1: every row
 
     def to_forces(self, x: np.ndarray) -> np.ndarray:
-        return self.offset + self.basis @ x
+        f = self.offset + self.basis @ x
+        return f if self.weights is None else f / self.weights
 
     @property
     def n(self) -> int:
@@ -85,27 +92,41 @@ class ConeData:
     offset: np.ndarray
     eq_matrix: np.ndarray
     eq_rhs: np.ndarray
-    scale: np.ndarray  # [mu_1, 1, 1, mu_2, 1, 1, ...]
+    scale: np.ndarray  # [mu_1, 1, 1, mu_2, 1, 1, ...] ([mu, 1, 1, 1] for a soft contact)
+    dims: tuple[int, ...] = ()  # each contact's cone dimension (3 or 4), in order
+    limit_matrix: np.ndarray | None = None  # L x <= limit_upper in the same x (None: no limits)
+    limit_upper: np.ndarray | None = None
+    weights: np.ndarray | None = None  # W of a soft grasp: the forces are (offset + basis x) / W
 
     @property
     def dim(self) -> int:
         return self.basis.shape[1]
 
     def to_forces(self, x: np.ndarray) -> np.ndarray:
-        return self.offset + self.basis @ x
+        f = self.offset + self.basis @ x
+        return f if self.weights is None else f / self.weights
 
 
 def cone_data(formulation: Formulation, form: str) -> ConeData:
     """The exact-cone parametrization; an empty null space leaves nothing to reduce (full form)."""
-    n = formulation.n_contacts
-    scale = np.ones(3 * n)
-    scale[0::3] = formulation.mu
+    grasp = formulation.problem.grasp
+    k = formulation.n_vars
+    scale = np.ones(k)
+    scale[grasp.offsets[:-1]] = formulation.mu
+    dims = tuple(int(d) for d in grasp.dims)
+    weights = formulation.weights if formulation.scaled else None
+    limits = formulation.limit_matrix.shape[0] > 0
     if form == "full" or formulation.null_dim == 0:
         eq, rhs = equilibrium_rows(formulation)
-        return ConeData("full", np.eye(3 * n), np.zeros(3 * n), eq, rhs, scale)
+        lm = np.array(formulation.limit_matrix) if limits else None
+        lu = np.array(formulation.limit_upper) if limits else None
+        return ConeData("full", np.eye(k), np.zeros(k), eq, rhs, scale, dims, lm, lu, weights)
     basis = np.array(formulation.null_space.basis)
     no_rows = np.zeros((0, basis.shape[1]))
-    return ConeData("reduced", basis, np.array(formulation.particular), no_rows, np.zeros(0), scale)
+    particular = np.array(formulation.particular)
+    lm = formulation.limit_matrix @ basis if limits else None
+    lu = formulation.limit_upper - formulation.limit_matrix @ particular if limits else None
+    return ConeData("reduced", basis, particular, no_rows, np.zeros(0), scale, dims, lm, lu, weights)
 
 
 def cone_rhs(cd: ConeData) -> np.ndarray:
@@ -117,33 +138,47 @@ def updated_cone_data(cd: ConeData, formulation: Formulation) -> ConeData:
     """``cd`` for a trajectory step of the same grasp: only the wrench's vector changes."""
     if cd.form == "full":
         return dataclasses.replace(cd, eq_rhs=equilibrium_rows(formulation)[1])
-    return dataclasses.replace(cd, offset=np.array(formulation.particular))
+    particular = np.array(formulation.particular)
+    if cd.limit_matrix is None:
+        return dataclasses.replace(cd, offset=particular)
+    upper = formulation.limit_upper - formulation.limit_matrix @ particular
+    return dataclasses.replace(cd, offset=particular, limit_upper=upper)
 
 
 def qp_data(formulation: Formulation, form: str) -> QpData:
     """The pyramid QP of ``formulation`` in the requested form (fresh arrays: solvers may not mutate inputs)."""
+    weights = formulation.weights if formulation.scaled else None
+    n_faces = formulation.face_matrix.shape[0]
+    limits = formulation.limit_matrix
     if form == "full":
         eq, rhs = equilibrium_rows(formulation)
         faces = np.array(formulation.face_matrix)
+        upper = np.zeros(n_faces)
+        if limits.shape[0]:
+            faces, upper = np.vstack([faces, limits]), np.concatenate([upper, formulation.limit_upper])
         k = formulation.n_vars
-        return QpData(form, eq, rhs, faces, np.zeros(faces.shape[0]), np.eye(k), np.zeros(k))
+        return QpData(form, eq, rhs, faces, upper, np.eye(k), np.zeros(k), weights, n_faces)
     k = formulation.null_dim
+    rows, upper = np.array(formulation.reduced_matrix), -np.array(formulation.reduced_offset)
+    if limits.shape[0]:
+        basis = formulation.null_space.basis
+        rows = np.vstack([rows, limits @ basis])
+        upper = np.concatenate([upper, formulation.limit_upper - limits @ formulation.particular])
     return QpData(
-        form,
-        np.zeros((0, k)),
-        np.zeros(0),
-        np.array(formulation.reduced_matrix),
-        -np.array(formulation.reduced_offset),
-        formulation.null_space.basis,
-        formulation.particular,
-    )
+        form, np.zeros((0, k)), np.zeros(0), rows, upper, formulation.null_space.basis, formulation.particular,
+        weights, n_faces,
+    )  # fmt: skip
 
 
 def trivial_reduced(formulation: Formulation) -> MethodResult:
     """The null space is empty (f = f_p is the only balancing force): check it against the pyramid."""
     worst = float(np.max(formulation.reduced_offset, initial=-np.inf))
+    if formulation.limit_matrix.shape[0]:
+        excess = formulation.limit_matrix @ formulation.particular - formulation.limit_upper
+        worst = max(worst, float(np.max(excess)))
     if worst <= TRIVIAL_FEASIBILITY * max(1.0, float(np.linalg.norm(formulation.particular))):
-        return MethodResult(Status.OPTIMAL, np.array(formulation.particular), 0, "G has no null space: f = f_p")
+        forces = formulation.to_forces(np.array(formulation.particular))
+        return MethodResult(Status.OPTIMAL, forces, 0, "G has no null space: f = f_p")
     return MethodResult.failure(Status.INFEASIBLE, f"G has no null space and f_p leaves the pyramid by {worst:.3g}")
 
 
@@ -163,10 +198,15 @@ def warm_vectors(warm_start: Any, key: tuple, sizes: tuple[int, ...]) -> tuple[n
 
 def qp_vectors(formulation: Formulation, form: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What changes along a trajectory of one grasp: (eq_rhs, in_upper, offset) of :func:`qp_data`."""
+    limits = formulation.limit_matrix
     if form == "full":
         _, rhs = equilibrium_rows(formulation)
-        return rhs, np.zeros(formulation.face_matrix.shape[0]), np.zeros(formulation.n_vars)
-    return np.zeros(0), -np.array(formulation.reduced_offset), formulation.particular
+        upper = np.concatenate([np.zeros(formulation.face_matrix.shape[0]), formulation.limit_upper])
+        return rhs, upper, np.zeros(formulation.n_vars)
+    upper = -np.array(formulation.reduced_offset)
+    if limits.shape[0]:
+        upper = np.concatenate([upper, formulation.limit_upper - limits @ formulation.particular])
+    return np.zeros(0), upper, formulation.particular
 
 
 def early_answer(formulation: Formulation, form: str) -> MethodResult | None:
