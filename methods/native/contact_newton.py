@@ -179,14 +179,22 @@ def least_squares_start(scaled: np.ndarray, wrench: np.ndarray) -> tuple[np.ndar
     return np.ascontiguousarray(lam), max(float(np.linalg.norm(wrench)), float(np.linalg.norm(scaled.T @ lam)))
 
 
+def formulation_grasp(formulation: object, layout: ContactLayout) -> np.ndarray:
+    """G in the scaled variables x = W f: a formulation of a soft grasp holds it so already
+    (``formulation.scaled``: G / W, W = mu / mu_t at each tn, i.e. times ``column_scale``)."""
+    grasp = np.asarray(formulation.grasp_matrix, dtype=np.float64)  # type: ignore[attr-defined]
+    if not getattr(formulation, "scaled", False):
+        grasp = grasp * layout.column_scale[None, :]
+    return np.ascontiguousarray(grasp)
+
+
 def build_contact_newton(
     formulation: object, backend: str, tol: float, max_steps: int, radius: float
 ) -> BuiltContactNewton:
     kernels = contact_kernels(backend)
     layout = problem_layout(formulation.problem)  # type: ignore[attr-defined]
-    grasp = np.asarray(formulation.grasp_matrix, dtype=np.float64)  # type: ignore[attr-defined]
+    scaled = formulation_grasp(formulation, layout)
     wrench = np.ascontiguousarray(formulation.wrench, dtype=np.float64)  # type: ignore[attr-defined]
-    scaled = np.ascontiguousarray(grasp * layout.column_scale[None, :])
     start, scale = least_squares_start(scaled, wrench)
     work = np.empty(kernels.work_size(layout.mu.shape[0], layout.cols))
     kernels.setup(
@@ -198,7 +206,7 @@ def build_contact_newton(
 def update_contact_newton(built: BuiltContactNewton, formulation: object) -> None:
     """A new wrench on the same grasp: w, the start and the scale."""
     wrench = np.ascontiguousarray(formulation.wrench, dtype=np.float64)  # type: ignore[attr-defined]
-    scaled = np.asarray(formulation.grasp_matrix) * built.layout.column_scale[None, :]  # type: ignore[attr-defined]
+    scaled = formulation_grasp(formulation, built.layout)
     start, scale = least_squares_start(scaled, wrench)
     built.kernels.set_wrench(wrench, start, scale, built.work)
     built.formulation = formulation

@@ -74,6 +74,12 @@ FALLBACK_CHOICES = ("ipm", "off")
 # the count an exact float in the buffer.
 MAX_STEPS_LIMIT = 10_000
 CONVERGED_MESSAGE = "converged: equilibrium residual and duality gap within tol (forces on the cones by construction)"
+# socp-ipm expresses neither soft cones nor bounds: on those models the fallback is the Newton method
+# itself, on to this many steps. A dual that runs away along a ray of the cones (a grasp whose
+# bounded contacts cannot reach the wrench and whose unbounded ones would need huge forces) creeps
+# for ~100 steps before its ray is long enough to certify (measured on random bounded point grasps:
+# 110 steps on the slowest of 15 infeasible ones; most certify within 10); a step costs ~1 us.
+CONTACT_FALLBACK_STEPS = 300
 SOLVE_SIGNATURE = "int64(float64[::1])"
 WARM_SIGNATURE = "int64(float64[::1], float64[::1])"
 
@@ -217,6 +223,8 @@ class DualExactNewton(Method):
             return unsupported_result("joint-torque rows")
         if has_contact_model(formulation.problem):
             steps = int(options["max_iter"])
+            if options["fallback"] == "ipm":  # no interior point for these models: more Newton steps instead
+                steps = max(steps, CONTACT_FALLBACK_STEPS)
             return build_contact_newton(formulation, options["backend"], tol, steps, CERTIFICATE_RADIUS)
         if formulation.null_dim == 0:
             return trivial_exact(formulation, tol)
@@ -358,7 +366,7 @@ def contact_result(built: BuiltContactNewton, raw: int) -> MethodResult:
     if raw == NEWTON_GAVE_UP:
         return MethodResult.failure(
             Status.ITERATION_LIMIT,
-            f"the Newton method stopped at max_iter={built.max_steps} steps (no interior point for this contact model)",
+            f"the Newton method stopped at {built.max_steps} steps (no interior point for this contact model)",
             steps,
         )
     return MethodResult.failure(

@@ -139,7 +139,8 @@ def ray_result(radius: float, iterations: int) -> MethodResult:
     radius (a feasible pinch at mu = 1e-6 needs forces 7e5 times its load: a finite radius is no proof)."""
     if math.isinf(radius):
         return MethodResult.failure(
-            Status.INFEASIBLE, "Farkas certificate: a dual ray in the cones' polar exactly: no forces balance",
+            Status.INFEASIBLE,
+            "Farkas certificate: a dual ray in the cones' polar exactly: no forces balance",
             iterations,
         )
     return MethodResult.failure(

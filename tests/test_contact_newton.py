@@ -1,0 +1,100 @@
+"""dual-exact-newton on soft-finger contacts and normal bounds (methods.compiled.contact_newton)
+against an independent cvxpy/Clarabel model (tests/contact_cases.py): optima, infeasible grasps
+(bounds that put the wrench out of reach), both backends, warm starts, the unsupported torque rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from graspbench.methods import Status, get_method
+from graspbench.problems import build_formulation
+from graspbench.problems.model import Contact, Grasp, GraspProblem
+
+from .contact_cases import objective, random_problem, reference
+
+NO_FORCES = (Status.INFEASIBLE, Status.FORCES_UNBOUNDED)
+
+
+def solve(problem: GraspProblem, **options: object):
+    method = get_method("dual-exact-newton")()
+    resolved = method.resolve_options(options)
+    return method.solve(build_formulation(problem, 4), resolved)
+
+
+def check_against_reference(problem: GraspProblem, result) -> str:
+    status, _, value = reference(problem)
+    if status == "optimal":
+        assert result.status is Status.OPTIMAL, (result.status, result.message)
+        f = np.asarray(result.forces)
+        g = problem.grasp
+        assert np.linalg.norm(g.grasp_matrix @ f + problem.wrench) <= 1e-7 * max(1.0, np.linalg.norm(problem.wrench))
+        for i, fi in enumerate(g.split_forces(f)):
+            mu, mu_t = g.mu[i], g.torsion[i]
+            tangential = np.hypot(fi[1] / mu, fi[2] / mu)
+            use = np.hypot(tangential, fi[3] / mu_t) if mu_t > 0 else tangential
+            assert use <= fi[0] * (1 + 1e-9) + 1e-10
+            assert g.min_normal[i] * (1 - 1e-9) - 1e-10 <= fi[0] <= g.max_normal[i] * (1 + 1e-9) + 1e-10
+        assert objective(problem, f) == pytest.approx(value, rel=1e-6, abs=1e-9)
+    elif status == "infeasible":
+        assert result.status in NO_FORCES, (result.status, result.message)
+    return status
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_soft_and_bounded_problems_agree_with_an_independent_model(backend: str) -> None:
+    rng = np.random.default_rng(22)
+    seen: dict[str, int] = {}
+    count = 60 if backend == "numba" else 15
+    for _ in range(count):
+        problem = random_problem(rng, int(rng.integers(2, 6)), load=float(rng.choice([0.3, 1.0, 3.0])))
+        status = check_against_reference(problem, solve(problem, backend=backend))
+        seen[status] = seen.get(status, 0) + 1
+    assert seen.get("optimal", 0) >= count // 4 and seen.get("infeasible", 0) >= count // 8, seen
+
+
+def test_soft_contacts_without_bounds_and_point_contacts_with_bounds() -> None:
+    rng = np.random.default_rng(5)
+    for k in range(30):
+        soft_only = k % 2 == 0
+        problem = random_problem(rng, int(rng.integers(2, 5)), soft=0.8 if soft_only else 0.0, bounds=not soft_only)
+        check_against_reference(problem, solve(problem))
+
+
+def test_a_pinch_holds_a_twist_only_through_torsion() -> None:
+    # two opposed fingers, a moment about their axis: infeasible with point contacts
+    def pinch(torsion: float | None, max_normal: float | None = None) -> GraspProblem:
+        contacts = [
+            Contact.create([0.02, 0, 0], [-1, 0, 0], 0.5, None, "a", torsion, None, max_normal),
+            Contact.create([-0.02, 0, 0], [1, 0, 0], 0.5, None, "b", torsion, None, max_normal),
+        ]
+        return GraspProblem.create(Grasp.from_contacts(contacts), [0, 0, -1.0, 0.01, 0, 0])
+
+    assert solve(pinch(0.01)).status is Status.OPTIMAL
+    check_against_reference(pinch(0.01), solve(pinch(0.01)))
+    # the same with a force limit below what the moment needs: out of reach, certified
+    limited = pinch(0.01, max_normal=0.6)
+    assert reference(limited)[0] == "infeasible"
+    assert solve(limited).status is Status.INFEASIBLE
+
+
+def test_a_warm_start_reaches_the_same_answer() -> None:
+    rng = np.random.default_rng(9)
+    method = get_method("dual-exact-newton")()
+    options = method.resolve_options({})
+    done = 0
+    while done < 5:
+        problem = random_problem(rng, 4, load=0.5)
+        cold = method.solve(build_formulation(problem, 4), options)
+        if cold.status is not Status.OPTIMAL:
+            continue
+        warm = method.solve(build_formulation(problem, 4), options, warm_start=cold.warm_state)
+        assert warm.status is Status.OPTIMAL and warm.iterations <= 1
+        np.testing.assert_allclose(warm.forces, cold.forces, atol=1e-8)
+        done += 1
+
+
+def test_torque_rows_are_declared_unsupported() -> None:
+    method = get_method("dual-exact-newton")()
+    assert {"soft", "normal_bounds"} <= method.supports and "torque_limits" not in method.supports
+    problem = random_problem(np.random.default_rng(1), 3, torque=True)
+    assert solve(problem).status is Status.UNSUPPORTED
