@@ -69,7 +69,13 @@ def reference(problem: GraspProblem, pyramid: np.ndarray | None = None) -> tuple
     if g.torque_rows.shape[0]:
         cons.append(cp.abs(g.torque_rows @ f) <= g.max_torque)
     prob = cp.Problem(cp.Minimize(objective), cons)
-    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    try:
+        prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    except cp.error.SolverError:  # tight tolerances it cannot reach: its defaults, else no verdict
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return "solver_error", None, math.nan
     value = float(prob.value) if prob.status == "optimal" else math.nan
     return prob.status, f.value, value
 

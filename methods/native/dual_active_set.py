@@ -36,6 +36,7 @@ from graspbench.problems import Formulation
 from ..base import ACCURACY, Cone, Method, MethodResult, Option, Status, accuracy_option, unbalanceable
 from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
 from .backend import backend_option, resolve_backend
+from .limit_rows import StackedRows, has_limit_rows, prepare_rows, rows_farkas_radius, rows_wrench, stacked_rows
 from .reduced_dual import CERTIFICATE_RADIUS, farkas_radius, force_scale
 
 # A face whose normal is within this relative distance of the span of the active ones is
@@ -44,13 +45,14 @@ DEPENDENCE_TOLERANCE = 1e-10
 NO_ACTIVE_SET = np.zeros(0, dtype=np.int64)
 
 
-def warm_active_set(formulation: Formulation, warm_start: Any) -> np.ndarray:
+def warm_active_set(formulation: Formulation, warm_start: Any, rows: int | None = None) -> np.ndarray:
     """An active set (int64 row indices) from a warm start: an index array, or a dual vector lam
-    of the formulation's length (its support, largest multipliers first)."""
+    of the formulation's length (its support, largest multipliers first); ``rows``: the QP's row
+    count where limit rows follow the faces (``limit_rows``)."""
     if warm_start is None:
         return NO_ACTIVE_SET
     arr = np.asarray(warm_start)
-    rows = formulation.reduced_matrix.shape[0]
+    rows = formulation.reduced_matrix.shape[0] if rows is None else rows
     if arr.ndim != 1:
         return NO_ACTIVE_SET
     if arr.dtype.kind in "iu":
@@ -115,6 +117,7 @@ class BuiltDualActiveSet:
     kernel: Callable[..., int]
     max_iter: int
     results: tuple[np.ndarray, np.ndarray, np.ndarray]  # views of work/iwork: forces, dual, active rows
+    rows: StackedRows | None = None  # the faces and the limit rows (``limit_rows``); None: the faces alone
 
 
 @functools.cache
@@ -141,6 +144,8 @@ class DualActiveSet(Method):
     family = "active-set"
     cone = Cone.PYRAMID
     supports_warm_start = True
+    # bounds and torque rows are faces, a soft cone's linearization is faces (``limit_rows``)
+    supports = frozenset({"soft", "normal_bounds", "torque_limits"})
     options = {"accuracy": accuracy_option("high"), "max_iter": Option(10_000, above=0), "backend": backend_option()}
 
     @staticmethod
@@ -168,9 +173,13 @@ class DualActiveSet(Method):
         from ..compiled.kernels import prepare_grasp, prepared_results
 
         accuracy, max_iter = ACCURACY[options["accuracy"]], int(options["max_iter"])
-        prepared = prepare_grasp(formulation, accuracy, max_iter, DEPENDENCE_TOLERANCE)
+        rows = stacked_rows(formulation) if has_limit_rows(formulation) else None
+        if rows is None:
+            prepared = prepare_grasp(formulation, accuracy, max_iter, DEPENDENCE_TOLERANCE)
+        else:
+            prepared = prepare_rows(formulation, rows, accuracy, max_iter, DEPENDENCE_TOLERANCE)
         results = prepared_results(prepared[2], prepared[3])  # the layout is fixed for the build's life
-        return BuiltDualActiveSet(formulation, prepared, self.kernel(options), max_iter, results)
+        return BuiltDualActiveSet(formulation, prepared, self.kernel(options), max_iter, results, rows)
 
     def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
         """A trajectory step of the same grasp: only the wrench's arrays change; the workspace (E's
@@ -180,7 +189,8 @@ class DualActiveSet(Method):
         from ..compiled.kernels import prepared_wrench
 
         grasp, _, work, iwork = built.prepared
-        built.prepared = (grasp, prepared_wrench(formulation), work, iwork)
+        wrench = prepared_wrench(formulation) if built.rows is None else rows_wrench(formulation)
+        built.prepared = (grasp, wrench, work, iwork)
         built.formulation = formulation
         return True
 
@@ -195,7 +205,8 @@ class DualActiveSet(Method):
         ):
             warm = warm_start  # an active set (the kernel skips indices out of range), as the entry point reads it
         else:
-            warm = np.ascontiguousarray(warm_active_set(built.formulation, warm_start))
+            rows = None if built.rows is None else built.rows.matrix.shape[0]
+            warm = np.ascontiguousarray(warm_active_set(built.formulation, warm_start, rows))
         return built.kernel(*built.prepared, warm)
 
     def to_result(self, built: BuiltDualActiveSet, raw: Any, options: Mapping[str, Any]) -> MethodResult:
@@ -204,6 +215,8 @@ class DualActiveSet(Method):
         k, iterations = int(iwork[k_at]), int(iwork[iterations_at])
         forces, dual, active = built.results
         forces, dual, active = forces.copy(), dual.copy(), active[:k].copy()  # the workspace is reused
+        if built.rows is not None:
+            forces = built.formulation.to_forces(forces)  # the kernel's x = W f
         if code == AS_OPTIMAL:
             return MethodResult(
                 Status.OPTIMAL,
@@ -220,12 +233,15 @@ class DualActiveSet(Method):
             )
         formulation = built.formulation
         if code == AS_INFEASIBLE:
-            radius = farkas_radius(formulation, dual)
+            if built.rows is None:
+                radius = farkas_radius(formulation, dual)
+            else:
+                rows_count = built.rows.matrix.shape[0]
+                radius = rows_farkas_radius(built.rows, built.prepared[1][:rows_count], dual)
             if radius > CERTIFICATE_RADIUS * force_scale(formulation):
+                within = "the pyramids" if built.rows is None else "the pyramids and the limits"
                 return MethodResult.failure(
-                    Status.INFEASIBLE,
-                    "Farkas certificate: no forces inside the pyramids balance the wrench",
-                    iterations,
+                    Status.INFEASIBLE, f"Farkas certificate: no forces inside {within} balance the wrench", iterations
                 )
             return MethodResult.failure(
                 Status.NUMERICAL_ERROR,
