@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 from graspbench.problems import warm_up
 
-from . import adapters, exact, pyramid, realtime
+from . import adapters, contacts, exact, pyramid, realtime
 from .measure import Target, quiet_machine
 
 
@@ -55,6 +55,7 @@ GROUPS: dict[str, Callable[[bool], Iterable[Target]]] = {
     "batch": _batch,
     "exact": _exact,
     "realtime": realtime.realtime_targets,
+    "contacts": contacts.contact_targets,
 }
 
 
