@@ -98,3 +98,27 @@ def test_torque_rows_are_declared_unsupported() -> None:
     assert {"soft", "normal_bounds"} <= method.supports and "torque_limits" not in method.supports
     problem = random_problem(np.random.default_rng(1), 3, torque=True)
     assert solve(problem).status is Status.UNSUPPORTED
+
+
+def test_the_exact_batch_agrees_with_the_one_problem_path() -> None:
+    from graspbench.methods.native.batched_exact import solve_exact_batch
+
+    rng = np.random.default_rng(31)
+    # one contact layout: soft, point, soft (bounds drawn per grasp)
+    problems = []
+    while len(problems) < 40:
+        p = random_problem(rng, 3, soft=0.7, load=float(rng.choice([0.3, 1.0, 3.0])))
+        if list(p.grasp.dims) == [4, 3, 4]:
+            problems.append(p)
+    batch = solve_exact_batch(problems)
+    statuses = batch.statuses
+    for k, problem in enumerate(problems):
+        one = solve(problem)
+        if one.status is Status.OPTIMAL:
+            assert statuses[k] is Status.OPTIMAL
+            np.testing.assert_allclose(batch.forces[k], one.forces, atol=1e-7 * max(1.0, np.linalg.norm(one.forces)))
+        else:
+            assert (statuses[k] in NO_FORCES) == (one.status in NO_FORCES), (statuses[k], one.status)
+    assert Status.OPTIMAL in statuses and Status.INFEASIBLE in statuses
+    with pytest.raises(ValueError, match="layout"):
+        solve_exact_batch([problems[0], random_problem(rng, 3, soft=0.0)])

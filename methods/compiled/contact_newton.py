@@ -73,15 +73,18 @@ H_CONTACTS, H_COLS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_
 REACH_FLOOR = 1e-7
 
 
+@njit(cache=True, nogil=True)
 def data_size(contacts: int, cols: int) -> int:
     return 6 * cols + 6 + 4 * contacts + 1 + 42 * contacts + 6
 
 
+@njit(cache=True, nogil=True)
 def outputs_offset(contacts: int, cols: int) -> int:
     """Where the outputs lam (6), f (cols), v (6) start."""
     return HEADER + data_size(contacts, cols)
 
 
+@njit(cache=True, nogil=True)
 def contact_work_size(contacts: int, cols: int) -> int:
     scratch = 2 * cols + 8 * contacts + 36 + 8 * 6
     return HEADER + data_size(contacts, cols) + 6 + cols + 6 + scratch

@@ -11,6 +11,11 @@ dual ray (no balancing forces below a radius), ``infeasible`` for a wrench outsi
 ``iteration_limit`` and ``numerical_error`` otherwise.
 ``graspbench solve --batch --cone exact`` and ``graspbench bench`` use it; the pyramid's batch is
 ``methods.batched``.
+
+Soft-finger contacts and normal bounds (grasps of one contact layout): ``contact_newton``'s method
+in its own compiled loop (``methods.compiled.contact_batch_kernel``), no interior point behind it
+(as ``dual-exact-newton`` on these models: more Newton steps instead); torque rows are not
+expressible here (ValueError), as in ``dual-exact-newton``.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from graspbench.problems.formulation import RANGE_TOLERANCE, RANK_RTOL
 
 from ..base import ACCURACY, Status
 from .batched import BatchResult, run_shared
-from .dual_exact_newton import DualExactNewton
+from .dual_exact_newton import CONTACT_FALLBACK_STEPS, DualExactNewton
 from .reduced_dual import CERTIFICATE_RADIUS
 from .socp_ipm import SocpIpm
 
@@ -40,7 +45,10 @@ def exact_batch_kernels() -> tuple[Callable, Callable]:
 
 
 def stack_exact(problems: Sequence[GraspProblem]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(G, w, mu) stacked: K x 6 x 3n, K x 6, K x n; all grasps must have one n."""
+    """(G, w, mu) stacked: K x 6 x 3n, K x 6, K x n; all grasps must have one n and be point
+    contacts without limits (the others: :func:`solve_exact_batch`)."""
+    if any(p.grasp.features for p in problems):
+        raise ValueError("stacked exact batches take point contacts without limits; solve_exact_batch takes the others")
     sizes = {p.n_contacts for p in problems}
     if len(sizes) != 1:
         raise ValueError(f"a batch needs grasps of one size, got n = {sorted(sizes)}")
@@ -77,7 +85,11 @@ def solve_exact_batch(
     threads: int | None = None,
     fallback: bool = True,
 ) -> BatchResult:
-    """Solve many grasps of one size on the exact cones; raises ValueError for mixed sizes."""
+    """Solve many grasps of one size on the exact cones; raises ValueError for mixed sizes (or,
+    with soft contacts or bounds, mixed contact layouts, and for torque rows)."""
+    if any(p.grasp.features for p in problems):
+        steps = max(int(max_iter), CONTACT_FALLBACK_STEPS) if fallback else int(max_iter)
+        return solve_contact_batch(problems, accuracy, steps, threads)
     data = stack_exact(problems)
     return solve_exact_stacked(*data, accuracy=accuracy, max_iter=max_iter, threads=threads, fallback=fallback)
 
@@ -99,3 +111,34 @@ def prepare_exact_batch() -> None:
     )
     serial(*arguments)
     parallel(*arguments, 2)
+
+
+def stack_contacts(problems: Sequence[GraspProblem]) -> tuple[np.ndarray, ...]:
+    """(G / W, w, mu, lo, hi, offsets, W) stacked for ``contact_batch_kernel``: K x 6 x cols in the
+    scaled variables x = W f, K x 6, K x n (three), the shared offsets (n + 1), K x cols."""
+    layouts = {tuple(p.grasp.dims.tolist()) for p in problems}
+    if len(layouts) != 1:
+        raise ValueError(f"a batch needs grasps of one contact layout, got {len(layouts)} (contact dimensions differ)")
+    if any(p.grasp.torque_rows.shape[0] for p in problems):
+        raise ValueError("the exact batch cannot express joint-torque rows (as dual-exact-newton)")
+    weights = np.stack([p.grasp.weights for p in problems])
+    g = np.ascontiguousarray(np.stack([p.grasp.grasp_matrix for p in problems]) / weights[:, None, :])
+    w = np.ascontiguousarray(np.stack([p.wrench for p in problems]), dtype=np.float64)
+    per = [np.ascontiguousarray(np.stack([getattr(p.grasp, k) for p in problems]), dtype=np.float64)
+           for k in ("mu", "min_normal", "max_normal")]  # fmt: skip
+    offsets = np.ascontiguousarray(problems[0].grasp.offsets, dtype=np.int64)
+    return g, w, *per, offsets, weights
+
+
+def solve_contact_batch(
+    problems: Sequence[GraspProblem], accuracy: str = "high", max_iter: int = 300, threads: int | None = None
+) -> BatchResult:
+    """Soft or bounded grasps of one layout: ``contact_batch_kernel``'s loop; forces back as the
+    contacts' own (f = x / W). A Farkas certificate reads ``infeasible``, a cone ray
+    ``forces_unbounded`` (``BatchResult.ray_status``)."""
+    from ..compiled.contact_batch_kernel import run_contact_batch, run_contact_batch_serial
+
+    *data, weights = stack_contacts(problems)
+    arguments = (*data, ACCURACY[accuracy], int(max_iter), CERTIFICATE_RADIUS)
+    result = run_shared(run_contact_batch_serial, run_contact_batch, arguments, len(problems), threads)
+    return dataclasses.replace(result, forces=result.forces / weights, ray_status=Status.FORCES_UNBOUNDED)
