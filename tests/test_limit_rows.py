@@ -94,3 +94,19 @@ def test_warm_starts_and_trajectory_updates() -> None:
         if fresh.status is Status.OPTIMAL:
             np.testing.assert_allclose(again.forces, fresh.forces, atol=1e-9)
         done += 1
+
+
+def test_the_pyramid_batch_agrees_with_the_one_problem_path() -> None:
+    from graspbench.methods.native.batched import solve_batch
+
+    rng = np.random.default_rng(12)
+    problems = [random_problem(rng, 3, 0.0, True, True, float(rng.choice([0.3, 1.0]))) for _ in range(20)]
+    batch = solve_batch(problems, FACES)
+    method = get_method("dual-active-set")()
+    options = method.resolve_options({})
+    for k, problem in enumerate(problems):
+        one = method.solve(build_formulation(problem, FACES), options)
+        assert batch.statuses[k] is one.status
+        if one.status is Status.OPTIMAL:
+            np.testing.assert_allclose(batch.forces[k], one.forces, atol=1e-12)
+    assert Status.OPTIMAL in batch.statuses and Status.INFEASIBLE in batch.statuses

@@ -11,6 +11,11 @@ This is the throughput path for many independent grasps (a grasp planner scoring
 contiguous shares that the threads take as they come free (numba's ``prange``; by default every
 core), each solved in a workspace allocated once, so that a grasp costs its arithmetic and nothing
 else.
+
+Grasps with soft-finger contacts, normal bounds or torque rows (one contact layout) take
+``dual-active-set``'s one-problem path grasp after grasp (:func:`solve_contact_batch`: its numpy
+setup, the dense core on the faces and limit rows, ``methods.native.limit_rows``), a loop in Python:
+the compiled setup of this loop takes 3-entry pyramid blocks alone. Not a throughput path yet.
 """
 
 from __future__ import annotations
@@ -80,7 +85,10 @@ def _kernel_arguments(g: np.ndarray, w: np.ndarray, blocks: np.ndarray, accuracy
 
 
 def stack_problems(problems: Sequence[GraspProblem], faces: int, pyramid: str) -> tuple[np.ndarray, ...]:
-    """(G, w, face blocks) stacked: K x 6 x 3n, K x 6, K x n x m x 3; all grasps must have one n."""
+    """(G, w, face blocks) stacked: K x 6 x 3n, K x 6, K x n x m x 3; all grasps must have one n
+    and be point contacts without limits (the others: :func:`solve_batch`)."""
+    if any(p.grasp.features for p in problems):
+        raise ValueError("stacked batches take point contacts without limits; solve_batch takes the others")
     faces = check_faces(faces)
     kind = check_pyramid(pyramid)
     sizes = {p.n_contacts for p in problems}
@@ -163,7 +171,10 @@ def solve_batch(
     max_iter: int = 10_000,
     threads: int | None = None,
 ) -> BatchResult:
-    """Solve many grasps of one size; raises ValueError for mixed sizes."""
+    """Solve many grasps of one size; raises ValueError for mixed sizes (mixed contact layouts
+    where a grasp has soft contacts or limits)."""
+    if any(p.grasp.features for p in problems):
+        return solve_contact_batch(problems, faces, pyramid, accuracy, max_iter)
     data = stack_problems(problems, faces, pyramid)
     return solve_stacked(*data, accuracy=accuracy, max_iter=max_iter, threads=threads)
 
@@ -177,3 +188,36 @@ def prepare_batch() -> None:
     arguments = _kernel_arguments(*stack_problems([paper_example(1)] * 2, 4, "outer"), "high", 10)
     serial(*arguments)
     parallel(*arguments, 2)
+
+
+def solve_contact_batch(
+    problems: Sequence[GraspProblem], faces: int, pyramid: str = "outer", accuracy: str = "high", max_iter: int = 10_000
+) -> BatchResult:
+    """Soft, bounded or torque-limited grasps of one contact layout: ``dual-active-set`` on each
+    (module text); the same batch codes, forces as the contacts' own."""
+    from graspbench.problems import build_formulation
+
+    from ..compiled.codes import AS_CAPPED, AS_INFEASIBLE, AS_OPTIMAL
+    from .dual_active_set import DualActiveSet
+
+    layouts = {tuple(p.grasp.dims.tolist()) for p in problems}
+    if len(layouts) != 1:
+        raise ValueError(f"a batch needs grasps of one contact layout, got {len(layouts)} (contact dimensions differ)")
+    method = DualActiveSet()
+    options = DualActiveSet.resolve_options({"accuracy": accuracy, "max_iter": max_iter})
+    cols = problems[0].n_vars
+    forces = np.full((len(problems), cols), np.nan)
+    codes = np.zeros(len(problems), dtype=np.int64)
+    iterations = np.zeros(len(problems), dtype=np.int64)
+    code_of = {
+        Status.OPTIMAL: AS_OPTIMAL,
+        Status.ITERATION_LIMIT: AS_CAPPED,
+        Status.INFEASIBLE: AS_INFEASIBLE,
+    }
+    for k, problem in enumerate(problems):
+        result = method.solve(build_formulation(problem, faces, pyramid), options)
+        codes[k] = code_of.get(result.status, BATCH_NUMERICAL)
+        iterations[k] = result.iterations
+        if result.status is Status.OPTIMAL:
+            forces[k] = result.forces
+    return BatchResult(forces, codes, iterations, 1)

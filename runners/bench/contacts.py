@@ -209,7 +209,7 @@ def target_bounded_active_set(cells: list[tuple[int, int]], rounds: int, grasps:
     das, options = solver("dual-active-set")
     worst, details, off_bar, checked = 0.0, [], 0, 0
     for n, m in cells:
-        per, ours_t = [], []
+        per, ours_t, c_time = [], [], []
         for f in bounded_grasps(n, m, grasps):
             call, make = daqp_bounded(f)
             x, _, exitflag, _ = call()
@@ -225,9 +225,13 @@ def target_bounded_active_set(cells: list[tuple[int, int]], rounds: int, grasps:
             model_ratio = pooled_ratio(ours, make, rounds, 20)
             per.append(max(call_ratio, model_ratio))
             ours_t.append(t)
+            c_time.append(float(np.median([call()[3]["solve_time"] for _ in range(9)])))
         cell = float(np.median(per)) if per else float("nan")
         worst = max(worst, cell)
-        details.append(f"n={n} m={m}: {cell:.2f}x (kernel call {np.median(ours_t) * 1e6:.2f} us; {len(per)} grasps)")
+        details.append(
+            f"n={n} m={m}: {cell:.2f}x (kernel call {np.median(ours_t) * 1e6:.2f} us, DAQP's own C solve inside "
+            f"its call {np.median(c_time) * 1e6:.2f} us; {len(per)} grasps)"
+        )
     yield Target(
         "dual-active-set / DAQP's fastest call with binding normal bounds, solve phase, cold (worst cell)",
         worst,
