@@ -127,6 +127,8 @@ RESULT_ROW: tuple[Column, ...] = (
            "||G f + w|| (moment rows over the lever arm) / S, S the answer's force scale"),
     Column("cone_violation", "real", "outcome", "largest distance of a contact force to its friction cone / S"),
     Column("pyramid_violation", "real", "outcome", "largest distance of a contact force to its pyramid / S"),
+    Column("limit_violation", "real", "outcome",
+           "largest excess of a normal-force bound or joint-torque row (over its row's norm) / S"),
     Column("pyramid_gap", "real", "outcome", "relative objective gap to the pyramid reference optimum"),
     Column("cone_gap", "real", "outcome", "relative objective gap to the exact-cone reference optimum"),
     Column("duality_gap", "real", "outcome", "relative duality gap of the method's face multipliers (l2, pyramid)"),

@@ -130,6 +130,11 @@ class Formulation:
         return self.problem.grasp.features
 
     @property
+    def cone_dims(self) -> tuple[int, ...] | None:
+        """Each contact's cone dimension in x (3, or 4 for a soft contact); None for point grasps."""
+        return tuple(int(d) for d in self.problem.grasp.dims) if self.scaled else None
+
+    @property
     def null_dim(self) -> int:
         return self.null_space.basis.shape[1]
 

@@ -36,7 +36,9 @@ class Result:
     status: str  # after the runner's independent check (``optimal``, ``inaccurate``, ``unverified``, ...)
     claimed_status: str  # what the method said
     message: str
-    forces: np.ndarray | None  # n x 3, [fn, ft1, ft2] per contact in its contact frame
+    # n x 3, [fn, ft1, ft2] per contact in its contact frame; n x 4 ([fn, ft1, ft2, tn]) when every
+    # contact is a soft finger; a list of per-contact arrays (3 or 4 entries) for a mixed grasp
+    forces: np.ndarray | list[np.ndarray] | None
     objective: float | None  # ||f||
     iterations: int | None
     metrics: dict[str, Any]  # equilibrium_residual, cone_violation, pyramid_violation, pyramid_gap, cone_gap
@@ -95,8 +97,10 @@ def solve(
     time of this function and not the solve phase the report and the bench quote. A controller
     that solves every cycle uses ``graspbench.RealtimeSolver`` instead: made once per grasp size,
     one compiled call from (G, w, mu) to the forces in microseconds."""
+    from graspbench.methods.base import unsupported_features
+
     from . import checking
-    from .solving import judging_accuracy, result_record, run_method
+    from .solving import judging_accuracy, result_record, run_method, unsupported_message
 
     grasp = _as_problem(problem)
     cls = get_method(method)
@@ -109,6 +113,11 @@ def solve(
             options = {"accuracy": accuracy, **options}
     resolved = cls.resolve_options(options)
     faces, pyramid = check_faces(faces), str(check_pyramid(pyramid))
+    missing = unsupported_features(cls, grasp)
+    if missing:  # never solved: the method cannot express the problem's contact model
+        message = unsupported_message(cls.name, missing)
+        return Result(str(Status.UNSUPPORTED), str(Status.UNSUPPORTED), message, None, None, None, {}, 0.0,
+                      cls.name, faces, pyramid)  # fmt: skip
     copy = checking.ProblemCopy.of(grasp, faces, pyramid)  # before the method sees anything
     formulation = build_formulation(grasp, faces, pyramid)
     if copy.differences(formulation):  # shared data an earlier method wrote into: rebuilt
@@ -125,7 +134,11 @@ def solve(
         grasp, formulation, cls.name, result, seconds, with_gaps=verify, copy=copy, changed=changed,
         tol=checking.tolerance(judging_accuracy(options, accuracy)),
     )
-    forces = None if record["forces"] is None else np.asarray(record["forces"], dtype=float)
+    forces: Any = None
+    if record["forces"] is not None:
+        sizes = {len(f) for f in record["forces"]}
+        forces = np.asarray(record["forces"], dtype=float) if len(sizes) == 1 else [
+            np.asarray(f, dtype=float) for f in record["forces"]]  # fmt: skip
     return Result(
         status=str(record["status"]),
         claimed_status=str(record["claimed_status"]),

@@ -146,10 +146,12 @@ def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]
 def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
     """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
     from graspbench.methods import all_methods
+    from graspbench.methods.base import unsupported_features
     from graspbench.problems import build_formulation, problem_from_dict
 
     from . import checking
     from .judge import expected_label, judge, status_correct
+    from .solving import unsupported_message
     from .timing import timed_solves
 
     method_cls = all_methods().get(task.method)
@@ -169,6 +171,13 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
     for step, document in enumerate(task.problems):
         beat()
         problem = problem_from_dict(document)
+        missing = unsupported_features(method_cls, problem)
+        if missing:  # never solved: counted apart from failures (report)
+            row = base_row(task, step, method_cls)
+            row.update(outcome_defaults(str(Status.UNSUPPORTED), unsupported_message(task.method, missing)))
+            row["status_correct"] = None
+            rows.append(_plain(row))
+            continue
         # What the answer is judged on: copied before the method sees anything of this step.
         private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
         same_grasp = formulation is not None and formulation.same_grasp(problem)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import optimize
@@ -35,16 +36,54 @@ ACTIVE_THRESHOLDS = (1e-10, 1e-7, 1e-4)
 POLISH_ITERATIONS = 200
 
 
-def face_blocks(face_matrix: np.ndarray, n: int) -> list[np.ndarray]:
-    """Each contact's m x 3 face block of the block-diagonal F."""
-    m = face_matrix.shape[0] // n if n else 0
-    return [face_matrix[i * m : (i + 1) * m, 3 * i : 3 * i + 3] for i in range(n)]
+def face_blocks(face_matrix: np.ndarray, n: int, dims: Any = None) -> list[np.ndarray]:
+    """Each contact's face block of the block-diagonal F: m x 3 (``dims`` None), else the rows
+    whose entries fall in contact i's columns (m x 3 for a point contact, 2m x 4 for a soft one)."""
+    if dims is None:
+        m = face_matrix.shape[0] // n if n else 0
+        return [face_matrix[i * m : (i + 1) * m, 3 * i : 3 * i + 3] for i in range(n)]
+    out, row = [], 0
+    offsets = _offsets(dims)
+    for i in range(n):
+        a, b = offsets[i], offsets[i + 1]
+        end = row
+        while end < face_matrix.shape[0] and np.any(face_matrix[end, a:b]) and not np.any(face_matrix[end, b:]):
+            end += 1
+        out.append(face_matrix[row:end, a:b])
+        row = end
+    return out
 
 
-def project(v: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None) -> np.ndarray:
+def _offsets(dims: Any) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(np.asarray(dims, dtype=int))])
+
+
+def _parts(v: np.ndarray, dims: Any) -> list[np.ndarray]:
+    """``v`` cut into per-contact pieces: 3 entries each (``dims`` None) or ``dims[i]``."""
+    if dims is None:
+        return list(np.asarray(v).reshape(-1, 3))
+    o = _offsets(dims)
+    return [v[o[i] : o[i + 1]] for i in range(len(o) - 1)]
+
+
+def _uniform(dims: Any) -> bool:
+    return dims is None or all(int(d) == 3 for d in dims)
+
+
+def project(v: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None, dims: Any = None) -> np.ndarray:
     """P_K(v) contact by contact: the Lorentz cones of ``mu`` (``blocks`` None) or the pyramids
     ``A_i x <= 0`` of ``blocks`` (P_K(v) = v - A^T y, y the nonnegative least squares of A^T y = v:
-    Moreau, with K's polar the cone of A's rows)."""
+    Moreau, with K's polar the cone of A's rows). ``dims``: each contact's dimension (3, or 4 for a
+    soft contact in the scaled variables, where its cone is ``||x[1:4]|| <= mu x[0]``); None: all 3."""
+    if not _uniform(dims):
+        v = np.asarray(v, dtype=float)
+        pieces = []
+        for i, x in enumerate(_parts(v, dims)):
+            if blocks is None:
+                pieces.append(_lorentz(x, float(mu[i])))
+            else:
+                pieces.append(_polyhedral(blocks[i], x))
+        return np.concatenate(pieces) if pieces else np.zeros(0)
     per = np.asarray(v, dtype=float).reshape(-1, 3)
     out = np.empty_like(per)
     if blocks is None:
@@ -60,37 +99,100 @@ def project(v: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None) -> n
         out[polar & ~inside] = 0.0
         return out.reshape(-1)
     for i, (a, x) in enumerate(zip(blocks, per, strict=True)):
-        if np.all(a @ x <= 0.0):
-            out[i] = x
-        else:
-            y, _ = optimize.nnls(a.T, x)
-            out[i] = x - a.T @ y
+        out[i] = _polyhedral(a, x)
     return out.reshape(-1)
 
 
-def distances(forces: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None) -> np.ndarray:
+def _lorentz(x: np.ndarray, mu: float) -> np.ndarray:
+    """The projection of one vector onto ``||x[1:]|| <= mu x[0]`` (any dimension)."""
+    fn, t = float(x[0]), float(np.linalg.norm(x[1:]))
+    if t <= mu * fn:
+        return np.array(x, dtype=float)
+    if mu * t <= -fn:
+        return np.zeros_like(x, dtype=float)
+    scale = (fn + mu * t) / (1.0 + mu * mu)
+    out = np.empty_like(x, dtype=float)
+    out[0] = scale
+    out[1:] = scale * mu * x[1:] / t
+    return out
+
+
+def _polyhedral(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    if np.all(a @ x <= 0.0):
+        return np.array(x, dtype=float)
+    y, _ = optimize.nnls(a.T, x)
+    return x - a.T @ y
+
+
+def distances(forces: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None, dims: Any = None) -> np.ndarray:
     """Each contact's Euclidean distance to its cone (a pulling contact is as far as its force is
     long, whatever mu)."""
     f = np.asarray(forces, dtype=float)
-    return np.linalg.norm((f - project(f, mu, blocks)).reshape(-1, 3), axis=1)
+    diff = f - project(f, mu, blocks, dims)
+    if _uniform(dims):
+        return np.linalg.norm(diff.reshape(-1, 3), axis=1)
+    return np.array([np.linalg.norm(d) for d in _parts(diff, dims)])
 
 
-def dual_value(lam: np.ndarray, g: np.ndarray, w: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None) -> float:
-    """d(lam) = -1/2 ||P_K(G^T lam)||^2 - lam.w: a lower bound on 1/2 ||f*||^2 for every lam."""
-    p = project(g.T @ lam, mu, blocks)
-    return float(-0.5 * p @ p - lam @ w)
+@dataclass(frozen=True, eq=False)
+class Limits:
+    """Linear limits ``L x <= u`` (normal bounds, torque rows) in the same variables as G."""
+
+    matrix: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def of(cls, matrix: np.ndarray | None, upper: np.ndarray | None) -> Limits | None:
+        if matrix is None or upper is None or np.asarray(matrix).shape[0] == 0:
+            return None
+        return cls(np.asarray(matrix, dtype=float), np.asarray(upper, dtype=float))
+
+
+def dual_value(
+    lam: np.ndarray,
+    g: np.ndarray,
+    w: np.ndarray,
+    mu: np.ndarray,
+    blocks: list[np.ndarray] | None,
+    dims: Any = None,
+    limits: Limits | None = None,
+    nu: np.ndarray | None = None,
+) -> float:
+    """d(lam, nu) = -1/2 ||P_K(G^T lam - L^T nu)||^2 - lam.w - nu.u: a lower bound on 1/2 ||f*||^2
+    for every lam and every nu >= 0 (the Lagrange dual with the limits ``L x <= u`` dualized too;
+    nu = 0 is the bound of the problem without limits, still valid: limits only raise the optimum)."""
+    v = g.T @ lam
+    extra = 0.0
+    if limits is not None and nu is not None:
+        nu = np.maximum(nu, 0.0)
+        v = v - limits.matrix.T @ nu
+        extra = float(nu @ limits.upper)
+    p = project(v, mu, blocks, dims)
+    return float(-0.5 * p @ p - lam @ w - extra)
 
 
 def _least_squares_multipliers(
-    forces: np.ndarray, g: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None, threshold: float
-) -> np.ndarray | None:
-    """lam (with the active faces' normal-cone coefficients) from the KKT system read off ``forces``."""
-    per = forces.reshape(-1, 3)
-    n = per.shape[0]
+    forces: np.ndarray,
+    g: np.ndarray,
+    mu: np.ndarray,
+    blocks: list[np.ndarray] | None,
+    threshold: float,
+    dims: Any = None,
+    limits: Limits | None = None,
+) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """(lam, nu) (with the active faces' normal-cone coefficients) from the KKT system read off
+    ``forces``: ``G_i^T lam - (L^T nu)_i - c n_i = f_i`` for each contact away from zero, n_i its
+    active faces' normals, nu on the limit rows within ``threshold`` of their bound."""
+    parts = _parts(forces, dims)
+    offsets = _offsets([len(p) for p in parts])
     size = float(np.linalg.norm(forces))
-    rows, rhs, extra = [], [], []
-    for i in range(n):
-        fi = per[i]
+    active = np.zeros(0, dtype=int)
+    if limits is not None:
+        slack = limits.upper - limits.matrix @ forces
+        scale = np.maximum(np.linalg.norm(limits.matrix, axis=1) * max(size, 1e-300), 1e-300)
+        active = np.flatnonzero(slack <= threshold * scale + 1e-12 * np.abs(limits.upper))
+    rows = []
+    for i, fi in enumerate(parts):
         length = float(np.linalg.norm(fi))
         if length <= threshold * size:
             continue  # at zero: G_i^T lam is anywhere in the polar cone, no equation
@@ -98,27 +200,41 @@ def _least_squares_multipliers(
         if blocks is None:
             t = float(np.linalg.norm(fi[1:]))
             if t >= mu[i] * fi[0] - threshold * length * (1.0 + mu[i]):
-                normals.append(np.array([-mu[i], *(fi[1:] / t)]) if t > 0 else np.array([-1.0, 0.0, 0.0]))
+                d = len(fi)
+                normals.append(np.array([-mu[i], *(fi[1:] / t)]) if t > 0 else np.eye(d)[0] * -1.0)
         else:
             a = blocks[i]
             norms = np.linalg.norm(a, axis=1)
             normals.extend(a[j] for j in np.flatnonzero(a @ fi >= -threshold * length * norms))
         rows.append((i, normals))
-        rhs.append(fi)
-        extra.append(len(normals))
     if not rows:
         return None
-    k = sum(extra)
-    matrix = np.zeros((3 * len(rows), 6 + k))
-    col = 6
-    for r, (i, normals) in enumerate(rows):
-        matrix[3 * r : 3 * r + 3, :6] = g[:, 3 * i : 3 * i + 3].T
+    k = sum(len(normals) for _, normals in rows)
+    height = sum(len(parts[i]) for i, _ in rows)
+    n_nu = len(active)
+    matrix = np.zeros((height, 6 + n_nu + k))
+    rhs = np.zeros(height)
+    col, r = 6 + n_nu, 0
+    for i, normals in rows:
+        a, b = offsets[i], offsets[i + 1]
+        d = b - a
+        matrix[r : r + d, :6] = g[:, a:b].T
+        if n_nu:
+            matrix[r : r + d, 6 : 6 + n_nu] = -limits.matrix[active][:, a:b].T  # type: ignore[union-attr]
         for normal in normals:
-            matrix[3 * r : 3 * r + 3, col] = -normal
+            matrix[r : r + d, col] = -normal
             col += 1
-    solution, *_ = np.linalg.lstsq(matrix, np.concatenate(rhs), rcond=None)
+        rhs[r : r + d] = parts[i]
+        r += d
+    solution, *_ = np.linalg.lstsq(matrix, rhs, rcond=None)
     lam = solution[:6]
-    return lam if np.all(np.isfinite(lam)) else None
+    if not np.all(np.isfinite(solution[: 6 + n_nu])):
+        return None
+    nu = None
+    if limits is not None:
+        nu = np.zeros(limits.matrix.shape[0])
+        nu[active] = np.maximum(solution[6 : 6 + n_nu], 0.0)
+    return lam, nu
 
 
 @dataclass(frozen=True)
@@ -136,27 +252,34 @@ def lower_bound(
     mu: np.ndarray,
     face_matrix: np.ndarray | None,
     target: float,
+    dims: Any = None,
+    limits: Limits | None = None,
 ) -> Bound:
     """The best lower bound on min ||f|| found from the answer ``forces`` (least-squares multipliers
     under a few active-set readings, then BFGS on the dual where they leave a relative gap above
-    ``target``). ``face_matrix`` None: the Lorentz cones."""
+    ``target``). ``face_matrix`` None: the Lorentz cones. ``dims`` and ``limits``: the contact
+    models in the scaled variables (soft cones of dimension 4; ``L x <= u``), None for neither."""
     f = np.asarray(forces, dtype=float)
     mu = np.asarray(mu, dtype=float)
-    blocks = None if face_matrix is None else face_blocks(face_matrix, mu.size)
+    blocks = None if face_matrix is None else face_blocks(face_matrix, mu.size, None if _uniform(dims) else dims)
     upper = float(np.linalg.norm(f))
-    best, best_lam = -math.inf, None
+    best, best_lam, best_nu = -math.inf, None, None
+    k = 0 if limits is None else limits.matrix.shape[0]
 
-    def consider(lam: np.ndarray | None) -> None:
-        nonlocal best, best_lam
-        if lam is None or not np.all(np.isfinite(lam)):
+    def consider(lam: np.ndarray | None, nu: np.ndarray | None = None) -> None:
+        nonlocal best, best_lam, best_nu
+        if lam is None or not np.all(np.isfinite(lam)) or (nu is not None and not np.all(np.isfinite(nu))):
             return
         with np.errstate(over="ignore", invalid="ignore"):
-            value = dual_value(lam, g, w, mu, blocks)
+            value = dual_value(lam, g, w, mu, blocks, dims, limits, nu)
         if math.isfinite(value) and value > best:
             best, best_lam = value, np.array(lam, dtype=float)
+            best_nu = None if nu is None else np.maximum(np.array(nu, dtype=float), 0.0)
 
     for threshold in ACTIVE_THRESHOLDS:
-        consider(_least_squares_multipliers(f, g, mu, blocks, threshold))
+        found_ls = _least_squares_multipliers(f, g, mu, blocks, threshold, dims, limits)
+        if found_ls is not None:
+            consider(*found_ls)
 
     def gap() -> float:
         lower = math.sqrt(2.0 * best) if best > 0 else 0.0
@@ -164,16 +287,33 @@ def lower_bound(
 
     if (best_lam is not None or upper > 0) and not gap() <= target:
         start = best_lam if best_lam is not None else np.zeros(6)
+        if k == 0:
 
-        def negative(lam: np.ndarray) -> tuple[float, np.ndarray]:
-            p = project(g.T @ lam, mu, blocks)
-            return float(0.5 * p @ p + lam @ w), g @ p + w
+            def negative(lam: np.ndarray) -> tuple[float, np.ndarray]:
+                p = project(g.T @ lam, mu, blocks, dims)
+                return float(0.5 * p @ p + lam @ w), g @ p + w
 
-        with np.errstate(over="ignore", invalid="ignore"):
-            found = optimize.minimize(
-                negative, start, jac=True, method="BFGS", options={"maxiter": POLISH_ITERATIONS, "gtol": 1e-13}
-            )
-        consider(found.x)
+            with np.errstate(over="ignore", invalid="ignore"):
+                found = optimize.minimize(
+                    negative, start, jac=True, method="BFGS", options={"maxiter": POLISH_ITERATIONS, "gtol": 1e-13}
+                )
+            consider(found.x)
+        else:  # (lam, nu >= 0): L-BFGS-B keeps nu in its bounds
+            nu0 = best_nu if best_nu is not None else np.zeros(k)
+
+            def negative_limits(z: np.ndarray) -> tuple[float, np.ndarray]:
+                lam, nu = z[:6], z[6:]
+                p = project(g.T @ lam - limits.matrix.T @ nu, mu, blocks, dims)  # type: ignore[union-attr]
+                value = float(0.5 * p @ p + lam @ w + nu @ limits.upper)  # type: ignore[union-attr]
+                return value, np.concatenate([g @ p + w, limits.upper - limits.matrix @ p])  # type: ignore[union-attr]
+
+            bounds = [(None, None)] * 6 + [(0.0, None)] * k
+            with np.errstate(over="ignore", invalid="ignore"):
+                found = optimize.minimize(
+                    negative_limits, np.concatenate([start, nu0]), jac=True, method="L-BFGS-B", bounds=bounds,
+                    options={"maxiter": 4 * POLISH_ITERATIONS, "gtol": 1e-13, "ftol": 1e-15},
+                )  # fmt: skip
+            consider(found.x[:6], found.x[6:])
     lower = math.sqrt(2.0 * best) if best > 0 else 0.0
     return Bound(lower, best_lam)
 
@@ -319,21 +459,35 @@ class LinearReference:
     note: str = ""
 
 
-def linear_reference(g: np.ndarray, w: np.ndarray, face_matrix: np.ndarray, kind: str, tol: float) -> LinearReference:
+def linear_reference(
+    g: np.ndarray,
+    w: np.ndarray,
+    face_matrix: np.ndarray,
+    kind: str,
+    tol: float,
+    normal_index: np.ndarray | None = None,
+    limits: Limits | None = None,
+) -> LinearReference:
     """``min sum fn`` (``kind`` "sum_normal") or ``min max fn`` ("max_normal", an epigraph variable
-    t >= fn_i) over the pyramid, by scipy's HiGHS; certified by its duals, rechecked here."""
+    t >= fn_i) over the pyramid, by scipy's HiGHS; certified by its duals, rechecked here.
+    ``normal_index``: each contact's fn in the variables (None: every third); ``limits``: rows
+    ``L x <= u`` added to the pyramid's."""
     n3 = g.shape[1]
-    n = n3 // 3
+    index = np.arange(0, n3, 3) if normal_index is None else np.asarray(normal_index, dtype=int)
+    n = len(index)
     normal = np.zeros((n, n3))
-    normal[np.arange(n), 3 * np.arange(n)] = 1.0
+    normal[np.arange(n), index] = 1.0
+    rows, upper = face_matrix, np.zeros(face_matrix.shape[0])
+    if limits is not None:
+        rows, upper = np.vstack([rows, limits.matrix]), np.concatenate([upper, limits.upper])
     if kind == "sum_normal":
         c = normal.sum(axis=0)
-        a_ub, b_ub, a_eq = face_matrix, np.zeros(face_matrix.shape[0]), g
+        a_ub, b_ub, a_eq = rows, upper, g
     else:  # variables [f, t]: t >= fn_i
         c = np.zeros(n3 + 1)
         c[-1] = 1.0
-        a_ub = np.block([[face_matrix, np.zeros((face_matrix.shape[0], 1))], [normal, -np.ones((n, 1))]])
-        b_ub = np.zeros(a_ub.shape[0])
+        a_ub = np.block([[rows, np.zeros((rows.shape[0], 1))], [normal, -np.ones((n, 1))]])
+        b_ub = np.concatenate([upper, np.zeros(n)])
         a_eq = np.hstack([g, np.zeros((6, 1))])
     found = optimize.linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=-w, bounds=(None, None), method="highs")
     if found.status == 2:
@@ -369,13 +523,22 @@ BRACKET_FACES = 1024
 
 
 def linear_bracket(
-    g: np.ndarray, w: np.ndarray, mu: np.ndarray, face_matrix: np.ndarray | None, kind: str, tol: float
+    g: np.ndarray,
+    w: np.ndarray,
+    mu: np.ndarray,
+    face_matrix: np.ndarray | None,
+    kind: str,
+    tol: float,
+    normal_index: np.ndarray | None = None,
+    limits: Limits | None = None,
 ) -> LinearBracket:
-    """The LP optimum of ``kind`` on the pyramid ``face_matrix``, or (None) bracketed on the exact cone."""
+    """The LP optimum of ``kind`` on the pyramid ``face_matrix``, or (None) bracketed on the exact
+    cone (point contacts without limits only: no method with an LP objective on the exact cone
+    declares the other contact models)."""
     from graspbench.problems.pyramid import pyramid_matrix
 
     if face_matrix is not None:
-        found = linear_reference(g, w, face_matrix, kind, tol)
+        found = linear_reference(g, w, face_matrix, kind, tol, normal_index, limits)
         if found.status == "optimal" and found.certified:
             return LinearBracket(found.objective, found.objective)
         return LinearBracket(None, None, f"the LP reference: {found.status}, {found.note or 'uncertified'}")

@@ -39,6 +39,7 @@ from graspbench.problems.contract import (
     Status,
 )
 from graspbench.problems.pyramid import pyramid_matrix
+from graspbench.problems.soft_cone import grasp_face_matrix
 
 from . import certify
 from .scoring import force_scale, lever_arm, score
@@ -53,27 +54,65 @@ MAX_MESSAGE_CHARS = 2000
 
 @dataclass(frozen=True, eq=False)
 class ProblemCopy:
-    """The data a solve is judged on, copied before any method could touch it (all read-only)."""
+    """The data a solve is judged on, copied before any method could touch it (all read-only).
 
-    grasp_matrix: np.ndarray  # G, 6 x 3n
+    A soft grasp's arrays are in the scaled variables x = W f, as the formulation's (see
+    ``runners.scoring``); the judge scales an answer's forces before any measure."""
+
+    grasp_matrix: np.ndarray  # G (G / W for a soft grasp), 6 x len(f)
     wrench: np.ndarray  # w
     mu: np.ndarray
-    face_matrix: np.ndarray  # F, built afresh
+    face_matrix: np.ndarray  # F, built afresh (in x)
     lever_arm: float  # the largest moment-row column norm of G: a contact's distance from the origin
+    weights: np.ndarray | None = None  # W (a soft grasp), else None
+    cone_dims: tuple[int, ...] | None = None  # each contact's cone dimension in x; None: all 3
+    limit_matrix: np.ndarray | None = None  # L / W: the normal bounds and torque rows, L x <= u
+    limit_upper: np.ndarray | None = None
+    normal_index: np.ndarray | None = None  # each contact's fn in f
 
     @classmethod
     def of(cls, problem: GraspProblem, faces: int, pyramid: str) -> ProblemCopy:
-        g = np.array(problem.grasp.grasp_matrix, dtype=float, copy=True)
+        grasp = problem.grasp
+        g = np.array(grasp.grasp_matrix, dtype=float, copy=True)
         w = np.array(problem.wrench, dtype=float, copy=True)
-        mu = np.array(problem.grasp.mu, dtype=float, copy=True)
-        face_matrix = pyramid_matrix(faces, mu, pyramid)
-        for arr in (g, w, mu, face_matrix):
+        mu = np.array(grasp.mu, dtype=float, copy=True)
+        rows, upper = (np.array(a, dtype=float, copy=True) for a in grasp.limit_rows())
+        weights = dims = None
+        if grasp.has_soft:
+            torsion = np.array(grasp.torsion, dtype=float, copy=True)
+            weights = np.ones(g.shape[1])
+            index = np.flatnonzero(torsion > 0.0)
+            offsets = np.concatenate([[0], np.cumsum(np.where(torsion > 0.0, 4, 3))])
+            weights[offsets[index] + 3] = mu[index] / torsion[index]
+            g, rows = g / weights, rows / weights
+            dims = tuple(int(d) for d in np.where(torsion > 0.0, 4, 3))
+            face_matrix = grasp_face_matrix(faces, mu, torsion, pyramid, scaled=True)
+            normal_index = offsets[:-1].copy()
+        else:
+            face_matrix = pyramid_matrix(faces, mu, pyramid)
+            normal_index = np.arange(0, g.shape[1], 3)
+        arrays = [g, w, mu, face_matrix, rows, upper, normal_index] + ([] if weights is None else [weights])
+        for arr in arrays:
             arr.setflags(write=False)
-        return cls(g, w, mu, face_matrix, lever_arm(g))
+        limited = rows.shape[0] > 0
+        return cls(g, w, mu, face_matrix, lever_arm(g), weights, dims, rows if limited else None,
+                   upper if limited else None, normal_index)  # fmt: skip
 
     @property
     def n_vars(self) -> int:
         return self.grasp_matrix.shape[1]
+
+    @property
+    def scaled(self) -> bool:
+        return self.weights is not None
+
+    @property
+    def limits(self) -> certify.Limits | None:
+        return certify.Limits.of(self.limit_matrix, self.limit_upper)
+
+    def to_x(self, forces: np.ndarray) -> np.ndarray:
+        """x = W f (f itself for a point grasp)."""
+        return forces * self.weights if self.weights is not None else forces
 
     @property
     def zero_wrench(self) -> bool:
@@ -88,15 +127,24 @@ class ProblemCopy:
             ("face_matrix", formulation.face_matrix, self.face_matrix),
         )
         names = [name for name, theirs, ours in pairs if not np.array_equal(theirs, ours)]
-        if not np.array_equal(_cached_blocks(formulation), certify.face_blocks(self.face_matrix, self.mu.size)):
+        if self.limit_matrix is not None and not (
+            np.array_equal(formulation.limit_matrix, self.limit_matrix)
+            and np.array_equal(formulation.limit_upper, self.limit_upper)
+        ):
+            names.append("limit_matrix")
+        cached = _cached_blocks(formulation)
+        if cached is not None and not np.array_equal(cached, certify.face_blocks(self.face_matrix, self.mu.size)):
             names.append("face_blocks")  # the compiled setup's copy of F, cached beside it
         return names
 
 
-def _cached_blocks(formulation: Formulation) -> np.ndarray:
-    """The per-contact face blocks the shared cache holds for this formulation's (m, mu, pyramid)."""
+def _cached_blocks(formulation: Formulation) -> np.ndarray | None:
+    """The per-contact face blocks the shared cache holds for this formulation's (m, mu, pyramid)
+    (None for a soft grasp: its blocks differ in shape, and no compiled setup reads them)."""
     from graspbench.problems import formulation as formulation_module
 
+    if formulation.scaled:
+        return None
     key = (formulation.faces, tuple(np.asarray(formulation.mu).tolist()), formulation.pyramid)
     return formulation_module._cached_faces(*key)[1]
 
@@ -108,7 +156,7 @@ def _arrays(formulation: Formulation) -> dict[str, np.ndarray]:
     out = {}
     for owner, names in (
         (formulation, ("grasp_matrix", "wrench", "mu", "face_matrix", "particular", "reduced_matrix",
-                       "reduced_offset")),
+                       "reduced_offset", "limit_matrix", "limit_upper", "weights")),
         (formulation.null_space, ("basis", "maps")),
         (formulation.problem, ("wrench",)),
         (formulation.problem.grasp, ("grasp_matrix", "mu")),
@@ -123,7 +171,10 @@ def _arrays(formulation: Formulation) -> dict[str, np.ndarray]:
 def input_fingerprint(formulation: Formulation, options: Mapping[str, Any]) -> dict[str, str]:
     """A digest of every array a method is handed (and of its options), to compare after a solve."""
     out = {}
-    arrays = {**_arrays(formulation), "face_blocks": _cached_blocks(formulation)}
+    arrays = _arrays(formulation)
+    blocks = _cached_blocks(formulation)
+    if blocks is not None:
+        arrays["face_blocks"] = blocks
     for name, arr in arrays.items():
         digest = hashlib.blake2b(digest_size=16)
         digest.update(f"{arr.dtype}{arr.shape}".encode())
@@ -281,7 +332,10 @@ def violations(copy: ProblemCopy, forces: np.ndarray, cone: str, reference: floa
     metrics = score(copy, forces, reference)
     name = "cone violation" if cone == "exact" else "pyramid violation"
     value = metrics.cone_violation if cone == "exact" else metrics.pyramid_violation
-    return {"equilibrium residual": metrics.equilibrium_residual, name: value}
+    out = {"equilibrium residual": metrics.equilibrium_residual, name: value}
+    if copy.limit_matrix is not None:  # normal bounds and torque rows, judged as the cone is
+        out["limit violation"] = metrics.limit_violation
+    return out
 
 
 @dataclass(frozen=True)
@@ -305,7 +359,14 @@ def dual_certificate(copy: ProblemCopy, forces: np.ndarray, multipliers: Any) ->
         lam = np.asarray(multipliers)
     except (TypeError, ValueError):
         return None
-    rows = copy.face_matrix.shape[0]
+    # The rows the multipliers price: the faces, then the limits L x <= u (their offsets b carry
+    # -u: the reduced row is L N h + (L f_p - u) <= 0). Multipliers of the faces alone bound the
+    # problem without limits only, which is no certificate of one with them.
+    face_matrix, shift = copy.face_matrix, None
+    if copy.limit_matrix is not None:
+        face_matrix = np.vstack([copy.face_matrix, copy.limit_matrix])
+        shift = np.concatenate([np.zeros(copy.face_matrix.shape[0]), copy.limit_upper])
+    rows = face_matrix.shape[0]
     if lam.dtype.kind not in "fiu" or lam.shape != (rows,) or not np.all(np.isfinite(lam)):
         return None
     lam = np.maximum(lam.astype(float), 0.0)
@@ -315,10 +376,10 @@ def dual_certificate(copy: ProblemCopy, forces: np.ndarray, multipliers: Any) ->
     basis = vt[rank:].T
     particular = -(vt[:rank].T @ ((u[:, :rank].T @ copy.wrench) / sing[:rank]))
     with np.errstate(over="ignore", invalid="ignore"):
-        rt_lam = basis.T @ (copy.face_matrix.T @ lam)
-        b = copy.face_matrix @ particular
+        rt_lam = basis.T @ (face_matrix.T @ lam)
+        b = face_matrix @ particular if shift is None else face_matrix @ particular - shift
         bound = float(particular @ particular + b @ lam - rt_lam @ rt_lam / 4.0)
-        f = np.asarray(forces, dtype=float)
+        f = copy.to_x(np.asarray(forces, dtype=float))
         primal = float(f @ f)
         h2 = 2.0 * (basis.T @ (f - particular))
         gap = (primal - bound) / max(primal, float(particular @ particular), 1e-300)
@@ -345,18 +406,25 @@ def certificate_of(
 def runner_bound(copy: ProblemCopy, forces: np.ndarray, cone: str, tol: float) -> float:
     """The runner's own certified lower bound on the least-norm optimum, found from ``forces``."""
     face_matrix = None if cone == "exact" else copy.face_matrix
-    return certify.lower_bound(forces, copy.grasp_matrix, copy.wrench, copy.mu, face_matrix, tol).lower
+    x = copy.to_x(np.asarray(forces, dtype=float))
+    return certify.lower_bound(
+        x, copy.grasp_matrix, copy.wrench, copy.mu, face_matrix, tol, copy.cone_dims, copy.limits
+    ).lower
 
 
-def objective_value(forces: np.ndarray, objective_kind: str) -> float:
-    """The answer's value of its own objective: ||f||, the sum or the largest of the normal forces."""
-    normal = forces.reshape(-1, 3)[:, 0]
+def objective_value(forces: np.ndarray, objective_kind: str, copy: ProblemCopy | None = None) -> float:
+    """The answer's value of its own objective: ||W f|| (||f|| for point contacts), the sum or the
+    largest of the normal forces."""
+    if copy is not None and copy.normal_index is not None:
+        normal = np.asarray(forces)[copy.normal_index]
+    else:
+        normal = forces.reshape(-1, 3)[:, 0]
     if objective_kind == "sum_normal":
         return float(normal.sum())
     if objective_kind == "max_normal":
         return float(normal.max())
     with np.errstate(over="ignore"):
-        return float(np.linalg.norm(forces))
+        return float(np.linalg.norm(forces if copy is None else copy.to_x(forces)))
 
 
 def _refuted(claimed: str, reference: Reference | None, radius: float | None) -> Verdict | None:
@@ -412,7 +480,7 @@ def verify(
     found = [f"{name} {value:.3g}" for name, value in measured.items() if not value <= tol]
     if found:
         return Verdict(INACCURATE, f"independent check: {', '.join(found)} beyond {tol:.0e} (relative to {scale:.3g})")
-    achieved = objective_value(forces, objective_kind)
+    achieved = objective_value(forces, objective_kind, copy)
     if copy.zero_wrench:  # every objective's optimum is f = 0, of value 0, known exactly
         if abs(achieved) <= tol:
             return Verdict(Status.OPTIMAL, "", True)
@@ -477,7 +545,7 @@ def reference_answer(result: Any, copy: ProblemCopy, cone: str) -> Reference:
     found = violations(copy, checked.forces, cone)
     if not all(value <= tolerance(DEFAULT_ACCURACY) for value in found.values()):
         return Reference(INACCURATE, None, "its forces fail the feasibility check")
-    objective = float(np.linalg.norm(checked.forces))
+    objective = float(np.linalg.norm(copy.to_x(checked.forces)))
     if copy.zero_wrench:
         return Reference(checked.status, objective) if objective == 0.0 else Reference(INACCURATE, None)
     lower = runner_bound(copy, checked.forces, cone, CERTIFY_GAP)

@@ -25,6 +25,7 @@ METRIC_NAMES = (
     "equilibrium_residual",
     "cone_violation",
     "pyramid_violation",
+    "limit_violation",
     "pyramid_gap",
     "cone_gap",
     "duality_gap",
@@ -81,7 +82,8 @@ def judge(
     face_matrix = None if cone == "exact" else copy.face_matrix
 
     def linear() -> certify.LinearBracket:  # solved only where an LP objective's answer needs it
-        return certify.linear_bracket(copy.grasp_matrix, copy.wrench, copy.mu, face_matrix, objective_kind, 1e-9)
+        return certify.linear_bracket(copy.grasp_matrix, copy.wrench, copy.mu, face_matrix, objective_kind, 1e-9,
+                                      copy.normal_index, copy.limits)  # fmt: skip
     verdict = checking.verify(
         copy, checked.status, checked.forces, cone, objective_kind, tol, own, certificate, _radius(result), linear
     )

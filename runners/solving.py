@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.methods import Method, MethodResult, Status, get_method
+from graspbench.methods.base import unsupported_features
 from graspbench.problems import (
     Formulation,
     GraspProblem,
@@ -20,6 +21,7 @@ from graspbench.problems import (
     problem_to_dict,
 )
 from graspbench.problems.contract import ACCURACY, DEFAULT_ACCURACY
+from graspbench.problems.model import split_forces
 
 from . import checking
 from .judge import NO_FORCES, judge, solve_reference
@@ -119,7 +121,7 @@ def result_record(
         "claimed_status": verdict.claimed_status,
         "message": verdict.message,
         "objective": verdict.metrics.get("objective"),
-        "forces": None if verdict.forces is None else verdict.forces.reshape(-1, 3).tolist(),
+        "forces": None if verdict.forces is None else split_forces(verdict.forces, problem.grasp.dims),
         "iterations": verdict.iterations,
         "solve_time_s": seconds,
         "metrics": dict(verdict.metrics) if verdict.metrics else None,
@@ -139,6 +141,9 @@ def solve_record(
 ) -> dict:
     """One solve's record, judged at the ``accuracy`` preset; ``formulation`` (of this problem, m and
     pyramid) is built when not given."""
+    missing = unsupported_features(method, problem)
+    if missing:  # never solved: the method cannot express this contact model
+        return unsupported_record(problem, method.name, faces, pyramid, missing)
     copy = checking.ProblemCopy.of(problem, faces, pyramid)  # before the method sees anything
     if formulation is None:
         formulation = build_formulation(problem, faces, pyramid)
@@ -176,6 +181,31 @@ def json_safe(value: Any) -> Any:
     if isinstance(value, list):
         return [json_safe(item) for item in value]
     return value
+
+
+def unsupported_message(method: str, missing: frozenset[str]) -> str:
+    return f"{method} cannot express {', '.join(sorted(missing))} (its supports: graspbench list methods)"
+
+
+def unsupported_record(
+    problem: GraspProblem, method: str, faces: int, pyramid: str, missing: frozenset[str]
+) -> dict[str, Any]:
+    """The record of a solve not made: the method does not support the problem's contact model."""
+    return {
+        "problem": problem.name,
+        "method": method,
+        "faces": faces,
+        "pyramid": pyramid,
+        "status": str(Status.UNSUPPORTED),
+        "claimed_status": None,
+        "message": unsupported_message(method, missing),
+        "objective": None,
+        "forces": None,
+        "iterations": None,
+        "solve_time_s": None,
+        "metrics": None,
+        "tolerance": None,
+    }
 
 
 def fault_record(problem: GraspProblem, task: SolveTask, status: str, message: str) -> dict[str, Any]:

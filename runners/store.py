@@ -158,6 +158,12 @@ class Store:
                 f"{path}: a store of an older layout (rows keyed by {', '.join(key) or 'nothing'}, not by their case); "
                 "it cannot be resumed: start a new run with another --out (report and export still read it)"
             )
+        missing = [name for name, _ in RESULT_COLUMNS if name not in {column[1] for column in info}]
+        if missing:  # a column added since (limit_violation, of the contact models): rows would not fit
+            raise StoreError(
+                f"{path}: a store of an older layout (no {', '.join(missing)} column); it cannot be resumed: "
+                "start a new run with another --out (report and export still read it)"
+            )
 
     # --- writing ---
 

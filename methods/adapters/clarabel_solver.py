@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.problems import Formulation
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 from ..external import ExternalQpMethod, SolverAdapter
@@ -20,11 +21,16 @@ from .qp_data import (
     QpData,
     cone_data,
     cone_rhs,
+    cone_rows,
+    cone_sizes,
     diagonal_csc,
+    n_limits,
     stacked_rows,
     to_csc,
     updated_cone_data,
 )
+
+ALL_FEATURES = frozenset(FEATURES)
 
 
 def clarabel_settings(accuracy: str, max_iter: int) -> Any:
@@ -139,6 +145,7 @@ class SocpClarabel(_ClarabelMethod):
     name = "socp-clarabel"
     description = "Exact friction cones, min ||f||^2, Clarabel's own API (the exact-cone reference)"
     cone = Cone.EXACT
+    supports = ALL_FEATURES
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         import clarabel
@@ -147,11 +154,14 @@ class SocpClarabel(_ClarabelMethod):
         if early is not None:
             return early
         cd = cone_data(formulation, options["form"])
-        # The cone slack is scale * f = scale * (offset + basis x): diag(mu_i, 1, 1) f_i in SOC(3).
-        a = np.vstack([cd.eq_matrix, -(cd.scale[:, None] * cd.basis)])
+        # The cone slack is scale * f = scale * (offset + basis x): diag(mu_i, 1, 1) f_i in SOC(3),
+        # diag(mu_i, 1, 1, 1) x_i in SOC(4) for a soft contact (x = W f); then the limits.
+        a = cone_rows(cd)
         n_eq = cd.eq_matrix.shape[0]
         cones = [clarabel.ZeroConeT(n_eq)] if n_eq else []
-        cones += [clarabel.SecondOrderConeT(3) for _ in range(formulation.n_contacts)]
+        cones += [clarabel.SecondOrderConeT(d) for d in cone_sizes(cd, formulation.n_contacts)]
+        if n_limits(cd):
+            cones.append(clarabel.NonnegativeConeT(n_limits(cd)))
         return clarabel_build(diagonal_csc(cd.dim, 2.0), np.zeros(cd.dim), a, cone_rhs(cd), cones, options, cd)
 
     def update(self, built: Any, formulation: Formulation, options: Mapping[str, Any]) -> bool:
@@ -168,6 +178,7 @@ class QpClarabel(_ClarabelPhases, ExternalQpMethod):
     name = "qp-clarabel"
     description = "The pyramid QP through Clarabel's own API (the pyramid reference)"
     family = "interior-point"
+    supports = ALL_FEATURES
     requires = ("clarabel",)
     options = _ClarabelMethod.options
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.problems import Formulation
+from graspbench.problems.model import FEATURES
 
 from ..base import Cone, MethodResult, Status, unbalanceable
 from ..external import SolverAdapter
@@ -98,6 +99,36 @@ def _cone_problem(form: str, n: int, dim: int, eq_rows: int) -> tuple[Any, dict[
     return cp.Problem(cp.Minimize(cp.sum_squares(x)), constraints), params, x
 
 
+def _model_problem(
+    form: str, dim: int, eq_rows: int, groups: tuple[tuple[int, int], ...], limits: int
+) -> tuple[Any, dict[str, Any], Any]:
+    """The exact cones of the other contact models (soft cones, limits), in either form: the cone
+    slack ``scale * f`` (x = W f for a soft contact) as parameters ``B x + o`` per group of contacts
+    of one cone dimension d (``groups``: (d, count)), ``||(B x + o)[1:d]|| <= (B x + o)[0]`` with mu
+    folded into the normal rows; the limits ``L x <= u`` as parameters."""
+    import cvxpy as cp
+
+    x = cp.Variable(dim)
+    params: dict[str, Any] = {}
+    constraints = []
+    if form == "full":
+        params["eq_matrix"] = cp.Parameter((eq_rows, dim))
+        params["eq_rhs"] = cp.Parameter(eq_rows)
+        constraints.append(params["eq_matrix"] @ x == params["eq_rhs"])
+    for d, count in groups:
+        parts = []
+        for k in range(d):
+            params[f"g{d}_{k}_basis"] = cp.Parameter((count, dim))
+            params[f"g{d}_{k}_offset"] = cp.Parameter(count)
+            parts.append(params[f"g{d}_{k}_basis"] @ x + params[f"g{d}_{k}_offset"])
+        constraints.append(cp.SOC(parts[0], cp.vstack(parts[1:]), axis=0))
+    if limits:
+        params["limit_matrix"] = cp.Parameter((limits, dim))
+        params["limit_upper"] = cp.Parameter(limits)
+        constraints.append(params["limit_matrix"] @ x <= params["limit_upper"])
+    return cp.Problem(cp.Minimize(cp.sum_squares(x)), constraints), params, x
+
+
 @dataclass(eq=False, slots=True)
 class BuiltCvxpy:
     problem: Any  # a cached DPP problem with its parameters set
@@ -161,6 +192,7 @@ class QpCvxpy(_CvxpyMethod):
     name = "qp-cvxpy"
     description = "The pyramid QP through cvxpy (DPP, built once per shape) with Clarabel: the modelling layer's cost"
     cone = Cone.PYRAMID
+    supports = frozenset(FEATURES)
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         early = unbalanceable(formulation)
@@ -180,6 +212,7 @@ class SocpCvxpy(_CvxpyMethod):
     name = "socp-cvxpy"
     description = "Exact friction cones, min ||f||^2, through cvxpy (DPP, built once per shape) with Clarabel"
     cone = Cone.EXACT
+    supports = frozenset(FEATURES)
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
         early = unbalanceable(formulation)
@@ -187,6 +220,8 @@ class SocpCvxpy(_CvxpyMethod):
             return early
         n = formulation.n_contacts
         cd = cone_data(formulation, options["form"])  # the full form when the null space is empty
+        if formulation.scaled or cd.limit_matrix is not None:
+            return self._build_models(formulation, cd, options)
         if cd.form == "full":
             values = {"mu": formulation.mu, "eq_matrix": cd.eq_matrix, "eq_rhs": cd.eq_rhs}
         else:
@@ -198,4 +233,28 @@ class SocpCvxpy(_CvxpyMethod):
         n_eq = cd.eq_matrix.shape[0]
         key = ("socp", cd.form, n, cd.dim, n_eq)
         entry, compiled = _cached(key, lambda: _cone_problem(cd.form, n, cd.dim, n_eq))
+        return self._built(entry, compiled, values, options, cd.to_forces)
+
+    def _build_models(self, formulation: Formulation, cd: Any, options: Mapping[str, Any]) -> Any:
+        dims = np.array(cd.dims or [3] * formulation.n_contacts)
+        starts = np.concatenate([[0], np.cumsum(dims)])[:-1]
+        basis, offset = cd.scale[:, None] * cd.basis, cd.scale * cd.offset  # mu folded into fn
+        values: dict[str, Any] = {}
+        groups = []
+        for d in (3, 4):
+            members = starts[dims == d]
+            if not len(members):
+                continue
+            groups.append((d, len(members)))
+            for k in range(d):
+                values[f"g{d}_{k}_basis"] = basis[members + k]
+                values[f"g{d}_{k}_offset"] = offset[members + k]
+        n_eq = cd.eq_matrix.shape[0]
+        if cd.form == "full":
+            values.update(eq_matrix=cd.eq_matrix, eq_rhs=cd.eq_rhs)
+        limits = 0 if cd.limit_matrix is None else cd.limit_matrix.shape[0]
+        if limits:
+            values.update(limit_matrix=cd.limit_matrix, limit_upper=cd.limit_upper)
+        key = ("socp-models", cd.form, cd.dim, n_eq, tuple(groups), limits)
+        entry, compiled = _cached(key, lambda: _model_problem(cd.form, cd.dim, n_eq, tuple(groups), limits))
         return self._built(entry, compiled, values, options, cd.to_forces)

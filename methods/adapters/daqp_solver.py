@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, MethodResult, Option, Status
 from ..external import BuiltQp, ExternalQpMethod
@@ -40,6 +41,7 @@ EXITFLAGS = {
 
 
 class QpDaqp(ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-daqp"
     description = "The pyramid QP through DAQP's own API (dual active set); warm start from multipliers"
     family = "active-set"

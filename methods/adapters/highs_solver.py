@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, MethodResult, Objective, Status
 from ..external import ExternalQpMethod
@@ -156,6 +157,7 @@ class _HighsPhases:
 
 
 class QpHighs(_HighsPhases, ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-highs"
     description = "The pyramid QP through HiGHS's QP solver (highspy, own API)"
     family = "active-set"
@@ -175,6 +177,7 @@ class QpHighs(_HighsPhases, ExternalQpMethod):
 
 class _NormalForceLp(_HighsPhases, ExternalQpMethod):
     """min sum_i fn_i or max_i fn_i over the pyramid, in f (full) or h (reduced)."""
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
 
     family = "lp"
     requires = ("highspy",)
@@ -183,8 +186,10 @@ class _NormalForceLp(_HighsPhases, ExternalQpMethod):
         new_highs()  # the first instance of a process prints a banner (swallowed): not in a timing
 
     def build_qp(self, data: QpData, options: Mapping[str, Any]) -> BuiltHighs:
-        # fn_i = offset[3i] + basis[3i] x in either form.
-        normal_rows, normal_offset = data.basis[0::3], data.offset[0::3]
+        # fn_i = offset[3i] + basis[3i] x in either form (at each contact's fn for the other
+        # contact models: W is 1 there, so the scaled rows are fn's own).
+        index = slice(0, None, 3) if data.normal_index is None else data.normal_index
+        normal_rows, normal_offset = data.basis[index], data.offset[index]
         n = normal_rows.shape[0]
         matrix, lower, upper = stacked_rows(data)
         dim = matrix.shape[1]

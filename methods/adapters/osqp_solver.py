@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, MethodResult, Status
 from ..external import BuiltQp, ExternalQpMethod
@@ -59,6 +60,7 @@ def osqp_status(code: int) -> Status:
 
 
 class QpOsqp(ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-osqp"
     description = "The pyramid QP through OSQP's own API (ADMM, polished); warm start from x, y"
     family = "first-order"

@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, MethodResult, Status
 from ..external import BuiltQp, ExternalQpMethod
@@ -30,6 +31,7 @@ def piqp_status(code: Any) -> Status:
 
 
 class QpPiqp(ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-piqp"
     description = "The pyramid QP through PIQP's dense interface (proximal interior point)"
     family = "interior-point"

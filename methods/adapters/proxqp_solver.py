@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, MethodResult, Status
 from ..external import BuiltQp, ExternalQpMethod
@@ -35,6 +36,7 @@ def proxqp_status(code: Any) -> Status:
 
 
 class QpProxqp(ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-proxqp"
     description = "The pyramid QP through ProxQP (proxsuite, dense backend); warm start from x, y, z"
     family = "aug-lagrangian"

@@ -54,6 +54,7 @@ class QpData:
     offset: np.ndarray  # 0 (full form) or f_p (reduced)
     weights: np.ndarray | None = None  # W of a soft grasp: the forces are (offset + basis x) / W
     n_faces: int = -1  # the face rows of in_matrix (the rest are limits); -1: every row
+    normal_index: np.ndarray | None = None  # each contact's fn in f (None: every third entry)
 
     def to_forces(self, x: np.ndarray) -> np.ndarray:
         f = self.offset + self.basis @ x
@@ -130,8 +131,30 @@ def cone_data(formulation: Formulation, form: str) -> ConeData:
 
 
 def cone_rhs(cd: ConeData) -> np.ndarray:
-    """The right-hand side of the exact-cone rows A x + s = rhs: the equalities, then scale * offset."""
-    return np.concatenate([cd.eq_rhs, cd.scale * cd.offset])
+    """The right-hand side of the exact-cone rows A x + s = rhs: the equalities, then scale * offset,
+    then the limits' (``cone_rows``)."""
+    if cd.limit_matrix is None:
+        return np.concatenate([cd.eq_rhs, cd.scale * cd.offset])
+    return np.concatenate([cd.eq_rhs, cd.scale * cd.offset, cd.limit_upper])
+
+
+def cone_rows(cd: ConeData) -> np.ndarray:
+    """The matrix A of the exact-cone rows A x + s = rhs (``cone_rhs``): the equalities (s = 0),
+    the cones' slack s = scale * f (one second-order cone of ``cd.dims[i]`` per contact), then the
+    limits L x + s = u, s >= 0."""
+    blocks = [cd.eq_matrix, -(cd.scale[:, None] * cd.basis)]
+    if cd.limit_matrix is not None:
+        blocks.append(cd.limit_matrix)
+    return np.vstack(blocks)
+
+
+def cone_sizes(cd: ConeData, n_contacts: int) -> list[int]:
+    """Each contact's second-order cone dimension (3, 4 for a soft contact) in order."""
+    return list(cd.dims) if cd.dims else [3] * n_contacts
+
+
+def n_limits(cd: ConeData) -> int:
+    return 0 if cd.limit_matrix is None else cd.limit_matrix.shape[0]
 
 
 def updated_cone_data(cd: ConeData, formulation: Formulation) -> ConeData:
@@ -150,6 +173,7 @@ def qp_data(formulation: Formulation, form: str) -> QpData:
     weights = formulation.weights if formulation.scaled else None
     n_faces = formulation.face_matrix.shape[0]
     limits = formulation.limit_matrix
+    index = formulation.problem.grasp.normal_indices() if formulation.scaled else None
     if form == "full":
         eq, rhs = equilibrium_rows(formulation)
         faces = np.array(formulation.face_matrix)
@@ -157,7 +181,7 @@ def qp_data(formulation: Formulation, form: str) -> QpData:
         if limits.shape[0]:
             faces, upper = np.vstack([faces, limits]), np.concatenate([upper, formulation.limit_upper])
         k = formulation.n_vars
-        return QpData(form, eq, rhs, faces, upper, np.eye(k), np.zeros(k), weights, n_faces)
+        return QpData(form, eq, rhs, faces, upper, np.eye(k), np.zeros(k), weights, n_faces, index)
     k = formulation.null_dim
     rows, upper = np.array(formulation.reduced_matrix), -np.array(formulation.reduced_offset)
     if limits.shape[0]:
@@ -166,7 +190,7 @@ def qp_data(formulation: Formulation, form: str) -> QpData:
         upper = np.concatenate([upper, formulation.limit_upper - limits @ formulation.particular])
     return QpData(
         form, np.zeros((0, k)), np.zeros(0), rows, upper, formulation.null_space.basis, formulation.particular,
-        weights, n_faces,
+        weights, n_faces, index,
     )  # fmt: skip
 
 

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from graspbench.problems.model import FEATURES
 
 from ..base import MethodResult, Status
 from ..external import BuiltQp, ExternalQpMethod
@@ -20,6 +21,7 @@ from .qp_data import QpData
 
 
 class QpQuadprog(ExternalQpMethod):
+    supports = frozenset(FEATURES)  # the faces and limits are rows of its QP (qp_data)
     name = "qp-quadprog"
     description = "The pyramid QP through quadprog (Goldfarb-Idnani); no tolerances, no warm start"
     family = "active-set"

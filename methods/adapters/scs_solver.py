@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.problems import Formulation
+from graspbench.problems.model import FEATURES
 
 from ..base import ACCURACY, Cone, MethodResult, Status, unbalanceable
 from ..external import SolverAdapter
@@ -23,7 +24,10 @@ from .qp_data import (
     ConeData,
     cone_data,
     cone_rhs,
+    cone_rows,
+    cone_sizes,
     diagonal_csc,
+    n_limits,
     to_csc,
     updated_cone_data,
     warm_vectors,
@@ -36,6 +40,17 @@ SCS_STATUS = {
     -2: Status.INFEASIBLE,
     -7: Status.INFEASIBLE,  # infeasible inaccurate: SCS's best guess is a Farkas certificate
 }
+
+
+def _scs_order(cd: Any) -> np.ndarray:
+    """The rows of ``cone_rows`` in SCS's cone order: zero, nonnegative (the limits), second-order."""
+    k, n_eq = n_limits(cd), cd.eq_matrix.shape[0]
+    total = n_eq + cd.scale.size + k
+    return np.concatenate([np.arange(n_eq), np.arange(total - k, total), np.arange(n_eq, total - k)])
+
+
+def _scs_rhs(cd: Any) -> np.ndarray:
+    return cone_rhs(cd)[_scs_order(cd)] if n_limits(cd) else cone_rhs(cd)
 
 
 @dataclass(eq=False, slots=True)
@@ -52,6 +67,7 @@ class SocpScs(SolverAdapter):
     cone = Cone.EXACT
     requires = ("scs",)
     supports_warm_start = True
+    supports = frozenset(FEATURES)
     options = {"accuracy": "high", "form": "reduced", "max_iter": 100000}
 
     def build(self, formulation: Formulation, options: Mapping[str, Any]) -> Any:
@@ -62,10 +78,13 @@ class SocpScs(SolverAdapter):
             return early
         cd = cone_data(formulation, options["form"])
         dim = cd.dim
-        # SCS: A x + s = b, s in {0}^eq x SOC(3)^n; the cone slack is scale * f.
-        a = np.vstack([cd.eq_matrix, -(cd.scale[:, None] * cd.basis)])
-        data = {"P": diagonal_csc(dim, 2.0), "A": to_csc(a), "b": cone_rhs(cd), "c": np.zeros(dim)}
-        cone = {"z": cd.eq_matrix.shape[0], "q": [3] * formulation.n_contacts}
+        # SCS: A x + s = b, s in {0}^eq x SOC(3 or 4)^n x R+^limits; the cone slack is scale * f.
+        # SCS orders its cones zero, nonnegative, second-order: the limit rows move ahead of the cones.
+        a = cone_rows(cd)[_scs_order(cd)]
+        b = _scs_rhs(cd)
+        k, n_eq = n_limits(cd), cd.eq_matrix.shape[0]
+        data = {"P": diagonal_csc(dim, 2.0), "A": to_csc(a), "b": b, "c": np.zeros(dim)}
+        cone = {"z": n_eq, "l": k, "q": cone_sizes(cd, formulation.n_contacts)}
         tol = ACCURACY[options["accuracy"]]
         solver = scs.SCS(
             data,
@@ -83,7 +102,7 @@ class SocpScs(SolverAdapter):
         if not isinstance(built, BuiltScs) or unbalanceable(formulation) is not None:
             return False
         cd = updated_cone_data(built.data, formulation)
-        built.solver.update(b=cone_rhs(cd))
+        built.solver.update(b=_scs_rhs(cd))
         built.data = cd
         return True
 

@@ -51,6 +51,9 @@ def list_families(as_json: bool) -> int:
     return 0
 
 
+MODEL_LETTERS = {"soft": "s", "normal_bounds": "b", "torque_limits": "t"}
+
+
 def run(args: argparse.Namespace) -> int:
     if args.what == "families":
         return list_families(args.json)
@@ -59,14 +62,18 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
     else:
         width = max(len(r["name"]) for r in rows)
-        print(f"{'method':<{width}}  cone     objective   family            avail  warm  description")
+        # supports: s = soft-finger contacts, b = normal-force bounds, t = joint-torque rows ("-": point only)
+        print(f"{'method':<{width}}  cone     objective   family            avail  warm  models  description")
         for r in rows:
             avail = "yes" if r["available"] else "no"
             warm = "yes" if r["warm_start"] else "no"
+            models = "".join(MODEL_LETTERS[f] for f in r["supports"]) or "-"
             print(
                 f"{r['name']:<{width}}  {r['cone']:<8} {r['objective']:<11} {r['family']:<17} {avail:<6} {warm:<5} "
-                f"{r['description']}"
+                f"{models:<7} {r['description']}"
             )
+        print("models: s soft-finger contacts (torsion), b normal-force bounds, t joint-torque rows; "
+              "- point contacts only (other cells: unsupported)")
     for line in plugin_errors:
         print(f"warning: {line}", file=sys.stderr)
     return 0

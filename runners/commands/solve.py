@@ -144,9 +144,10 @@ def format_record(record: dict) -> str:
     if record["forces"] is not None:
         m = record["metrics"]
         lines.append(f"  ||f|| = {record['objective']:.6g}")
-        lines.append("  contact        fn         ft1         ft2")
-        for i, (fn, t1, t2) in enumerate(record["forces"], 1):
-            lines.append(f"  {i:>7} {fn:>11.5f} {t1:>11.5f} {t2:>11.5f}")
+        soft = any(len(f) == 4 for f in record["forces"])
+        lines.append("  contact        fn         ft1         ft2" + ("          tn" if soft else ""))
+        for i, force in enumerate(record["forces"], 1):  # [fn, ft1, ft2] or [fn, ft1, ft2, tn]
+            lines.append(f"  {i:>7}" + "".join(f" {v:>11.5f}" for v in force))
 
         def gap(v: float | None) -> str:
             return "n/a" if v is None else f"{v:+.3e}"
@@ -154,6 +155,7 @@ def format_record(record: dict) -> str:
         lines.append(
             f"  equilibrium residual {m['equilibrium_residual']:.2e}, cone violation {m['cone_violation']:.2e}, "
             f"pyramid violation {m['pyramid_violation']:.2e}"
+            + (f", limit violation {m['limit_violation']:.2e}" if m.get("limit_violation") else "")
         )
         lines.append(f"  gap to pyramid optimum {gap(m['pyramid_gap'])}, to exact-cone optimum {gap(m['cone_gap'])}")
     return "\n".join(lines)
