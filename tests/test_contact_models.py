@@ -5,6 +5,7 @@ The data model and its files here; the judge, the methods and the linearizations
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -137,3 +138,140 @@ def test_contacts_made_in_code_default_to_the_point_model() -> None:
     c = Contact.create([0, 0, 0], [0, 0, 1], 0.5)
     g = Grasp.from_contacts([c])
     assert c.dim == 3 and g.features == frozenset() and g.limit_rows()[0].shape == (0, 3)
+
+
+# --- the judge -------------------------------------------------------------------------------------
+
+
+def _judged(problem, forces, cone="exact"):
+    from graspbench.methods import MethodResult, Status
+    from graspbench.runners import checking
+    from graspbench.runners.judge import judge, solve_reference
+
+    copy = checking.ProblemCopy.of(problem, 8, "outer")
+    refs = {kind: solve_reference(problem, 8, "outer", kind) for kind in ("pyramid", "exact")}
+    result = MethodResult(Status.OPTIMAL, np.asarray(forces, dtype=float), 1, "")
+    return judge(copy, result, cone, "l2", checking.tolerance(), refs), refs
+
+
+def _optimum(problem):
+    import graspbench
+
+    result = graspbench.solve(problem, "socp-clarabel", faces=8)
+    assert result.status == "optimal"
+    return np.concatenate(list(result.forces))
+
+
+def test_the_judge_accepts_the_optimum_and_catches_a_soft_cone_violation() -> None:
+    problem = load_problem("problems/examples/soft-pinch.json")
+    f = _optimum(problem)
+    verdict, refs = _judged(problem, f)
+    assert verdict.status == "optimal" and refs["exact"].trusted
+    assert refs["exact"].objective == pytest.approx(problem.grasp.objective(f), rel=1e-7)
+    bad = f.copy()
+    bad[3] *= 1.05  # 5% more torsion than the cone allows: balanced by nothing, but off the cone first
+    bad[7] *= 1.05
+    verdict, _ = _judged(problem, bad)
+    assert verdict.status == "inaccurate" and "cone violation" in verdict.message
+
+
+def test_the_judge_catches_a_bound_beyond_its_limit() -> None:
+    problem = load_problem("problems/examples/bounded-grasp.json")
+    f = _optimum(problem)
+    assert _judged(problem, f)[0].status == "optimal"
+    # the free optimum balances the wrench inside the cones but pushes past max_normal
+    free = json.loads(dumps_problem(problem))
+    for c in free["contacts"]:
+        c.pop("max_normal", None)
+        c.pop("min_normal", None)
+    f_free = _optimum(loads_problem(json.dumps(free)))
+    verdict, _ = _judged(problem, f_free)
+    assert verdict.status == "inaccurate" and "limit violation" in verdict.message
+    assert verdict.metrics["limit_violation"] > 1e-3
+
+
+def test_the_dual_bound_with_limits_is_below_the_optimum_and_reaches_it() -> None:
+    from graspbench.runners import certify, checking
+
+    for name in ("bounded-grasp", "torque-grasp"):
+        problem = load_problem(f"problems/examples/{name}.json")
+        f = _optimum(problem)
+        copy = checking.ProblemCopy.of(problem, 8, "outer")
+        x = copy.to_x(f)
+        optimum = float(np.linalg.norm(x))
+        bound = certify.lower_bound(x, copy.grasp_matrix, copy.wrench, copy.mu, None, 1e-9, copy.cone_dims,
+                                    copy.limits).lower  # fmt: skip
+        assert bound <= optimum * (1 + 1e-9) and bound >= optimum * (1 - 1e-6)
+        # without the limits' multipliers the bound is of the problem without limits: strictly lower
+        loose = certify.lower_bound(x, copy.grasp_matrix, copy.wrench, copy.mu, None, 1e-9, copy.cone_dims).lower
+        assert loose < optimum * (1 - 1e-4)
+
+
+# --- the soft cone's linearizations -----------------------------------------------------------------
+
+
+def _random_soft_problem(rng):
+    from graspbench.problems.model import GraspProblem
+
+    contacts = []
+    for _ in range(3):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        contacts.append(Contact.create(-0.04 * n + rng.normal(scale=0.005, size=3), n, rng.uniform(0.3, 0.9),
+                                       torsion=rng.uniform(0.001, 0.02)))  # fmt: skip
+    wrench = np.concatenate([rng.normal(size=3), rng.normal(scale=0.02, size=3)])
+    return GraspProblem.create(Grasp.from_contacts(contacts), wrench, "random-soft")
+
+
+@pytest.mark.parametrize("faces", [3, 4, 8, 16, 32])
+def test_the_inner_and_outer_soft_linearizations_bracket_the_exact_optimum(faces) -> None:
+    import graspbench
+
+    rng = np.random.default_rng(faces)
+    checked = 0
+    for _ in range(12):
+        problem = _random_soft_problem(rng)
+        exact = graspbench.solve(problem, "socp-clarabel", faces=faces)
+        inner = graspbench.solve(problem, "qp-clarabel", faces=faces, pyramid="inner")
+        outer = graspbench.solve(problem, "qp-clarabel", faces=faces, pyramid="outer")
+        if exact.status != "optimal":
+            assert inner.status == "infeasible"  # a restriction of an infeasible problem is infeasible
+            continue
+        assert outer.status == "optimal"
+        assert outer.objective <= exact.objective * (1 + 1e-6)
+        if inner.status == "optimal":
+            assert inner.objective >= exact.objective * (1 - 1e-6)
+            checked += 1
+    assert checked >= 3
+
+
+def test_the_bracket_closes_as_the_faces_grow() -> None:
+    from graspbench.problems.soft_cone import sphere_directions
+
+    radii = [sphere_directions(2 * m)[1] for m in (4, 16, 64, 256)]
+    assert all(a > b for a, b in itertools.pairwise(radii)) and radii[-1] < 1.01
+
+
+def test_the_inner_faces_lie_inside_the_elliptic_cone_and_the_outer_contain_it() -> None:
+    from graspbench.problems.soft_cone import mujoco_soft_faces, soft_faces
+
+    mu, mu_t = 0.6, 0.01
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(4000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    on_cone = np.column_stack([np.ones(len(u)), mu * u[:, 0], mu * u[:, 1], mu_t * u[:, 2]])  # fn = 1
+    for m in (4, 12):
+        assert np.all(soft_faces(m, mu, mu_t, "outer") @ on_cone.T <= 1e-12)  # the cone is inside the outer
+        # the inner polyhedron lies inside the cone: along sampled rays of the cone's surface at
+        # fn = 1, the ray leaves the polyhedron before it reaches the surface
+        inner = soft_faces(m, mu, mu_t, "inner")
+        for v in u:
+            ray = np.array([0.0, mu * v[0], mu * v[1], mu_t * v[2]])
+            t = np.min(1.0 / np.maximum(inner[:, 1:] @ ray[1:] / -inner[:, 0], 1e-300))  # largest t inside
+            assert t <= 1.0 + 1e-9  # at fn = 1 the ray leaves the inner polyhedron before the cone
+    mj = mujoco_soft_faces(mu, mu_t)
+    scales = np.array([mu, mu, mu_t])
+    edges = np.array([[1.0, *(s * scales * (np.arange(3) == i))] for i in range(3) for s in (1, -1)])
+    assert np.all(mj @ edges.T <= 1e-12) and np.allclose(np.sort(np.abs(mj @ edges.T), axis=0)[0], 0)
+    inside = np.array([1.0, 0.5 * mu, 0.2 * mu, 0.2 * mu_t])  # |.|/mu sums to 0.9 <= 1
+    assert np.all(mj @ inside <= 0) and not np.all(mj @ np.array([1.0, 0.7 * mu, 0.0, 0.4 * mu_t]) <= 0)
