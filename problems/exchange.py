@@ -40,6 +40,14 @@ class ExchangeError(ProblemError):
 # --- qpbenchmark Parquet ---------------------------------------------------------------------------
 
 
+def point_contacts_only(problem: GraspProblem, fmt: str) -> None:
+    """The exchange formats hold point-contact problems: their readers recover a grasp from the
+    pyramid's or the cones' shape, which soft cones and limit rows would not round-trip."""
+    if problem.grasp.features:
+        models = ", ".join(sorted(problem.grasp.features))
+        raise ProblemError(problem.name, f"the {fmt} export holds point-contact problems only, not {models}")
+
+
 def qp_name(label: str, faces: int, pyramid: str) -> str:
     """A problem-list name that says the pyramid, so the grasp can be read back from the row."""
     return f"{label}-m{int(faces)}-{check_pyramid(pyramid)}"
@@ -47,6 +55,7 @@ def qp_name(label: str, faces: int, pyramid: str) -> str:
 
 def pyramid_qp(problem: GraspProblem, faces: int, pyramid: str, label: str | None = None) -> dict[str, Any]:
     """The pyramid QP of a grasp as a qpbenchmark problem (dense arrays, not yet flattened)."""
+    point_contacts_only(problem, "qpbenchmark")
     n_vars = 3 * problem.n_contacts
     face_matrix = pyramid_matrix(faces, problem.grasp.mu, pyramid)
     return {
@@ -145,6 +154,7 @@ def _num(value: float) -> str:
 
 def exact_socp_cbf(problem: GraspProblem, label: str | None = None) -> str:
     """The exact-cone problem ``min ||f||`` as a CBF file (see the module docstring)."""
+    point_contacts_only(problem, "cbf")
     g = np.asarray(problem.grasp.grasp_matrix, dtype=float)
     w = np.asarray(problem.wrench, dtype=float)
     mu = np.asarray(problem.grasp.mu, dtype=float)

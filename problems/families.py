@@ -503,6 +503,66 @@ FAMILIES: dict[str, Family] = {
 }
 
 
+def _contact_model_families() -> list[Family]:
+    """The families of the other contact models (``problems.contact_families``)."""
+    from . import contact_families as cf
+
+    soft = [
+        Family(
+            f"soft-{base}",
+            f"{FAMILIES[base].description}; soft fingers (torsion mu_t in [torsion_min, torsion_max])",
+            cf.soft_variant(base),
+            {**FAMILIES[base].parameters, **cf.TORSION_PARAMS},
+            n_range=FAMILIES[base].n_range,
+        )
+        for base in cf.SOFT_BASES
+    ]
+    return [
+        *soft,
+        Family(
+            "soft-pinch",
+            "Two antipodal soft fingers under a weight and a moment about their axis (infeasible with point contacts)",
+            cf.soft_pinch,
+            {
+                **_RADIUS,
+                "scale": (1.0, "the weight's magnitude"),
+                "moment_share": (0.5, "the moment about the axis, a share of what the torsion holds"),
+                **cf.TORSION_PARAMS,
+            },
+            fixed_n=2,
+        ),
+        Family(
+            "bounded-fingertips",
+            "The fingertips layout with a binding cap on every normal force and a minimum squeeze",
+            cf.bounded_fingertips,
+            {
+                **FAMILIES["fingertips"].parameters,
+                "factor": (1.05, "the cap at least this times the least largest normal force an answer needs (> 1)"),
+                "raise": (1.5, "the squeeze over the free least-norm answer's smallest normal force"),
+                "squeeze": (0.05, "the minimum normal force, a share of the wrench's force"),
+            },
+            n_range=FAMILIES["fingertips"].n_range,
+        ),
+        Family(
+            "stance",
+            "A legged robot's balance: 3-4 point feet, gravity plus a commanded acceleration, normal bounds per foot",
+            cf.stance(patch=False),
+            dict(cf.STANCE_PARAMS),
+            n_range=(3, 4),
+        ),
+        Family(
+            "stance-patch",
+            "2-4 feet as 4-corner patches (n = 8, 12, 16); each foot's total normal force bounded (a torque row)",
+            cf.stance(patch=True),
+            dict(cf.STANCE_PARAMS),
+            n_range=(8, 16),
+        ),
+    ]
+
+
+FAMILIES.update((f.name, f) for f in _contact_model_families())
+
+
 def get_family(name: str) -> Family:
     if name not in FAMILIES:
         raise FamilyError(f"unknown family {name!r} (known: {', '.join(FAMILIES)})")

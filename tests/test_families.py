@@ -27,7 +27,7 @@ def _ids(family: str, n: int = 3, mu: float = 0.5, count: int = 3, seed: int = 0
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_same_seed_same_ids_and_metadata(family: str) -> None:
-    n = 2 if family in ("pinch",) else 3
+    n = 2 if family in ("pinch",) else max(3, FAMILIES[family].n_range[0])
     first, second = generate_cases(family, n, 0.5, 2, seed=7), generate_cases(family, n, 0.5, 2, seed=7)
     assert [[problem_id(p) for p in c] for c in first] == [[problem_id(p) for p in c] for c in second]
     for case in first:
