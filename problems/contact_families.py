@@ -6,7 +6,8 @@ it holds its wrench on every cone, linearization and limit a sweep solves with
 
 - ``soft-<family>``: the generated family's grasp with a torsional coefficient per contact, drawn
   uniformly in ``[torsion_min, torsion_max]`` (default 1-20 mm: fingertip pads; MuJoCo's default
-  ``friction[1]`` is 5 mm).
+  ``friction[1]`` is 5 mm), kept where the soft grasp holds; each records its point-contact twin's
+  exact optimum (``params.point_optimum``, None where the twin cannot hold the wrench).
 - ``soft-pinch``: two antipodal soft fingers under a weight and a moment about the line through
   them, which no point-contact force can make (the point grasp's G has rank 5 and the moment is
   outside its range): infeasible with point contacts by construction, feasible with torsion.
@@ -64,21 +65,39 @@ def _remade(contact: Contact, **fields: Any) -> Contact:
     return Contact.create(contact.position, contact.normal, contact.mu, [contact.t1, contact.t2], **keep)
 
 
+# The surface families' samplers (families.py): their soft variants draw the geometry themselves,
+# kept where the soft grasp holds, whether or not its point-contact twin would.
+SURFACES = {"sphere": ("_on_sphere", "radius"), "cylinder": ("_on_cylinder", "height"),
+            "box": ("_on_box", "a"), "ellipsoid": ("_on_ellipsoid", "a")}  # fmt: skip
+
+
 def soft_variant(base: str) -> Any:
-    """The generator of ``soft-<base>``: the base family's draw with torsion on every contact."""
+    """The generator of ``soft-<base>``: the base family's draw with torsion on every contact. A
+    surface family's draw is kept when the soft grasp holds its wrench (its point-contact twin may
+    not: the share of those is what torsion buys); ``fingertips`` keeps its own draw (which holds
+    with point contacts). Every problem records its point-contact twin's exact optimum
+    (``point_optimum``, None where the twin is infeasible; Clarabel, uncertified)."""
 
     def generate(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
-        from .families import FAMILIES
+        from . import families
 
-        base_generator = FAMILIES[base].generator
         for attempt in range(1, MAX_DRAWS + 1):
-            problems, _, extra = base_generator(rng, n, mu, p)
-            point = problems[0]
+            if base in SURFACES:
+                sampler, lever = getattr(families, SURFACES[base][0]), SURFACES[base][1]
+                points = [sampler(rng, p) for _ in range(n)]
+                point_contacts = [families._contact(rng, x, normal, mu) for x, normal in points]
+                wrench = families._wrench(rng, p["wrench"], p["scale"], float(p[lever]))
+                extra: dict[str, Any] = {}
+            else:
+                problems, _, extra = families.FAMILIES[base].generator(rng, n, mu, p)
+                point_contacts, wrench = list(problems[0].grasp.contacts), problems[0].wrench
             torsion = _torsions(rng, n, p)
-            contacts = [_remade(c, torsion=float(t)) for c, t in zip(point.grasp.contacts, torsion, strict=True)]
+            contacts = [_remade(c, torsion=float(t)) for c, t in zip(point_contacts, torsion, strict=True)]
             grasp = Grasp.from_contacts(contacts)
-            if robustly_feasible(grasp, point.wrench):
-                return [GraspProblem.create(grasp, point.wrench)], "feasible", {**extra, "soft_draws": attempt}
+            if robustly_feasible(grasp, wrench):
+                twin = _point_optimum(Grasp.from_contacts(point_contacts), wrench)
+                info = {"soft_draws": attempt, "point_optimum": twin, "point_feasible": twin is not None}
+                return [GraspProblem.create(grasp, wrench)], "feasible", {**extra, **info}
         raise _fail(f"family soft-{base}: no soft grasp held its wrench in {MAX_DRAWS} draws")
 
     return generate
@@ -145,9 +164,20 @@ def _smallest_largest_normal(grasp: Grasp, wrench: np.ndarray) -> float | None:
     return float(found.x[-1]) if found.status == 0 else None
 
 
+def _point_optimum(grasp: Grasp, wrench: np.ndarray) -> float | None:
+    """||f|| of the least-norm point-contact answer on the exact cones (None: infeasible or failed)."""
+    found = _least_norm(grasp, wrench)
+    return None if found is None else round(float(np.linalg.norm(found)), 12)
+
+
 def _least_norm_normals(grasp: Grasp, wrench: np.ndarray) -> np.ndarray | None:
-    """The normal forces of the least-norm point-contact answer on the exact cones, by Clarabel
-    (a generator's estimate, never a reference: the runner certifies its own)."""
+    found = _least_norm(grasp, wrench)
+    return None if found is None else found[grasp.normal_indices()]
+
+
+def _least_norm(grasp: Grasp, wrench: np.ndarray) -> np.ndarray | None:
+    """The least-norm point-contact answer on the exact cones, by Clarabel (a generator's estimate,
+    never a reference: the runner certifies its own)."""
     import clarabel
     from scipy import sparse
 
@@ -163,7 +193,7 @@ def _least_norm_normals(grasp: Grasp, wrench: np.ndarray) -> np.ndarray | None:
                                       settings).solve()  # fmt: skip
     if solution.status != clarabel.SolverStatus.Solved:
         return None
-    return np.asarray(solution.x)[grasp.normal_indices()]
+    return np.asarray(solution.x)
 
 
 def bounded_fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:

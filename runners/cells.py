@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from graspbench.problems.contract import Status, outcome_defaults
+from graspbench.problems.model import NORMAL_BOUNDS, SOFT, TORQUE_LIMITS, contact_model
 
 from .instances import forget, prepared
 from .tasks import CellTask, RefsTask
@@ -23,7 +24,8 @@ def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
     pyramid), at high accuracy; and, for the report's bracket, the exact-cone optimum at the scaled
     friction coefficient of each (faces, pyramid): mu / cos(pi/m) for the outer pyramid (which lies
     inside that cone), mu cos(pi/m) for the inner one (which contains it), stored as pyramid
-    ``exact-scaled-outer`` / ``exact-scaled-inner`` at faces m."""
+    ``exact-scaled-outer`` / ``exact-scaled-inner`` at faces m (a soft contact's own factors:
+    ``bracket_factors``)."""
 
     from graspbench.problems import problem_from_dict
 
@@ -42,21 +44,51 @@ def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
         out.append(
             {"problem_id": task.id, "faces": faces, "pyramid": pyramid, **solve("qp-clarabel", faces, pyramid)}
         )
-        factor = 1.0 / math.cos(math.pi / faces) if pyramid == "outer" else math.cos(math.pi / faces)
-        scaled = _scaled_friction(task.problem, factor)
+        scaled = _scaled_friction(task.problem, faces, pyramid)
         out.append({"problem_id": task.id, "faces": faces, "pyramid": f"exact-scaled-{pyramid}",
                     **solve("socp-clarabel", 3, "outer", problem_from_dict(scaled))})
     return out
 
 
-def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, Any]:
-    """A problem document with every friction coefficient multiplied by ``factor``."""
+def bracket_factors(faces: int, pyramid: str) -> tuple[float, float]:
+    """The friction factor of the bracket's scaled cones at m faces: (point contact, soft contact).
+    A point contact's outer pyramid lies inside the cone of mu / cos(pi/m) and its inner one contains
+    the cone of mu cos(pi/m); a soft contact's outer polyhedron lies inside the soft cone of
+    (mu R, mu_t R) and its inner one contains that of (mu / R, mu_t / R), R the directions'
+    circumradius (problems/soft_cone.py)."""
+    from graspbench.problems.soft_cone import soft_face_count, sphere_directions
+
+    radius = sphere_directions(soft_face_count(faces))[1]
+    if pyramid == "outer":
+        return 1.0 / math.cos(math.pi / faces), radius
+    return math.cos(math.pi / faces), 1.0 / radius
+
+
+def _scaled_friction(document: Mapping[str, Any], faces: int, pyramid: str) -> dict[str, Any]:
+    """A problem document with every contact's friction scaled by its bracket factor (a soft
+    contact's torsion with its mu: the cone's shape in (ft1, ft2, mu tn / mu_t) and W stay)."""
+    point, soft = bracket_factors(faces, pyramid)
     scaled = dict(document)
     if "contacts" in scaled:
-        scaled["contacts"] = [{**c, "mu": c["mu"] * factor} for c in scaled["contacts"]]
-    else:
-        mu = scaled["mu"]
-        scaled["mu"] = [v * factor for v in mu] if isinstance(mu, list) else mu * factor
+        scaled["contacts"] = [
+            {**c, "mu": c["mu"] * soft, "torsion": c["torsion"] * soft}
+            if "torsion" in c
+            else {**c, "mu": c["mu"] * point}
+            for c in scaled["contacts"]
+        ]
+        return scaled
+    mu, torsion = scaled["mu"], scaled.get("torsion")
+    if torsion is None:
+        scaled["mu"] = [v * point for v in mu] if isinstance(mu, list) else mu * point
+        return scaled
+    n = len(torsion) if isinstance(torsion, list) else len(mu) if isinstance(mu, list) else None
+    if n is None:  # one torsion for every contact: all soft
+        scaled["mu"], scaled["torsion"] = mu * soft, torsion * soft
+        return scaled
+    mus = mu if isinstance(mu, list) else [mu] * n
+    ts = torsion if isinstance(torsion, list) else [torsion] * n
+    scaled["mu"] = [m * (point if t is None else soft) for m, t in zip(mus, ts, strict=True)]
+    scaled["torsion"] = [None if t is None else t * soft for t in ts]
     return scaled
 
 
@@ -91,6 +123,23 @@ def _trusted(task: CellTask, pid: str, exact: bool) -> Any:
     return Reference(ref["status"], ref["objective"])
 
 
+def document_features(document: Mapping[str, Any]) -> frozenset[str]:
+    """The contact-model features of a problem document (problems.model.Grasp.features), read from
+    its fields alone (the row is made without building the grasp)."""
+    contacts = document.get("contacts") if isinstance(document.get("contacts"), list) else []
+    contacts = [c for c in contacts if isinstance(c, dict)]
+    out = set()
+    if "torsion" in document or any("torsion" in c for c in contacts):
+        out.add(SOFT)
+    if any(key in document for key in ("min_normal", "max_normal")) or any(
+        "min_normal" in c or "max_normal" in c for c in contacts
+    ):
+        out.add(NORMAL_BOUNDS)
+    if "torque_rows" in document:
+        out.add(TORQUE_LIMITS)
+    return frozenset(out)
+
+
 def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     """The identifying and reference columns of one row (shared by results and fault rows)."""
     pid = task.ids[step]
@@ -106,12 +155,17 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     if proven:
         label = str(metadata["params"]["expected_exact"])  # known by construction for the exact cone only
     expected = expected_label(label, (ref_exact if exact else ref_pyr)["status"], proven=proven)
+    params = metadata.get("params") if isinstance(metadata.get("params"), dict) else {}
+    twin = params.get("point_optimum")
     return {
         "task_key": task.key,
         "case": task.case,
         "problem_id": pid,
         "problem": document.get("name", ""),
         "family": task.family,
+        "contact_model": contact_model(document_features(document)),
+        "point_optimum": float(twin) if isinstance(twin, (int, float)) and not isinstance(twin, bool) else None,
+        "point_feasible": params["point_feasible"] if isinstance(params.get("point_feasible"), bool) else None,
         "n": task.n,
         "mu": _smallest_mu(document, task.mu),
         "faces": task.faces,

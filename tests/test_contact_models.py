@@ -275,3 +275,29 @@ def test_the_inner_faces_lie_inside_the_elliptic_cone_and_the_outer_contain_it()
     assert np.all(mj @ edges.T <= 1e-12) and np.allclose(np.sort(np.abs(mj @ edges.T), axis=0)[0], 0)
     inside = np.array([1.0, 0.5 * mu, 0.2 * mu, 0.2 * mu_t])  # |.|/mu sums to 0.9 <= 1
     assert np.all(mj @ inside <= 0) and not np.all(mj @ np.array([1.0, 0.7 * mu, 0.0, 0.4 * mu_t]) <= 0)
+
+
+def test_the_scaled_references_bracket_soft_linearizations() -> None:
+    """The report's bracket for soft contacts: J_exact(mu R, mu_t R) <= J_outer <= J_exact <= J_inner
+    <= J_exact(mu / R, mu_t / R), from the references' scaled documents (runners.cells)."""
+    import graspbench
+    from graspbench.problems import problem_from_dict, problem_to_dict
+    from graspbench.runners.cells import _scaled_friction
+
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        problem = _random_soft_problem(rng)
+        exact = graspbench.solve(problem, "socp-clarabel").objective
+        if exact is None:
+            continue
+        doc = problem_to_dict(problem)
+        for m in (3, 6):
+            outer = graspbench.solve(problem, "qp-clarabel", faces=m, pyramid="outer").objective
+            inner = graspbench.solve(problem, "qp-clarabel", faces=m, pyramid="inner").objective
+            low = graspbench.solve(problem_from_dict(_scaled_friction(doc, m, "outer")), "socp-clarabel").objective
+            high = graspbench.solve(problem_from_dict(_scaled_friction(doc, m, "inner")), "socp-clarabel").objective
+            chain = [low, outer, exact, inner, high]
+            if None in chain:  # an infeasible problem's optimum is +inf: J_inner <= J_high still
+                assert not (inner is None and high is not None)
+                chain = [low, outer, exact] + ([inner] if inner is not None else [])
+            assert all(a <= b * (1 + 1e-6) for a, b in itertools.pairwise(chain))
