@@ -15,7 +15,7 @@ import pandas as pd
 from graspbench.problems.contract import BRACKET_TOLERANCE
 from graspbench.problems.owned import MARKER, claim, record, write_atomic
 
-from . import figures, stats, tables
+from . import contact_models, figures, stats, tables
 from .families import family_section
 from .formats import _ci, _exp, _int, _missing, _pct, _ratio, _sci, _us
 from .pick import add_pick
@@ -33,6 +33,7 @@ SECTION_TITLES = {
     "paper": "9. The paper's table",
     "environment": "10. Environment and provenance",
     "comparison": "11. Comparison with another run",
+    "contact-models": contact_models.TITLE,
 }
 FIGURE_DIR = "figures"
 TABLE_DIR = "tables"
@@ -568,7 +569,9 @@ def _comparison_section(this: pd.DataFrame, this_summary: pd.DataFrame, other: R
 
 def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], dict[str, pd.DataFrame]]:
     """All sections, in order, and the summary table."""
-    df = tables.prepare(run.results)
+    every = tables.prepare(run.results)
+    df = contact_models.point_rows(every)  # sections 1-11: point contacts; the other models: section 12
+    refs = contact_models.point_refs(run.refs, every)
     labels = tables.method_labels(df)
     if other is not None:
         labels = sorted(set(labels) | set(tables.method_labels(tables.prepare(other.results))))
@@ -579,7 +582,7 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
         _verdict_section(df),
         summary_section,
         family_section(df, run.manifest),
-        _accuracy_section(df, run.refs),
+        _accuracy_section(df, refs),
         _timing_section(df, styles, families),
         _profile_section(df, styles, families),
         _deadline_section(df, styles, families),
@@ -588,6 +591,7 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
         _paper_section(run.manifest),
         _environment_section(run.manifest, run),
         _comparison_section(df, summary, other, run),
+        contact_models.contact_model_section(every, run.refs),
     ]
     return sections, {"summary": summary}
 

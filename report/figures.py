@@ -522,3 +522,40 @@ def trajectory_latency(traj: pd.DataFrame, styles: dict, families: Mapping[str, 
     fig.suptitle("Per-step latency along trajectories (median over trajectories and m; x: failed step, a wrong or "
                  "missing answer; dashed: deadlines)")
     return fig
+
+
+def soft_accuracy_vs_faces(errors: pd.DataFrame, brackets: pd.DataFrame | None, tolerance: float) -> Figure:
+    """The soft-finger cone's linearization error against m: the outer and inner polyhedra's
+    median with IQR and min-max bands, and the worst width of the bracket (a bound per grasp)."""
+    fig, axes = _figure(6.5, 4.6)
+    ax = axes[0] if isinstance(axes, (list, tuple, np.ndarray)) else axes
+    colors = {"outer": "tab:blue", "inner": "tab:orange"}
+    floor = 1e-16
+    if errors.empty:
+        _empty(ax, "no soft-contact pyramid rows with reference optima")
+    else:
+        for pyramid in ("outer", "inner"):
+            e = errors[errors["pyramid"] == pyramid]
+            if e.empty:
+                continue
+            g = e.assign(abs_error=np.maximum(e["relative_error"].abs(), floor)).groupby("faces")["abs_error"]
+            stats = g.agg(median="median", low="min", high="max",
+                          q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75))
+            m = stats.index.to_numpy(float)
+            ax.fill_between(m, stats["low"], stats["high"], color=colors[pyramid], alpha=0.12, lw=0)
+            ax.fill_between(m, stats["q25"], stats["q75"], color=colors[pyramid], alpha=0.3, lw=0)
+            ax.plot(m, stats["median"], "o-", ms=3, color=colors[pyramid],
+                    label=f"{pyramid} (2m faces per soft contact): median (bands: IQR, min-max)")
+            b = brackets[brackets["pyramid"] == pyramid] if brackets is not None and len(brackets) else None
+            if b is not None and len(b) and np.isfinite(b["worst_width"]).any():
+                ax.plot(b["faces"].to_numpy(float), np.maximum(b["worst_width"].to_numpy(float), floor), "--",
+                        color=colors[pyramid], lw=1.0, label=f"{pyramid}: worst bracket width (a bound)")
+        ax.axhline(tolerance, color="0.3", lw=0.8, ls="-.", label=f"solver tolerance {tolerance:g}")
+        _value_ticks(ax, errors["faces"])
+        ax.set_yscale("log")
+        _lean_log(ax.yaxis)
+        ax.legend(loc="lower left", frameon=False, fontsize="small")
+    ax.set_xlabel("face count m")
+    ax.set_ylabel("|relative error of ||W f||| vs exact soft cone (1)")
+    ax.set_title("Soft-finger cone: linearization error")
+    return fig
