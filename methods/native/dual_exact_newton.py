@@ -29,6 +29,15 @@ Statuses:
   step cap and ``numerical_error`` where the Newton matrix lost definiteness or phi overflowed.
 A warm start from which the Newton method finds no answer is retried from the cold start first.
 
+Soft-finger contacts and normal bounds (``supports``): the same dual on the scaled variables x = W f
+of the formulation, each contact's projection the closed form onto its cone cut by
+``min_normal <= fn <= max_normal`` (``methods.compiled.bounded_cone``; why the dual's structure holds
+with the bounds: ``methods.compiled.contact_newton``), built and read by ``methods.native.contact_newton``.
+No interior point behind it there (socp-ipm expresses neither model): with ``fallback=ipm`` the
+Newton method goes on to ``CONTACT_FALLBACK_STEPS``. ``infeasible`` where a Farkas certificate of the
+bounded contacts holds (the wrench is out of their reach), ``forces_unbounded`` for a cone ray with a
+finite radius. Joint-torque rows are no part of this dual: ``unsupported``.
+
 tol = ``ACCURACY[accuracy]`` (default high, 1e-9). Warm start: an optimal answer's ``warm_state`` is
 its lam (six floats, in the wrench's units); given as ``warm_start`` the Newton method starts there
 (along a trajectory a step or two). ``update`` moves a build to a new wrench of the same grasp.
@@ -172,7 +181,8 @@ class DualExactNewton(Method):
     name = "dual-exact-newton"
     description = (
         "Semismooth Newton on the exact cones' dual in the 6 wrench multipliers (6 x 6 LDL^T, Armijo), "
-        "compiled; socp-ipm where it gives up"
+        "compiled; socp-ipm where it gives up (point contacts); soft cones and normal bounds by the bounded "
+        "cone's projection"
     )
     family = "newton"
     cone = Cone.EXACT
