@@ -17,6 +17,12 @@ Methods: ``dual-active-set`` (the pyramid, ``faces`` and ``pyramid`` apply) and 
 is the baseline: DAQP's one-call ``daqp.solve`` on the pyramid QP in its natural form (equalities
 G f = -w beside the faces), its arrays written from G, w and mu every call as a DAQP user must
 (``methods.adapters.daqp_realtime``). Bad arguments raise ValueError with a one-line message.
+
+Contact models: ``RealtimeSolver("dual-exact-newton", n, torsion=..., min_normal=..., max_normal=...)``
+(each a number or n, None for none: a contact with torsion is a soft finger) solves soft-finger
+contacts and normal bounds (``methods.native.realtime_contacts``): G is then 6 x (3 + 1 per soft
+contact) and f one flat vector ([fn, ft1, ft2(, tn)] per contact in order). The pyramid methods and
+torque rows are not offered here.
 """
 
 from __future__ import annotations
@@ -62,6 +68,12 @@ class RealtimeSolver:
             from .adapters.daqp_realtime import DaqpRealtime
 
             return super().__new__(DaqpRealtime)
+        if method == "dual-exact-newton" and any(
+            kwargs.get(k) is not None for k in ("torsion", "min_normal", "max_normal")
+        ):
+            from .native.realtime_contacts import ContactRealtime
+
+            return super().__new__(ContactRealtime)
         if method in ("dual-active-set", "dual-exact-newton"):
             from .native.realtime import CompiledRealtime
 

@@ -122,3 +122,39 @@ def test_the_exact_batch_agrees_with_the_one_problem_path() -> None:
     assert Status.OPTIMAL in statuses and Status.INFEASIBLE in statuses
     with pytest.raises(ValueError, match="layout"):
         solve_exact_batch([problems[0], random_problem(rng, 3, soft=0.0)])
+
+
+def test_the_realtime_solver_agrees_with_the_one_problem_path() -> None:
+    from graspbench.methods.realtime import RealtimeSolver
+
+    rng = np.random.default_rng(41)
+    torsion, lo, hi = [0.01, None, 0.02, None], [None, 0.1, None, None], [3.0, None, 2.5, None]
+    solver = RealtimeSolver("dual-exact-newton", 4, torsion=torsion, min_normal=lo, max_normal=hi)
+    seen = set()
+    for _ in range(30):
+        contacts = []
+        for i in range(4):
+            p = rng.normal(size=3)
+            p *= 0.05 / np.linalg.norm(p)
+            contacts.append(Contact.create(p, -p / 0.05, 0.6, None, f"c{i}", torsion[i], lo[i], hi[i]))
+        wrench = rng.normal(size=6) * rng.choice([0.2, 0.5, 2.0])
+        wrench[3:] *= 0.03
+        problem = GraspProblem.create(Grasp.from_contacts(contacts), wrench)
+        status, f = solver.solve(problem.grasp.grasp_matrix, problem.wrench, 0.6)
+        one = solve(problem)
+        seen.add(one.status)
+        assert (status is Status.OPTIMAL) == (one.status is Status.OPTIMAL), (status, one.status)
+        if status is Status.OPTIMAL:
+            np.testing.assert_allclose(f, one.forces, atol=1e-7 * max(1.0, np.linalg.norm(one.forces)))
+            status, f = solver.step(problem.wrench * 0.98)
+            again = solve(problem.with_wrench(problem.wrench * 0.98))
+            assert status is again.status
+            if status is Status.OPTIMAL:
+                np.testing.assert_allclose(f, again.forces, atol=1e-7 * max(1.0, np.linalg.norm(again.forces)))
+        else:
+            assert (status in NO_FORCES) == (one.status in NO_FORCES)
+    assert Status.OPTIMAL in seen
+    with pytest.raises(ValueError, match="6 x 14"):
+        solver.solve(np.zeros((6, 12)), np.zeros(6), 0.6)
+    with pytest.raises(ValueError, match="min_normal"):
+        RealtimeSolver("dual-exact-newton", 2, min_normal=[2.0, None], max_normal=[1.0, None])
