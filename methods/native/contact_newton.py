@@ -126,22 +126,22 @@ def contact_outputs(kernels: ContactKernels, layout: ContactLayout, work: np.nda
     return lam, forces, ray
 
 
-def has_contact_model(problem: object) -> bool:
-    """Whether a problem's grasp uses a soft contact or a normal bound (the general kernel's
-    work); the point cone without bounds keeps ``cone_newton``'s specialized kernel."""
-    grasp = getattr(problem, "grasp", None)
-    torsion = getattr(grasp, "torsion", None)
-    lo, hi = getattr(grasp, "min_normal", None), getattr(grasp, "max_normal", None)
-    return bool(
-        (torsion is not None and np.any(np.asarray(torsion) > 0.0))
-        or (lo is not None and np.any(np.asarray(lo) > 0.0))
-        or (hi is not None and np.any(np.isfinite(np.asarray(hi))))
-    )
+def has_contact_model(formulation: object) -> bool:
+    """Whether a formulation has a soft contact or a normal bound (the general kernel's work); the
+    point cone without bounds keeps ``cone_newton``'s specialized kernel. Attribute reads only (a
+    build of a point grasp must not pay for it): the scaled variables, or limit rows that are not
+    all torque rows."""
+    if getattr(formulation, "scaled", False):
+        return True
+    limits = getattr(formulation, "limit_matrix", None)
+    if limits is None or limits.shape[0] == 0:
+        return False
+    return limits.shape[0] > 2 * formulation.problem.grasp.torque_rows.shape[0]  # type: ignore[attr-defined]
 
 
-def has_torque_rows(problem: object) -> bool:
-    rows = getattr(getattr(problem, "grasp", None), "torque_rows", None)
-    return rows is not None and np.asarray(rows).shape[0] > 0
+def has_torque_rows(formulation: object) -> bool:
+    rows = getattr(getattr(getattr(formulation, "problem", None), "grasp", None), "torque_rows", None)
+    return rows is not None and rows.shape[0] > 0
 
 
 def problem_layout(problem: object) -> ContactLayout:

@@ -229,9 +229,9 @@ class DualExactNewton(Method):
         if early is not None:
             return early
         tol = ACCURACY[options["accuracy"]]
-        if has_torque_rows(formulation.problem):
+        if has_torque_rows(formulation):
             return unsupported_result("joint-torque rows")
-        if has_contact_model(formulation.problem):
+        if has_contact_model(formulation):
             steps = int(options["max_iter"])
             if options["fallback"] == "ipm":  # no interior point for these models: more Newton steps instead
                 steps = max(steps, CONTACT_FALLBACK_STEPS)
