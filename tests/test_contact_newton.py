@@ -158,3 +158,23 @@ def test_the_realtime_solver_agrees_with_the_one_problem_path() -> None:
         solver.solve(np.zeros((6, 12)), np.zeros(6), 0.6)
     with pytest.raises(ValueError, match="min_normal"):
         RealtimeSolver("dual-exact-newton", 2, min_normal=[2.0, None], max_normal=[1.0, None])
+
+
+def test_bounds_far_above_the_forces_change_nothing() -> None:
+    # max_normal = 1e9 N on a 1 N load: the support functions are huge, the certificate must not be
+    rng = np.random.default_rng(77)
+    done = 0
+    while done < 10:
+        free = random_problem(rng, 4, soft=0.5, bounds=False, load=0.5)
+        first = solve(free)
+        if first.status is not Status.OPTIMAL:
+            continue
+        contacts = [
+            Contact.create(c.position, c.normal, c.mu, (c.t1, c.t2), f"c{i}", c.torsion, None, 1e9)
+            for i, c in enumerate(free.grasp.contacts)
+        ]
+        capped = GraspProblem.create(Grasp.from_contacts(contacts), free.wrench)
+        second = solve(capped)
+        assert second.status is Status.OPTIMAL, second.message
+        np.testing.assert_allclose(second.forces, first.forces, atol=1e-8)
+        done += 1

@@ -33,7 +33,8 @@ function, ``bounded_cone.support``); any other has u_i.f_i <= ||P_K(u_i)|| ||f_i
 K_i). So every balancing f in C has ||f|| >= N / D, N = -w.v - sum of the sigma_i, D the norm of the
 other contacts' P_K(u_i). D = 0 with N > 0 is a Farkas certificate (every force bounded: the
 wrench is out of reach; N / ||v|| is then a lower bound on the distance of -w from G C, so N is
-required above ``REACH_FLOOR`` ||v|| ||w|| against rounding); else a radius, as ``cone_newton``'s.
+required above ``REACH_FLOOR`` ||v|| ||w|| and ``ROUNDING_FLOOR`` times its terms' size against
+rounding); else a radius, as ``cone_newton``'s.
 v = lam, tested at a step whose residual stalls, and v = a long step while the residual stalls.
 
 The buffer (:func:`contact_work_size`): a header, G (6 x cols), w, mu, lo, hi, the column offsets
@@ -71,6 +72,9 @@ H_CONTACTS, H_COLS, H_TOL, H_MAX_STEPS, H_RADIUS, H_STEPS, H_RESIDUAL, H_GAP, H_
 # A Farkas certificate of bounded contacts must miss the reachable wrenches by this fraction of ||w||
 # (a lower bound on the distance of -w from G C, far above the rounding of -w.v - sum sigma).
 REACH_FLOOR = 1e-7
+# ... and N must exceed this fraction of the size of its terms, |w.v| + sum |sigma_i|: a bound far
+# above the forces (max_normal = 1e9 N on a 1 N load) makes sigma_i large, and N's rounding with it.
+ROUNDING_FLOOR = 1e-10
 
 
 @njit(cache=True, nogil=True)
@@ -226,7 +230,8 @@ def certificate(
     v: np.ndarray,
     u: np.ndarray,
 ) -> tuple[float, float]:
-    """(N, D) of the module text for the direction v (u: scratch of cols floats)."""
+    """(N, D, M) of the module text for the direction v, M = |w.v| + sum |sigma_i| the size of N's
+    terms (u: scratch of cols floats)."""
     cols = g.shape[1]
     for j in range(cols):
         acc = 0.0
@@ -236,6 +241,7 @@ def certificate(
     numerator = 0.0
     for r in range(6):
         numerator -= w[r] * v[r]
+    size = abs(numerator)
     d2 = 0.0
     for i in range(mu.shape[0]):
         j0 = int(off[i])
@@ -246,18 +252,24 @@ def certificate(
             r2 += u[j] * u[j]
         s = u[j0] + m * math.sqrt(r2)
         if hi[i] < math.inf or s <= 0.0:
-            numerator -= support(u, j0, dim, m, lo[i], hi[i])
+            sigma = support(u, j0, dim, m, lo[i], hi[i])
+            numerator -= sigma
+            size += abs(sigma)
         else:  # ||P_K(u_i)|| = s / sqrt(1 + mu^2)
             d2 += s * s / (1.0 + m * m)
-    return numerator, math.sqrt(d2)
+    return numerator, math.sqrt(d2), size
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
-def _is_ray(numerator: float, denominator: float, v: np.ndarray, radius: float, scale: float) -> bool:
+def _is_ray(numerator: float, denominator: float, size: float, v: np.ndarray, radius: float, scale: float) -> bool:
     v2 = 0.0
     for r in range(6):
         v2 += v[r] * v[r]
-    return numerator > REACH_FLOOR * math.sqrt(v2) and numerator > radius * scale * denominator
+    return (
+        numerator > REACH_FLOOR * math.sqrt(v2)
+        and numerator > ROUNDING_FLOOR * size
+        and numerator > radius * scale * denominator
+    )
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", _nrt=False)
@@ -390,8 +402,8 @@ def contact_newton(
             break
         stalled = rn > STALL * last_rn
         if stalled or step == max_steps:  # does lam itself prove that no f in C balances?
-            numerator, denominator = certificate(g, w, mu, lo, hi, off, lam, u)
-            if _is_ray(numerator, denominator, lam, radius, scale):
+            numerator, denominator, size = certificate(g, w, mu, lo, hi, off, lam, u)
+            if _is_ray(numerator, denominator, size, lam, radius, scale):
                 for r in range(6):
                     ray[r] = lam[r]
                 farkas = 1.0 if denominator == 0.0 else 0.0
@@ -495,8 +507,8 @@ def contact_newton(
         for r in range(6):
             lam2 += lam[r] * lam[r]
         if stalled and tt * tt * step2 > RAY_TEST_STEP**2 * lam2:  # a long step while stalling: a ray?
-            numerator, denominator = certificate(g, w, mu, lo, hi, off, d, u)
-            if _is_ray(numerator, denominator, d, radius, scale):
+            numerator, denominator, size = certificate(g, w, mu, lo, hi, off, d, u)
+            if _is_ray(numerator, denominator, size, d, radius, scale):
                 for r in range(6):
                     ray[r] = d[r]
                 farkas = 1.0 if denominator == 0.0 else 0.0

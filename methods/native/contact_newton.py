@@ -212,8 +212,8 @@ def update_contact_newton(built: BuiltContactNewton, formulation: object) -> Non
     built.formulation = formulation
 
 
-def contact_certificate(built: BuiltContactNewton, v: np.ndarray) -> tuple[float, float]:
-    """(N, D) of ``contact_newton``'s module text for v, evaluated again in plain Python from the
+def contact_certificate(built: BuiltContactNewton, v: np.ndarray) -> tuple[float, float, float]:
+    """(N, D, M) of ``contact_newton``'s module text for v, evaluated again in plain Python from the
     buffer's data (the driver's own check of a kernel's certificate)."""
     from ..compiled import contact_newton as cn
 
@@ -228,11 +228,11 @@ def contact_certificate(built: BuiltContactNewton, v: np.ndarray) -> tuple[float
 
 def certificate_verdict(built: BuiltContactNewton, v: np.ndarray) -> tuple[bool, float]:
     """(a Farkas certificate, the radius): every balancing f in C has ||f|| >= radius (inf: none)."""
-    from ..compiled.contact_newton import REACH_FLOOR
+    from ..compiled.contact_newton import REACH_FLOOR, ROUNDING_FLOOR
 
-    numerator, denominator = contact_certificate(built, v)
+    numerator, denominator, size = contact_certificate(built, v)
     w_norm = float(np.linalg.norm(built.formulation.wrench))  # type: ignore[attr-defined]
-    if not numerator > REACH_FLOOR * float(np.linalg.norm(v)) * max(w_norm, 1e-300):
+    if not numerator > max(REACH_FLOOR * float(np.linalg.norm(v)) * max(w_norm, 1e-300), ROUNDING_FLOOR * size):
         return False, 0.0
     if denominator == 0.0:
         return True, math.inf
