@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .codes import BATCH_INFEASIBLE, BATCH_OPTIMAL, BATCH_UNBALANCEABLE, NEWTON_INFEASIBLE
+from .codes import BATCH_INFEASIBLE, BATCH_UNBALANCEABLE, NEWTON_INFEASIBLE, NEWTON_OPTIMAL
 from .contact_newton import (  # every name the kernels read, for their interpreted copies
     CAP,
     H_REACH,
@@ -47,7 +47,7 @@ def _run_range(g_all, w_all, mu_all, lo_all, hi_all, offsets, settings, first, l
         )
         code = contact_solve(work)
         iterations[j] = int(work[H_STEPS])
-        if code == BATCH_OPTIMAL:
+        if code == NEWTON_OPTIMAL:
             for c in range(cols):
                 forces[j, c] = work[at + c]
         if code == NEWTON_INFEASIBLE:

@@ -228,9 +228,11 @@ def target_bounded_active_set(cells: list[tuple[int, int]], rounds: int, grasps:
             c_time.append(float(np.median([call()[3]["solve_time"] for _ in range(9)])))
         cell = float(np.median(per)) if per else float("nan")
         worst = max(worst, cell)
+        # the win over DAQP's fastest call is its binding's overhead where its C solve is faster: said here
         details.append(
             f"n={n} m={m}: {cell:.2f}x (kernel call {np.median(ours_t) * 1e6:.2f} us, DAQP's own C solve inside "
-            f"its call {np.median(c_time) * 1e6:.2f} us; {len(per)} grasps)"
+            f"its call {np.median(c_time) * 1e6:.2f} us: kernel / C solve {np.median(ours_t) / np.median(c_time):.2f}; "
+            f"{len(per)} grasps)"
         )
     yield Target(
         "dual-active-set / DAQP's fastest call with binding normal bounds, solve phase, cold (worst cell)",
@@ -238,7 +240,10 @@ def target_bounded_active_set(cells: list[tuple[int, int]], rounds: int, grasps:
         1.0,
         worst <= 1.0 and off_bar == 0,
         "x",
-        "; ".join(details) + f"; answers off the bar (||f||^2 within 1e-7 of DAQP's): {off_bar} of {checked}",
+        "; ".join(details)
+        + f"; answers off the bar (||f||^2 within 1e-7 of DAQP's): {off_bar} of {checked}; against DAQP's C solve "
+        "alone (its info solve_time) the kernel is slower where the ratio above exceeds 1: the win over its "
+        "fastest call is then the binding's overhead",
     )
 
 
