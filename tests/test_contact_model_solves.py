@@ -122,3 +122,35 @@ def test_every_supporting_method_agrees_with_the_independent_model(name, method,
             assert achieved <= value * (1 + 1e-5)
         else:  # a restriction: at least it
             assert achieved >= value * (1 - 1e-5)
+
+
+def test_solve_json_prints_per_contact_forces_of_3_or_4_entries(capsys) -> None:
+    from graspbench.runners.cli import main
+
+    path = str(EXAMPLES / "torque-grasp.json")
+    assert main(["solve", path, "--method", "socp-clarabel", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert record["status"] == "optimal" and [len(f) for f in record["forces"]] == [4, 4, 3]
+    assert record["metrics"]["limit_violation"] <= 1e-9
+    assert main(["solve", path, "--method", "dual-active-set"]) == 0
+    out = capsys.readouterr().out
+    assert "unsupported" in out and "soft" in out
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda d: d["contacts"][0].update(torsion=-0.01), "contacts[0].torsion"),
+    (lambda d: d["contacts"][1].update(min_normal=50.0), "contacts[1].min_normal"),
+    (lambda d: d.update(torque_rows=[row[:-1] for row in d["torque_rows"]]), "torque_rows"),
+    (lambda d: d.update(max_torque=[float("nan")] * len(d["max_torque"])), "max_torque[0]"),
+])  # fmt: skip
+def test_bad_model_files_exit_2_with_one_line_naming_file_and_field(tmp_path, capsys, edit, field) -> None:
+    from graspbench.runners.cli import main
+
+    doc = json.loads((EXAMPLES / "torque-grasp.json").read_text())
+    doc["contacts"][1]["max_normal"] = 20.0
+    edit(doc)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    assert main(["solve", str(path), "--method", "socp-clarabel"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err and field in err

@@ -134,6 +134,8 @@ def format_record(record: dict) -> str:
     # A name or message is text from a file or a method: escaped (control bytes, lone surrogates) so
     # it can neither drive the terminal nor fail to print.
     name, method = one_line(str(record["problem"])), one_line(str(record["method"]))
+    if record["status"] == "unsupported":  # never solved: the method cannot express the contact model
+        return f"{name}: {method}: unsupported\n  {one_line(str(record['message']))}"
     lines = [f"{name}: {method}, {where}: {one_line(status)} in {iterations} iterations, {seconds} us"]
     if record["message"]:
         lines.append(f"  {one_line(str(record['message']))}")
