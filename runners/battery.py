@@ -13,7 +13,9 @@ Each check is titled by the rule it enforces:
 - the same on a rank-deficient G (a two-finger pinch);
 - a warm start reaches the cold optimum (the same problem, and a 5% larger wrench);
 - the inputs (formulation arrays, options) are left unchanged;
-- two cold solves return the same status, iterations and forces.
+- two cold solves return the same status, iterations and forces;
+- the contact models it declares (``supports``): on a soft pinch, a bounded grasp and a four-corner
+  stance (generated, deterministic), optimal answers match the references as above.
 
 The references are ``qp-clarabel`` (pyramid) and ``socp-clarabel`` (exact cone) at high accuracy;
 scoring is ``runners.scoring``.
@@ -95,13 +97,24 @@ def default_rtol(options: dict[str, Any]) -> float:
     return checking.tolerance(options.get("accuracy"))
 
 
-def objective_value(kind: Objective, forces: np.ndarray) -> float:
-    fn = np.asarray(forces).reshape(-1, 3)[:, 0]
+def objective_value(kind: Objective, forces: np.ndarray, problem: GraspProblem | None = None) -> float:
+    """The answer's objective: ||W f|| (``problem``'s weights; ||f|| for point contacts), the sum or
+    the largest of the normal forces."""
+    f = np.asarray(forces)
+    fn = f[problem.grasp.normal_indices()] if problem is not None else f.reshape(-1, 3)[:, 0]
     if kind is Objective.SUM_NORMAL:
         return float(fn.sum())
     if kind is Objective.MAX_NORMAL:
         return float(fn.max())
-    return float(np.linalg.norm(forces))
+    return problem.grasp.objective(f) if problem is not None else float(np.linalg.norm(forces))
+
+
+def contact_model_grasps() -> list[GraspProblem]:
+    """One grasp of each contact model beyond point contacts (generated: deterministic)."""
+    from graspbench.problems.families import generate_cases
+
+    return [generate_cases(family, n, mu, 1, seed=22)[0][0]
+            for family, n, mu in (("soft-pinch", 2, 0.5), ("bounded-fingertips", 4, 0.5), ("stance-patch", 8, 0.6))]
 
 
 def reference(formulation: Formulation, cone: Cone) -> MethodResult:
@@ -158,8 +171,8 @@ def agreement(method_cls: type[Method], method: Method, options: dict[str, Any],
     verdict = judge(copy, answer, cone, str(method_cls.objective), max(FEASIBILITY_TOLERANCE, rtol), {cone: trusted})
     if verdict.status != Status.OPTIMAL:
         return f"{label}: {verdict.status}: {verdict.message}"
-    ours = objective_value(method_cls.objective, result.forces)
-    best = objective_value(method_cls.objective, ref.forces)
+    ours = objective_value(method_cls.objective, result.forces, f.problem)
+    best = objective_value(method_cls.objective, ref.forces, f.problem)
     if method_cls.objective is Objective.L2:
         if abs(ours - best) > rtol * max(best, 1e-12):
             return f"{label}: ||f|| = {ours:.10g}, reference {best:.10g} (rtol {rtol:g})"
@@ -242,6 +255,12 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
             return "two cold solves returned different forces"
         return ""
 
+    def contact_models() -> str:
+        supported = [p for p in contact_model_grasps() if p.features <= method_cls.supports]
+        cases = [build_formulation(p, m, pyr) for p in supported for m in (4, 8) for pyr in pyramids]
+        failures = [msg for f in cases if (msg := agreement(method_cls, method(), options, f, rtol))]
+        return "; ".join(failures[:3]) + (f" (+{len(failures) - 3} more)" if len(failures) > 3 else "")
+
     where = "exact cone" if method_cls.cone is Cone.EXACT else "m = 4, 8, 12, " + "/".join(pyramids) + " pyramid"
     accepted = ", ".join(NO_ANSWER_STATUSES)
     yield f"optimal answers match the references (3 grasps, {where}; give-ups on at most half)", agrees
@@ -251,6 +270,9 @@ def _checks(method_cls: type[Method], options: dict[str, Any], rtol: float) -> I
     yield warm_title + ("" if method_cls.supports_warm_start else " (n/a)"), warm
     yield "leaves its inputs (arrays, options) unchanged", no_mutation
     yield "two cold solves return the same status, iterations and forces", deterministic
+    models = ", ".join(sorted(method_cls.supports)) or "none declared"
+    yield f"optimal answers match the references on the contact models it supports ({models})" + (
+        "" if method_cls.supports else " (n/a)"), contact_models  # fmt: skip
 
 
 def _run_check(fn: Callable[[], str]) -> str:
