@@ -345,4 +345,4 @@ def test_a_demoted_claim_still_warm_starts_the_next_step_a_broken_one_does_not()
 def test_check_method_command_passes_an_honest_method_in_its_worker(capsys) -> None:
     proc = _in_process(capsys, "check-method", "qp-clarabel", "--time-limit", "30")
     assert proc.returncode == 0, proc.stdout
-    assert "6 passed, 0 failed" in proc.stdout
+    assert "7 passed, 0 failed" in proc.stdout

@@ -181,7 +181,7 @@ def test_solve_and_check_method_take_plugin(example: str, no_family: str, capsys
     (line,) = capsys.readouterr().out.splitlines()
     assert json.loads(line)["status"] == "optimal"
     assert main(["check-method", "test-no-family", "--plugin", no_family, "--time-limit", "60"]) == 0
-    assert "6 passed, 0 failed" in capsys.readouterr().out
+    assert "7 passed, 0 failed" in capsys.readouterr().out
 
 
 def test_a_plugin_flag_whose_import_prints_leaves_json_clean(example: str, tmp_path: Path) -> None:

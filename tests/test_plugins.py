@@ -88,7 +88,7 @@ def test_entry_point_discovery(tmp_path, clean_registry, capsys, monkeypatch):
     )
     assert "ldp-nnls" in all_methods()
     assert main(["check-method", "ldp-nnls"]) == 0
-    assert "6 passed, 0 failed" in capsys.readouterr().out
+    assert "7 passed, 0 failed" in capsys.readouterr().out
 
 
 def test_a_broken_plugin_is_reported_not_fatal(tmp_path, clean_registry, monkeypatch):
