@@ -271,6 +271,11 @@ def run(args: argparse.Namespace) -> int:
     if args.batch:
         if len({p.n_contacts for p in problems}) > 1:
             raise UsageError("--batch needs problems with one number of contacts")
+        batch_cls = get_method(args.method)
+        for path, problem in zip(args.files, problems, strict=True):
+            missing = problem.features - batch_cls.supports
+            if missing:  # the batch kernels stack point contacts: refused, never solved wrong
+                raise UsageError(f"{path}: --batch ({args.method}) cannot express {', '.join(sorted(missing))}")
         if args.cone == "exact":
             records = exact_batch_records(problems, formulations, options, args.threads, accuracy)
         else:
