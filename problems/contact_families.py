@@ -6,7 +6,8 @@ it holds its wrench on every cone, linearization and limit a sweep solves with
 
 - ``soft-<family>``: the generated family's grasp with a torsional coefficient per contact, drawn
   uniformly in ``[torsion_min, torsion_max]`` (default 1-20 mm: fingertip pads; MuJoCo's default
-  ``friction[1]`` is 5 mm), kept where the soft grasp holds; each records its point-contact twin's
+  ``friction[1]`` is 5 mm) on a hand-sized object (the base family's lengths times ``HAND_SCALE``:
+  a 5 cm sphere), kept where the soft grasp holds; each records its point-contact twin's
   exact optimum (``params.point_optimum``, None where the twin cannot hold the wrench).
 - ``soft-pinch``: two antipodal soft fingers under a weight and a moment about the line through
   them, which no point-contact force can make (the point grasp's G has rank 5 and the moment is
@@ -38,6 +39,9 @@ from .model import Contact, Grasp, GraspProblem
 GRAVITY = 9.81
 MAX_DRAWS = 500
 SOFT_BASES = ("sphere", "cylinder", "box", "ellipsoid", "fingertips")
+# The soft variants' objects at a hand's scale (torsion is in metres): the base family's lengths times this.
+HAND_SCALE = 0.05
+LENGTHS = frozenset({"radius", "height", "a", "b", "c"})
 TORSION_PARAMS: dict[str, tuple[Any, str]] = {
     "torsion_min": (0.001, "smallest torsional coefficient mu_t (m)"),
     "torsion_max": (0.02, "largest torsional coefficient mu_t (m)"),
@@ -144,7 +148,8 @@ def soft_pinch(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]
         wrench = np.concatenate([force, moment])
         grasp = Grasp.from_contacts(contacts)
         if robustly_feasible(grasp, wrench):
-            return [GraspProblem.create(grasp, wrench)], "feasible", {"draws": attempt, "point_feasible": False}
+            info = {"draws": attempt, "point_feasible": False, "point_optimum": None}
+            return [GraspProblem.create(grasp, wrench)], "feasible", info
     raise _fail(f"family soft-pinch: no pinch held its moment in {MAX_DRAWS} draws")
 
 

@@ -507,12 +507,17 @@ def _contact_model_families() -> list[Family]:
     """The families of the other contact models (``problems.contact_families``)."""
     from . import contact_families as cf
 
+    def hand_scale(params: Mapping[str, tuple[Any, str]]) -> dict[str, tuple[Any, str]]:
+        # torsion is in metres: the object's lengths at a hand's scale (a unit sphere becomes 5 cm)
+        return {key: ((default * cf.HAND_SCALE, f"{meaning} (m)") if key in cf.LENGTHS else (default, meaning))
+                for key, (default, meaning) in params.items()}  # fmt: skip
+
     soft = [
         Family(
             f"soft-{base}",
-            f"{FAMILIES[base].description}; soft fingers (torsion mu_t in [torsion_min, torsion_max])",
+            f"{FAMILIES[base].description}; soft fingers (torsion mu_t in [torsion_min, torsion_max]), hand-sized",
             cf.soft_variant(base),
-            {**FAMILIES[base].parameters, **cf.TORSION_PARAMS},
+            {**hand_scale(FAMILIES[base].parameters), **cf.TORSION_PARAMS},
             n_range=FAMILIES[base].n_range,
         )
         for base in cf.SOFT_BASES
@@ -524,7 +529,7 @@ def _contact_model_families() -> list[Family]:
             "Two antipodal soft fingers under a weight and a moment about their axis (infeasible with point contacts)",
             cf.soft_pinch,
             {
-                **_RADIUS,
+                "radius": (0.03, "the fingers' distance from the object's centre (m)"),
                 "scale": (1.0, "the weight's magnitude"),
                 "moment_share": (0.5, "the moment about the axis, a share of what the torsion holds"),
                 **cf.TORSION_PARAMS,
