@@ -154,3 +154,18 @@ def test_bad_model_files_exit_2_with_one_line_naming_file_and_field(tmp_path, ca
     assert main(["solve", str(path), "--method", "socp-clarabel"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(path) in err and field in err
+
+
+def test_the_docs_example_of_the_contact_models_loads_and_solves() -> None:
+    import re
+
+    from graspbench.problems import loads_problem
+
+    text = (EXAMPLES.parents[1] / "docs" / "formats.md").read_text(encoding="utf-8")
+    section = text[text.index("### Contact models") :]
+    block = re.search(r"```json\n(.*?)```", section, re.S)
+    assert block, "docs/formats.md's contact-model section has no JSON example"
+    problem = loads_problem(block.group(1))
+    assert problem.features == {"soft", "normal_bounds", "torque_limits"}
+    result = graspbench.solve(problem, "socp-clarabel")
+    assert result.status == "optimal" and [len(f) for f in result.forces] == [4, 4]
