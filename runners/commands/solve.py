@@ -134,6 +134,8 @@ def format_record(record: dict) -> str:
     # A name or message is text from a file or a method: escaped (control bytes, lone surrogates) so
     # it can neither drive the terminal nor fail to print.
     name, method = one_line(str(record["problem"])), one_line(str(record["method"]))
+    if record["status"] == "unsupported":  # never solved: the method cannot express the contact model
+        return f"{name}: {method}: unsupported\n  {one_line(str(record['message']))}"
     lines = [f"{name}: {method}, {where}: {one_line(status)} in {iterations} iterations, {seconds} us"]
     if record["message"]:
         lines.append(f"  {one_line(str(record['message']))}")
@@ -269,6 +271,11 @@ def run(args: argparse.Namespace) -> int:
     if args.batch:
         if len({p.n_contacts for p in problems}) > 1:
             raise UsageError("--batch needs problems with one number of contacts")
+        batch_cls = get_method(args.method)
+        for path, problem in zip(args.files, problems, strict=True):
+            missing = problem.features - batch_cls.supports
+            if missing:  # the batch kernels stack point contacts: refused, never solved wrong
+                raise UsageError(f"{path}: --batch ({args.method}) cannot express {', '.join(sorted(missing))}")
         if args.cone == "exact":
             records = exact_batch_records(problems, formulations, options, args.threads, accuracy)
         else:
