@@ -132,7 +132,8 @@ def test_solve_json_prints_per_contact_forces_of_3_or_4_entries(capsys) -> None:
     record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert record["status"] == "optimal" and [len(f) for f in record["forces"]] == [4, 4, 3]
     assert record["metrics"]["limit_violation"] <= 1e-9
-    assert main(["solve", path, "--method", "dual-active-set"]) == 0
+    # a method that cannot express the soft cones (dual-active-set takes them since the kernels' branch)
+    assert main(["solve", path, "--method", "paper-dual"]) == 0
     out = capsys.readouterr().out
     assert "unsupported" in out and "soft" in out
 
