@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 from graspbench.problems.setup_kernel import compiled_kernels
-from numba import njit
 
 from . import batch_kernel as _batch
 from . import cone_batch_kernel as _cone_batch
 from .codes import BATCH_CAPPED, BATCH_NUMERICAL, BATCH_OPTIMAL, REALTIME_BAD_DATA, REALTIME_BAD_MU
+from .jit import njit
 
 _setup = compiled_kernels()
 _factor = _setup.factor
