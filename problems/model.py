@@ -321,6 +321,12 @@ class Grasp:
             arr.setflags(write=False)
         object.__setattr__(self, "dims", dims)
         object.__setattr__(self, "offsets", offsets)
+        # Read on every formulation's setup (timed against microsecond solves): computed once here.
+        soft = bool(offsets[-1] != 3 * n)
+        bounds = bool(np.any(self.min_normal > 0.0) or np.any(np.isfinite(self.max_normal)))
+        torque = self.torque_rows.shape[0] > 0
+        features = frozenset(f for f, on in ((SOFT, soft), (NORMAL_BOUNDS, bounds), (TORQUE_LIMITS, torque)) if on)
+        object.__setattr__(self, "_features", features)
 
     @classmethod
     def from_contacts(
@@ -433,28 +439,21 @@ class Grasp:
 
     @property
     def has_soft(self) -> bool:
-        return bool(np.any(self.dims == 4))
+        return SOFT in self._features  # type: ignore[attr-defined]
 
     @property
     def has_normal_bounds(self) -> bool:
-        return bool(np.any(self.min_normal > 0.0) or np.any(np.isfinite(self.max_normal)))
+        return NORMAL_BOUNDS in self._features  # type: ignore[attr-defined]
 
     @property
     def has_torque_limits(self) -> bool:
-        return self.torque_rows.shape[0] > 0
+        return TORQUE_LIMITS in self._features  # type: ignore[attr-defined]
 
     @property
     def features(self) -> frozenset[str]:
         """The contact-model features this grasp uses (a subset of ``FEATURES``); empty for the
         plain point-contact model every method supports."""
-        out = set()
-        if self.has_soft:
-            out.add(SOFT)
-        if self.has_normal_bounds:
-            out.add(NORMAL_BOUNDS)
-        if self.has_torque_limits:
-            out.add(TORQUE_LIMITS)
-        return frozenset(out)
+        return self._features  # type: ignore[attr-defined]
 
     def split_forces(self, forces: Any) -> list[np.ndarray]:
         """Stacked forces as one array per contact (3 or 4 entries each)."""

@@ -110,11 +110,15 @@ class ConeData:
 
 def cone_data(formulation: Formulation, form: str) -> ConeData:
     """The exact-cone parametrization; an empty null space leaves nothing to reduce (full form)."""
-    grasp = formulation.problem.grasp
     k = formulation.n_vars
     scale = np.ones(k)
-    scale[grasp.offsets[:-1]] = formulation.mu
-    dims = tuple(int(d) for d in grasp.dims)
+    if formulation.scaled:  # soft contacts: fn at each contact's offset, cones of 3 or 4
+        grasp = formulation.problem.grasp
+        scale[grasp.offsets[:-1]] = formulation.mu
+        dims: tuple[int, ...] = tuple(int(d) for d in grasp.dims)
+    else:  # as before the contact models: every third entry (no per-call loop on a timed build)
+        scale[0::3] = formulation.mu
+        dims = ()
     weights = formulation.weights if formulation.scaled else None
     limits = formulation.limit_matrix.shape[0] > 0
     if form == "full" or formulation.null_dim == 0:
