@@ -104,6 +104,7 @@ def _verdict_section(df: pd.DataFrame) -> Section:
     _, tolerance = tables.run_accuracy(df)
     has_build = "build_median_s" in verdict.columns
     s.add(Text(
+        "Point-contact problems (the other contact models: section 12). "
         "For each contact count n, face count m, pyramid and accuracy preset of this run, and for the exact cone "
         "(m: none), the fastest least-norm method that solved every feasible problem of the grid point (optimal after "
         "the runner's check) and detected every infeasible one, ranked by the median over problems of the median "
