@@ -96,6 +96,32 @@ def twin_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def mujoco_table(df: pd.DataFrame, refs: pd.DataFrame | None) -> pd.DataFrame:
+    """Per family: (J_mujoco - J_exact) / J_exact over the soft problems with both references
+    certified, and the count of grasps the exact cone holds and MuJoCo's pyramid does not."""
+    if refs is None or refs.empty or "pyramid" not in refs.columns:
+        return pd.DataFrame()
+    mj = refs[refs["pyramid"] == "mujoco"].set_index("problem_id")
+    exact = refs[refs["pyramid"] == "exact"].set_index("problem_id")
+    if mj.empty:
+        return pd.DataFrame()
+    families = df.drop_duplicates("problem_id").set_index("problem_id")["family"]
+    rows = []
+    for family, ids in families[families.index.isin(mj.index)].groupby(families):
+        errors, lost = [], 0
+        for pid in ids.index:
+            if pid not in exact.index or exact.loc[pid, "status"] != Status.OPTIMAL:
+                continue
+            if mj.loc[pid, "status"] == Status.INFEASIBLE:
+                lost += 1
+            elif mj.loc[pid, "status"] == Status.OPTIMAL:
+                errors.append(float(mj.loc[pid, "objective"]) / float(exact.loc[pid, "objective"]) - 1.0)
+        rows.append({"family": family, "problems": len(errors) + lost,
+                     "median_error": float(np.median(errors)) if errors else np.nan,
+                     "worst_error": float(np.max(errors)) if errors else np.nan, "lost": lost})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def contact_model_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Section:
     s = Section("contact-models", TITLE)
     others = df[~df["contact_model"].isin(POINT) | (df["status"] == Status.UNSUPPORTED)]
@@ -121,6 +147,15 @@ def contact_model_section(df: pd.DataFrame, refs: pd.DataFrame | None) -> Sectio
                              "median_s": "median solve (us)", "worst_error": "worst error vs exact cone",
                              "runner_up": "runner-up"}))
     _soft_accuracy(s, df, refs)
+    mujoco = mujoco_table(df, refs)
+    if len(mujoco):
+        s.add(Text("MuJoCo's pyramidal soft cone (edges fn e_n +- mu_i e_i, what cone=\"pyramidal\" simulates; "
+                   "an inner approximation with fixed faces): the relative error of its certified least-norm "
+                   "optimum against the exact soft cone's, per family, and how many grasps it cannot hold that the "
+                   "exact cone holds."))
+        s.add(Table("mujoco-cone", mujoco, formats={"median_error": _sci, "worst_error": _sci},
+                    headers={"median_error": "median error", "worst_error": "worst error",
+                             "lost": "held by the exact cone, not by MuJoCo's"}))
     twins = twin_table(df)
     if len(twins):
         s.add(Text("Point contacts against soft fingers on the same grasps: each soft family's grasp beside its "

@@ -47,6 +47,10 @@ def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
         scaled = _scaled_friction(task.problem, faces, pyramid)
         out.append({"problem_id": task.id, "faces": faces, "pyramid": f"exact-scaled-{pyramid}",
                     **solve("socp-clarabel", 3, "outer", problem_from_dict(scaled))})
+    if problem.grasp.has_soft:  # what MuJoCo users simulate with: its pyramidal soft cone, once per problem
+        from .mujoco_cone import mujoco_reference
+
+        out.append({"problem_id": task.id, "faces": 0, "pyramid": "mujoco", **mujoco_reference(problem)})
     return out
 
 

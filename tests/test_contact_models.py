@@ -301,3 +301,15 @@ def test_the_scaled_references_bracket_soft_linearizations() -> None:
                 assert not (inner is None and high is not None)
                 chain = [low, outer, exact] + ([inner] if inner is not None else [])
             assert all(a <= b * (1 + 1e-6) for a, b in itertools.pairwise(chain))
+
+
+def test_mujocos_pyramidal_soft_cone_reference_is_certified_and_above_the_exact_optimum() -> None:
+    import graspbench
+    from graspbench.runners.mujoco_cone import mujoco_reference
+
+    for name in ("soft-pinch", "torque-grasp"):
+        problem = load_problem(f"problems/examples/{name}.json")
+        exact = graspbench.solve(problem, "socp-clarabel").objective
+        found = mujoco_reference(problem)
+        assert found["status"] == "optimal"  # certified by the runner's dual bound on the same polyhedra
+        assert found["objective"] >= exact * (1 - 1e-7)  # an inner approximation: never below
