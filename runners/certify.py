@@ -117,11 +117,30 @@ def _lorentz(x: np.ndarray, mu: float) -> np.ndarray:
     return out
 
 
+# A force on a face within this (relative to ||a_j|| ||x||) is on it: inside, distance 0.
+FACE_ROUNDING = 1e-13
+
+
 def _polyhedral(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    if np.all(a @ x <= 0.0):
+    """P_K(x) for K = {z : a z <= 0}: x - a^T y, y the nonnegative least squares of a^T y = x.
+
+    scipy's ``nnls`` (1.17) returned a wrong y for a force on three faces of a soft contact's
+    polyhedron (a x <= 8e-17; it reported a residual below ||x||, impossible there, and a distance
+    of 0.22 ||x||): a force within rounding of the faces is taken as inside, and a y whose projection
+    leaves the cone, or is farther from x than the origin, is recomputed by bounded-variable least
+    squares."""
+    x = np.asarray(x, dtype=float)
+    size = float(np.linalg.norm(x))
+    values = a @ x
+    if np.all(values <= FACE_ROUNDING * size * np.linalg.norm(a, axis=1)):
         return np.array(x, dtype=float)
     y, _ = optimize.nnls(a.T, x)
-    return x - a.T @ y
+    projected = x - a.T @ y
+    scale = max(size, 1e-300)
+    if np.max(a @ projected) > 1e-9 * scale or np.linalg.norm(a.T @ y) > size * (1 + 1e-12):
+        y = optimize.lsq_linear(a.T, x, bounds=(0.0, np.inf), method="bvls").x
+        projected = x - a.T @ y
+    return projected
 
 
 def distances(forces: np.ndarray, mu: np.ndarray, blocks: list[np.ndarray] | None, dims: Any = None) -> np.ndarray:

@@ -313,3 +313,25 @@ def test_mujocos_pyramidal_soft_cone_reference_is_certified_and_above_the_exact_
         found = mujoco_reference(problem)
         assert found["status"] == "optimal"  # certified by the runner's dual bound on the same polyhedra
         assert found["objective"] >= exact * (1 - 1e-7)  # an inner approximation: never below
+
+
+def test_the_polyhedral_distance_survives_scipys_nnls_on_a_force_on_three_faces() -> None:
+    """A soft contact's answer on three faces of its outer polyhedron (m = 4), from a sweep: scipy's
+    nnls gave a distance of 0.22 ||x|| for it, and the judge called qp-quadprog's answer inaccurate."""
+    from graspbench.runners import certify
+
+    a = np.array([
+        [-0.5, 0.4841229182759271, 0.0, 0.875],
+        [-0.5, -0.5756083959600474, 0.5273044419500952, 0.625],
+        [-0.5, 0.08104581592239497, -0.923475270768781, 0.375],
+        [-0.5, 0.603666717801552, 0.7873763355719433, 0.125],
+        [-0.5, -0.9769901230486042, -0.17281579634244423, -0.125],
+        [-0.5, 0.7821820926083319, -0.497560221483642, -0.375],
+        [-0.5, -0.20265354556067544, 0.753861088312487, -0.625],
+        [-0.5, -0.22313565385811115, -0.42963412338560025, -0.875],
+    ])
+    x = np.array([0.34022368750280996, 0.25248612125735936, 0.013785947828764335, 0.05471717246185442])
+    assert np.max(a @ x) < 1e-15  # inside, within rounding
+    assert certify.distances(x, np.array([0.5]), [a], (4,))[0] < 1e-12
+    outside = x + 0.1 * a[0] / np.linalg.norm(a[0])  # pushed out through one face: about 0.1 away
+    assert certify.distances(outside, np.array([0.5]), [a], (4,))[0] == pytest.approx(0.1, rel=0.2)
