@@ -178,3 +178,17 @@ def test_bounds_far_above_the_forces_change_nothing() -> None:
         assert second.status is Status.OPTIMAL, second.message
         np.testing.assert_allclose(second.forces, first.forces, atol=1e-8)
         done += 1
+
+
+@pytest.mark.parametrize("cone", ["exact", "pyramid"])
+def test_solve_batch_takes_contact_models(cone: str, capsys) -> None:
+    import json
+    from pathlib import Path
+
+    from graspbench.runners.cli import main
+
+    pinch = str(Path(__file__).resolve().parents[1] / "problems" / "examples" / "soft-pinch.json")
+    assert main(["solve", "--batch", pinch, pinch, "--cone", cone, "--json"]) == 0
+    records = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert [r["status"] for r in records] == ["optimal", "optimal"]
+    assert [len(f) for f in records[0]["forces"]] == [4, 4]

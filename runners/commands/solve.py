@@ -174,11 +174,15 @@ def batch_records(
 ) -> list[dict]:
     """Records of one batched solve (``methods.batched``) on at most ``threads`` threads (default:
     every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.native.batched import prepare_batch, solve_stacked, stack_problems
+    from graspbench.methods.native.batched import prepare_batch, solve_batch, solve_stacked, stack_problems
 
     prepare_batch()  # compile or load the kernel before the clock starts
-    data = stack_problems(problems, faces, pyramid)
-    solve = functools.partial(solve_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"]}
+    if any(p.features for p in problems):  # soft contacts, bounds, torque rows: one grasp after another
+        _one_layout(problems)
+        solve = functools.partial(solve_batch, problems, faces, pyramid, **limits)
+    else:
+        solve = functools.partial(solve_stacked, *stack_problems(problems, faces, pyramid), **limits)
     label = ("dual-active-set", "batched dual active set")
     return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
 
@@ -192,15 +196,29 @@ def exact_batch_records(
 ) -> list[dict]:
     """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled dual-exact-newton),
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
+    from graspbench.methods.native.batched_exact import (
+        prepare_exact_batch,
+        solve_exact_batch,
+        solve_exact_stacked,
+        stack_exact,
+    )
 
     prepare_exact_batch()  # compile or load the kernel before the clock starts
-    data = stack_exact(problems)
     fallback = options["fallback"] == "ipm"
     limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"], "fallback": fallback}
-    solve = functools.partial(solve_exact_stacked, *data, **limits)
+    if any(p.features for p in problems):  # soft contacts, bounds: contact_batch_kernel (stacks in the call)
+        _one_layout(problems)
+        solve = functools.partial(solve_exact_batch, problems, **limits)
+    else:
+        solve = functools.partial(solve_exact_stacked, *stack_exact(problems), **limits)
     label = ("dual-exact-newton", "batched dual-exact-newton (exact cones)")
     return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
+
+
+def _one_layout(problems: list[GraspProblem]) -> None:
+    """A batch of contact models needs one contact layout (which contacts are soft)."""
+    if len({tuple(p.grasp.dims.tolist()) for p in problems}) > 1:
+        raise UsageError("--batch needs problems with one contact layout (the same contacts soft)")
 
 
 def timed_batch_records(
