@@ -35,6 +35,9 @@ class Status(StrEnum):
     REFUTED = "refuted"  # claimed infeasible (or no forces below a radius); a certified optimum exists
     CRASHED = "crashed"  # the worker process died (a signal, or no answer)
     UNAVAILABLE = "unavailable"  # a reference solver that is not installed
+    # The method cannot express the problem's contact model (soft cones, bounds, torque rows; its
+    # ``supports``): never solved, counted apart from failures.
+    UNSUPPORTED = "unsupported"
 
     @property
     def runner_only(self) -> bool:
@@ -102,6 +105,12 @@ RESULT_ROW: tuple[Column, ...] = (
            "stable id of the problem: a hash of its G, mu and w to 10 digits (equal across machines)", required=True),
     Column("problem", "text", "cell", "the problem's name"),
     Column("family", "text", "cell", "the problem family (or problem set) it came from"),
+    Column("contact_model", "text", "cell",
+           "point, or the problem's contact-model features joined by + (soft, normal_bounds, torque_limits)",
+           default="point"),
+    Column("point_optimum", "real", "cell",
+           "a soft family's point-contact twin's exact optimum ||f|| (Clarabel at generation; null: none, infeasible)"),
+    Column("point_feasible", "bool", "cell", "whether a soft family's point-contact twin holds its wrench"),
     Column("n", "integer", "cell", "number of contacts", required=True),
     Column("mu", "real", "cell",
            "the problem's smallest friction coefficient (the grid point's, for a generated family)"),
@@ -124,6 +133,8 @@ RESULT_ROW: tuple[Column, ...] = (
            "||G f + w|| (moment rows over the lever arm) / S, S the answer's force scale"),
     Column("cone_violation", "real", "outcome", "largest distance of a contact force to its friction cone / S"),
     Column("pyramid_violation", "real", "outcome", "largest distance of a contact force to its pyramid / S"),
+    Column("limit_violation", "real", "outcome",
+           "largest excess of a normal-force bound or joint-torque row (over its row's norm) / S"),
     Column("pyramid_gap", "real", "outcome", "relative objective gap to the pyramid reference optimum"),
     Column("cone_gap", "real", "outcome", "relative objective gap to the exact-cone reference optimum"),
     Column("duality_gap", "real", "outcome", "relative duality gap of the method's face multipliers (l2, pyramid)"),

@@ -134,6 +134,8 @@ def format_record(record: dict) -> str:
     # A name or message is text from a file or a method: escaped (control bytes, lone surrogates) so
     # it can neither drive the terminal nor fail to print.
     name, method = one_line(str(record["problem"])), one_line(str(record["method"]))
+    if record["status"] == "unsupported":  # never solved: the method cannot express the contact model
+        return f"{name}: {method}: unsupported\n  {one_line(str(record['message']))}"
     lines = [f"{name}: {method}, {where}: {one_line(status)} in {iterations} iterations, {seconds} us"]
     if record["message"]:
         lines.append(f"  {one_line(str(record['message']))}")
@@ -144,9 +146,10 @@ def format_record(record: dict) -> str:
     if record["forces"] is not None:
         m = record["metrics"]
         lines.append(f"  ||f|| = {record['objective']:.6g}")
-        lines.append("  contact        fn         ft1         ft2")
-        for i, (fn, t1, t2) in enumerate(record["forces"], 1):
-            lines.append(f"  {i:>7} {fn:>11.5f} {t1:>11.5f} {t2:>11.5f}")
+        soft = any(len(f) == 4 for f in record["forces"])
+        lines.append("  contact        fn         ft1         ft2" + ("          tn" if soft else ""))
+        for i, force in enumerate(record["forces"], 1):  # [fn, ft1, ft2] or [fn, ft1, ft2, tn]
+            lines.append(f"  {i:>7}" + "".join(f" {v:>11.5f}" for v in force))
 
         def gap(v: float | None) -> str:
             return "n/a" if v is None else f"{v:+.3e}"
@@ -154,6 +157,7 @@ def format_record(record: dict) -> str:
         lines.append(
             f"  equilibrium residual {m['equilibrium_residual']:.2e}, cone violation {m['cone_violation']:.2e}, "
             f"pyramid violation {m['pyramid_violation']:.2e}"
+            + (f", limit violation {m['limit_violation']:.2e}" if m.get("limit_violation") else "")
         )
         lines.append(f"  gap to pyramid optimum {gap(m['pyramid_gap'])}, to exact-cone optimum {gap(m['cone_gap'])}")
     return "\n".join(lines)
@@ -170,11 +174,15 @@ def batch_records(
 ) -> list[dict]:
     """Records of one batched solve (``methods.batched``) on at most ``threads`` threads (default:
     every core), scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.native.batched import prepare_batch, solve_stacked, stack_problems
+    from graspbench.methods.native.batched import prepare_batch, solve_batch, solve_stacked, stack_problems
 
     prepare_batch()  # compile or load the kernel before the clock starts
-    data = stack_problems(problems, faces, pyramid)
-    solve = functools.partial(solve_stacked, *data, accuracy=options["accuracy"], max_iter=options["max_iter"])
+    limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"]}
+    if any(p.features for p in problems):  # soft contacts, bounds, torque rows: one grasp after another
+        _one_layout(problems)
+        solve = functools.partial(solve_batch, problems, faces, pyramid, **limits)
+    else:
+        solve = functools.partial(solve_stacked, *stack_problems(problems, faces, pyramid), **limits)
     label = ("dual-active-set", "batched dual active set")
     return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
 
@@ -188,15 +196,29 @@ def exact_batch_records(
 ) -> list[dict]:
     """Records of one batched exact-cone solve (``methods.batched_exact``, the compiled dual-exact-newton),
     scored like any other solve; solve_time_s is the batch's wall time per grasp."""
-    from graspbench.methods.native.batched_exact import prepare_exact_batch, solve_exact_stacked, stack_exact
+    from graspbench.methods.native.batched_exact import (
+        prepare_exact_batch,
+        solve_exact_batch,
+        solve_exact_stacked,
+        stack_exact,
+    )
 
     prepare_exact_batch()  # compile or load the kernel before the clock starts
-    data = stack_exact(problems)
     fallback = options["fallback"] == "ipm"
     limits = {"accuracy": options["accuracy"], "max_iter": options["max_iter"], "fallback": fallback}
-    solve = functools.partial(solve_exact_stacked, *data, **limits)
+    if any(p.features for p in problems):  # soft contacts, bounds: contact_batch_kernel (stacks in the call)
+        _one_layout(problems)
+        solve = functools.partial(solve_exact_batch, problems, **limits)
+    else:
+        solve = functools.partial(solve_exact_stacked, *stack_exact(problems), **limits)
     label = ("dual-exact-newton", "batched dual-exact-newton (exact cones)")
     return timed_batch_records(problems, formulations, options, solve, threads, *label, accuracy=accuracy)
+
+
+def _one_layout(problems: list[GraspProblem]) -> None:
+    """A batch of contact models needs one contact layout (which contacts are soft)."""
+    if len({tuple(p.grasp.dims.tolist()) for p in problems}) > 1:
+        raise UsageError("--batch needs problems with one contact layout (the same contacts soft)")
 
 
 def timed_batch_records(
@@ -267,6 +289,11 @@ def run(args: argparse.Namespace) -> int:
     if args.batch:
         if len({p.n_contacts for p in problems}) > 1:
             raise UsageError("--batch needs problems with one number of contacts")
+        batch_cls = get_method(args.method)
+        for path, problem in zip(args.files, problems, strict=True):
+            missing = problem.features - batch_cls.supports
+            if missing:  # the batch kernels stack point contacts: refused, never solved wrong
+                raise UsageError(f"{path}: --batch ({args.method}) cannot express {', '.join(sorted(missing))}")
         if args.cone == "exact":
             records = exact_batch_records(problems, formulations, options, args.threads, accuracy)
         else:
