@@ -20,8 +20,10 @@ and :func:`load_scene` need MuJoCo; the rest works on plain arrays (and is teste
 
 from __future__ import annotations
 
+import hashlib
+import re
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,15 +46,17 @@ class Scene:
     object_body: str
     hand_root: str  # the hand's bodies are this body's descendants
     description: str
+    palm: str = ""  # the hand's base: its contacts are passive (no finger joint behind them)
 
 
+_SHADOW, _SHADOW_PALM = "robot0:forearm", "robot0:palm"
 SCENES: dict[str, Scene] = {
     s.name: s
     for s in [
-        Scene("shadow-block", "hand/manipulate_block.xml", "object", "robot0:forearm", "Shadow hand, 5 cm block"),
-        Scene("shadow-egg", "hand/manipulate_egg.xml", "object", "robot0:forearm", "Shadow hand, egg (ellipsoid)"),
-        Scene("shadow-pen", "hand/manipulate_pen.xml", "object", "robot0:forearm", "Shadow hand, pen (capsule)"),
-        Scene("adroit-pen", "adroit_hand/adroit_pen.xml", "Object", "forearm", "Adroit hand, pen (cylinder)"),
+        Scene("shadow-block", "hand/manipulate_block.xml", "object", _SHADOW, "Shadow hand, 5 cm block", _SHADOW_PALM),
+        Scene("shadow-egg", "hand/manipulate_egg.xml", "object", _SHADOW, "Shadow hand, egg (ellipsoid)", _SHADOW_PALM),
+        Scene("shadow-pen", "hand/manipulate_pen.xml", "object", _SHADOW, "Shadow hand, pen (capsule)", _SHADOW_PALM),
+        Scene("adroit-pen", "adroit_hand/adroit_pen.xml", "Object", "forearm", "Adroit hand, pen (cylinder)", "palm"),
     ]
 }
 
@@ -67,6 +71,8 @@ class RawContact:
     t2: np.ndarray
     mu: float
     part: str  # the hand body
+    condim: int = 3
+    torsion: float = 0.0  # the contact's torsional coefficient (m) where condim >= 4, else 0
 
 
 @dataclass
@@ -77,6 +83,12 @@ class SimState:
     rotation: np.ndarray  # object frame -> world
     speed: float  # the object's linear speed (m/s)
     phase: str  # "initial", "closing" or "held"
+    # The simulator state the contacts were computed at (before the step that reported them):
+    # restoring it and calling mj_forward reproduces them (runners.simulate).
+    qpos: np.ndarray | None = None
+    qvel: np.ndarray | None = None
+    qacc_warmstart: np.ndarray | None = None
+    ctrl: np.ndarray | None = None
 
 
 @dataclass
@@ -99,6 +111,8 @@ def object_frame_contact(
     com: np.ndarray,
     rotation: np.ndarray,
     part: str,
+    condim: int = 3,
+    torsion: float = 0.0,
 ) -> RawContact:
     """A MuJoCo contact in the object frame. MuJoCo's frame rows are (normal, tangent, tangent),
     the normal pointing from geom1 to geom2; the force a hand body exerts on the object points into
@@ -109,7 +123,9 @@ def object_frame_contact(
     normal, t1, t2 = sign * frame[0], frame[1], sign * frame[2]
     to_object = np.asarray(rotation, float).T
     position = to_object @ (np.asarray(world_position, float) - np.asarray(com, float))
-    return RawContact(position, to_object @ normal, to_object @ t1, to_object @ t2, float(mu), part)
+    return RawContact(
+        position, to_object @ normal, to_object @ t1, to_object @ t2, float(mu), part, int(condim), float(torsion)
+    )
 
 
 def merge_contacts(
@@ -118,7 +134,8 @@ def merge_contacts(
     """Merge near-duplicates: contacts of the same hand body within ``distance`` of a cluster's first
     contact, normals within ``angle_deg`` of it. A merged contact is at the mean position with the
     mean normal, its first tangent the first contact's made orthogonal to that normal, and the
-    smallest friction coefficient of the cluster (the conservative choice)."""
+    smallest friction coefficient of the cluster (the conservative choice; likewise its condim and
+    torsional coefficient)."""
     cos_limit = np.cos(np.radians(angle_deg))
     clusters: list[list[RawContact]] = []
     for contact in contacts:
@@ -144,7 +161,12 @@ def merge_contacts(
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(normal, t1)
         position = np.mean([c.position for c in cluster], axis=0)
-        merged.append(RawContact(position, normal, t1, t2, min(c.mu for c in cluster), cluster[0].part))
+        merged.append(
+            RawContact(
+                position, normal, t1, t2, min(c.mu for c in cluster), cluster[0].part,
+                min(c.condim for c in cluster), min(c.torsion for c in cluster),
+            )
+        )
     return merged
 
 
@@ -152,16 +174,19 @@ def _rounded_unit(v: np.ndarray, decimals: int) -> np.ndarray:
     return np.round(v / np.linalg.norm(v), decimals)
 
 
-def grasp_from_contacts(contacts: Sequence[RawContact]) -> Grasp:
+def grasp_from_contacts(contacts: Sequence[RawContact], torsion: bool = False) -> Grasp:
     """The grasp of merged contacts, rounded for small files (positions to 0.1 um, frames to 1e-9,
-    well inside the loader's 1e-6 frame check); the frame is re-orthonormalized after rounding."""
+    well inside the loader's 1e-6 frame check); the frame is re-orthonormalized after rounding and
+    negative zeros written as zeros (their sign is not reproducible across builds). With ``torsion``,
+    a contact of condim >= 4 carries its torsional coefficient (the soft-finger model, issue 22)."""
     built = []
     for c in contacts:
-        normal = _rounded_unit(c.normal, 9)
+        normal = _rounded_unit(c.normal, 9) + 0.0
         t1 = c.t1 - (c.t1 @ normal) * normal
-        t1 = _rounded_unit(t1, 9)
-        t2 = np.round(np.cross(normal, t1), 9)
-        built.append(Contact.create(np.round(c.position, 7), normal, round(c.mu, 6), [t1, t2]))
+        t1 = _rounded_unit(t1, 9) + 0.0
+        t2 = np.round(np.cross(normal, t1), 9) + 0.0
+        extra = {"torsion": round(c.torsion, 6)} if torsion and c.condim >= 4 and c.torsion > 0 else {}
+        built.append(Contact.create(np.round(c.position, 7) + 0.0, normal, round(c.mu, 6), [t1, t2], **extra))
     return Grasp.from_contacts(built)
 
 
@@ -186,18 +211,42 @@ def state_wrench(state: SimState, world_disturbance: np.ndarray) -> np.ndarray:
     return np.round(np.concatenate([force, torque]), 9)
 
 
+def state_record(state: SimState, scene: Mapping[str, Any]) -> dict[str, Any]:
+    """The simulator state a problem was taken from, as its metadata's ``state``: ``scene`` (the
+    MJCF path inside the assets, its ``scene_sha256``, the object, hand-root and palm bodies) and
+    the arrays (full precision: restoring them and calling mj_forward reproduces the contacts)."""
+    arrays = {
+        key: [float(v) for v in getattr(state, key)]
+        for key in ("qpos", "qvel", "qacc_warmstart", "ctrl")
+        if getattr(state, key) is not None
+    }
+    return {**dict(scene), "time_s": float(state.time_s), **arrays}
+
+
 def problem_from_state(
-    state: SimState, world_disturbance: np.ndarray, name: str, metadata: dict[str, Any]
+    state: SimState,
+    world_disturbance: np.ndarray,
+    name: str,
+    metadata: dict[str, Any],
+    scene: Mapping[str, Any] | None = None,
+    torsion: bool = False,
 ) -> GraspProblem:
+    """One problem of a recorded state; ``scene`` (see :func:`state_record`) stores the state with it."""
     contacts = merge_contacts(state.contacts)
     meta = {
         **metadata,
         "contact_parts": [c.part for c in contacts],
+        "contact_condim": [c.condim for c in contacts],
+        "contact_torsion_m": [round(c.torsion, 6) for c in contacts],
         "reported_contacts": len(state.contacts),
         "time_s": round(state.time_s, 4),
         "object_speed": float(f"{state.speed:.3g}"),
     }
-    return GraspProblem.create(grasp_from_contacts(contacts), state_wrench(state, world_disturbance), name, meta)
+    if scene is not None and state.qpos is not None:
+        meta["state"] = state_record(state, scene)
+    return GraspProblem.create(
+        grasp_from_contacts(contacts, torsion), state_wrench(state, world_disturbance), name, meta
+    )
 
 
 # --- MuJoCo ----------------------------------------------------------------------------------------
@@ -233,6 +282,36 @@ def assets_folder(assets: Path, scratch: Path) -> Path:
         if (candidate / "hand").is_dir() and (candidate / "adroit_hand").is_dir():
             return candidate
     raise FileNotFoundError(f"{assets}: no hand/ and adroit_hand/ asset folders (give the wheel or its unpacked root)")
+
+
+_INCLUDE = re.compile(r"<include\s+file\s*=\s*[\"']([^\"']+)[\"']")
+
+
+def scene_sha256(folder: Path, xml: str) -> str:
+    """The sha256 of a scene: its MJCF file and every MJCF file it includes (recursively, each as
+    its path inside ``folder`` and its bytes, in the order first met); meshes and textures are not
+    part of it (the wheel's own sha256 in the set's manifest covers them)."""
+    digest = hashlib.sha256()
+    seen: set[Path] = set()
+    pending = [Path(folder) / xml]
+    root = Path(folder).resolve()
+    while pending:
+        path = pending.pop(0).resolve()
+        if path in seen:
+            continue
+        seen.add(path)
+        data = path.read_bytes()  # FileNotFoundError: a missing scene or include
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + data)
+        pending.extend(path.parent / name for name in _INCLUDE.findall(data.decode("utf-8", "replace")))
+    return digest.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def load_scene(folder: Path, scene: Scene) -> Any:
@@ -312,13 +391,31 @@ def _hand_contacts(model: Any, data: Any, object_body: int, hand: set[int]) -> l
             continue  # inside the margin but neither touching nor pushing
         out.append(
             object_frame_contact(
-                contact.pos, contact.frame, second, float(contact.friction[0]), com, rotation, model.body(part).name
+                contact.pos,
+                contact.frame,
+                second,
+                float(contact.friction[0]),
+                com,
+                rotation,
+                model.body(part).name,
+                int(contact.dim),
+                # MuJoCo's contact friction is (slide, slide, spin, roll, roll): the spin is the geoms'
+                # friction[1], the torsional coefficient (m), in force only where condim >= 4.
+                float(contact.friction[2]) if int(contact.dim) >= 4 else 0.0,
             )
         )
     return out
 
 
-def _state(model: Any, data: Any, object_body: int, hand: set[int], mass: float, phase: str) -> SimState:
+def _before_step(data: Any) -> tuple[np.ndarray, ...]:
+    """The state a step starts from: its forward pass computes the contacts and frames the step
+    leaves in ``data`` (the integration then moves qpos past them)."""
+    return data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy(), data.ctrl.copy()
+
+
+def _state(
+    model: Any, data: Any, object_body: int, hand: set[int], mass: float, phase: str, before: tuple[np.ndarray, ...]
+) -> SimState:
     import mujoco
 
     rotation = data.ximat[object_body].reshape(3, 3).copy()
@@ -331,6 +428,7 @@ def _state(model: Any, data: Any, object_body: int, hand: set[int], mass: float,
         rotation,
         float(np.linalg.norm(velocity[3:])),
         phase,
+        *before,
     )
 
 
@@ -362,16 +460,18 @@ def simulate_episode(
     out = Episode(scene.name, episode, seed, mass, size, mujoco.__version__)
     dt = float(model.opt.timestep)
     for _ in range(round(settle_s / dt)):
+        before = _before_step(data)
         mujoco.mj_step(model, data)
-    out.states.append(_state(model, data, object_body, hand, mass, "initial"))
+    out.states.append(_state(model, data, object_body, hand, mass, "initial", before))
     every = max(1, round(record_every_s / dt))
     total = round((close_s + hold_s) / dt)
     for k in range(1, total + 1):
         ramp = min(1.0, k * dt / close_s)
         data.ctrl[:] = rest + ramp * (targets - rest)
+        before = _before_step(data)
         mujoco.mj_step(model, data)
         if k % every == 0:
-            out.states.append(_state(model, data, object_body, hand, mass, "closing"))
+            out.states.append(_state(model, data, object_body, hand, mass, "closing", before))
     last = out.states[-1]
     parts = {c.part for c in last.contacts}
     out.held = len(parts) >= 2 and last.speed < 0.05
@@ -392,11 +492,14 @@ __all__ = [
     "check_assets",
     "closing_targets",
     "disturbance",
+    "file_sha256",
     "grasp_from_contacts",
     "load_scene",
     "merge_contacts",
     "object_frame_contact",
     "problem_from_state",
+    "scene_sha256",
     "simulate_episode",
+    "state_record",
     "state_wrench",
 ]

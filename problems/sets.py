@@ -33,7 +33,9 @@ SETS_DIR = Path(__file__).resolve().parent / "sets"
 MANIFEST_NAME = "manifest.json"
 FORMAT = "graspbench-problem-set/1"
 REQUIRED_KEYS = ("format", "name", "description", "source", "citation", "licence", "command", "problems")
-OPTIONAL_KEYS = ("references",)
+OPTIONAL_KEYS = ("references", "assets")
+# "assets": the file a physics set was simulated from, {"file": name, "sha256": hex digest, "mujoco": version}.
+ASSET_KEYS = ("file", "sha256", "mujoco")
 REFERENCE_KEYS = {"problem", "cone", "faces", "status", "objective", "mark", "source", "note"}
 REFERENCE_REQUIRED = ("problem", "cone", "status", "objective", "mark", "source")
 MARKS = ("verified", "disputed")
@@ -139,6 +141,12 @@ def validate_manifest(manifest: Any, where: str = MANIFEST_NAME) -> dict[str, An
         raise SetError(f"{where}: format", f"must be {FORMAT!r}, got {manifest['format']!r}")
     for key in ("description", "source", "citation", "licence", "command"):
         _text(manifest, key, where)
+    assets = manifest.get("assets", {})
+    if not isinstance(assets, dict) or set(assets) - set(ASSET_KEYS):
+        raise SetError(f"{where}: assets", f"must be an object with the fields {', '.join(ASSET_KEYS)}")
+    for key, value in assets.items():
+        if not isinstance(value, str) or not value:
+            raise SetError(f"{where}: assets.{key}", "must be a non-empty string")
     name = _text(manifest, "name", where)
     if not NAME_PATTERN.match(name):
         raise SetError(f"{where}: name", f"must be lower-case letters, digits and '-' (at most 64), got {name!r}")

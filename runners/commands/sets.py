@@ -2,7 +2,7 @@
 set folder, optionally re-solving its stored references).
 
     graspbench make-set paper-published [--out DIR]
-    graspbench make-set physics --assets WHEEL|DIR [--episodes E] [--seed S] [--out DIR]
+    graspbench make-set physics --assets WHEEL|DIR [--episodes E] [--seed S] [--out DIR] [--check]
     graspbench check-set DIR|NAME [--verify] [--json]
 """
 
@@ -30,6 +30,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--assets", help="physics: the gymnasium-robotics wheel (.whl) or its unpacked folder")
     p.add_argument("--episodes", type=int, default=6, help="physics: seeded closing episodes per scene (default 6)")
     p.add_argument("--seed", type=int, default=0, help="physics: the base seed (default 0)")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="physics: regenerate into a temporary folder and compare with the sets in --out (exit 1 if they differ)",
+    )
     p.set_defaults(handler=run_make)
 
     c = sub.add_parser("check-set", help="validate a problem set folder; --verify re-solves its stored references")
@@ -140,8 +145,10 @@ def _make(args: argparse.Namespace) -> int:
         import mujoco  # noqa: F401
     except ImportError as err:
         raise _usage(f"make-set physics needs mujoco (pip install 'graspbench[physics]'): {err}") from None
-    from ..physics_sets import make_physics_sets
+    from ..physics_sets import compare_sets, make_physics_sets
 
+    if args.check:
+        return _check_physics(args, out, compare_sets, make_physics_sets)
     try:
         folders = make_physics_sets(Path(args.assets), out, args.episodes, args.seed)
     except (FileNotFoundError, zipfile.BadZipFile, KeyError) as err:
@@ -149,6 +156,30 @@ def _make(args: argparse.Namespace) -> int:
     for folder in folders:
         print(folder)
     return 0
+
+
+def _check_physics(args: argparse.Namespace, out: Path, compare: Any, make: Any) -> int:
+    """Regenerate the physics sets into a temporary folder and compare them with those in ``out``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        try:
+            folders = make(Path(args.assets), Path(scratch), args.episodes, args.seed)
+        except (FileNotFoundError, zipfile.BadZipFile, KeyError) as err:
+            raise _usage(f"--assets {args.assets}: {err}") from None
+        failed = 0
+        for folder in folders:
+            if not (out / folder.name).is_dir():
+                print(f"{folder.name}: no committed set in {out}")
+                failed += 1
+                continue
+            differences = compare(out / folder.name, folder)
+            failed += bool(differences)
+            for line in differences[:10]:
+                print(f"{folder.name}: {line}")
+            more = f" ({len(differences) - 10} more)" if len(differences) > 10 else ""
+            print(f"{folder.name}: {'reproduced' if not differences else f'{len(differences)} differences{more}'}")
+    return 1 if failed else 0
 
 
 def run_check(args: argparse.Namespace) -> int:
