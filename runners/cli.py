@@ -22,11 +22,12 @@ from .commands import (
     reproduce,
     run,
     sets,
+    simulate,
     solve,
 )
 from .errors import UsageError
 
-COMMANDS = (solve, listing, reproduce, check_method, report, run, bench, sets, export_problems)
+COMMANDS = (solve, listing, reproduce, check_method, report, run, bench, sets, simulate, export_problems)
 EXIT_BAD_INPUT = 2
 
 
