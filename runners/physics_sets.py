@@ -161,7 +161,8 @@ def make_physics_sets(
     if assets.is_file():
         asset_record["sha256"] = file_sha256(assets)
     with tempfile.TemporaryDirectory() as scratch:
-        folder = assets_folder(assets, Path(scratch))
+        # A given list of scenes may come from any folder (the tests' own scene); the default ones from the wheel.
+        folder = assets if scenes is not None and assets.is_dir() else assets_folder(assets, Path(scratch))
         for scene in scenes or SCENES.values():
             model = load_scene(folder, scene)
             record = scene_record(folder, scene)
@@ -179,7 +180,7 @@ def make_physics_sets(
                     entry = computed_reference(problem, file, cone, faces)
                     if entry is not None:
                         stored.append(entry)
-            hand = "shadow" if scene.name.startswith("shadow") else "adroit"
+            hand = scene.name.split("-")[0]
             fields = {
                 "name": scene.name,
                 "description": (

@@ -92,7 +92,7 @@ def _default_assets() -> Path | None:
 
 
 def _assets(args: argparse.Namespace, manifest: dict[str, Any], scratch: Path) -> Path:
-    from graspbench.problems.physics import file_sha256
+    from graspbench.problems.physics import ASSET_PREFIX, file_sha256
 
     given = Path(args.assets) if args.assets else _default_assets()
     if given is None:
@@ -105,8 +105,6 @@ def _assets(args: argparse.Namespace, manifest: dict[str, Any], scratch: Path) -
             )
         if given.suffix != ".whl":
             raise UsageError(f"--assets {given}: not a wheel (.whl) or a folder")
-        from graspbench.problems.physics import ASSET_PREFIX
-
         try:
             with zipfile.ZipFile(given) as wheel:
                 members = [n for n in wheel.namelist() if n.startswith(ASSET_PREFIX)]
