@@ -41,6 +41,7 @@ class Objective(StrEnum):
     L2 = "l2"  # min ||f||^2
     SUM_NORMAL = "sum_normal"  # min sum_i fn_i
     MAX_NORMAL = "max_normal"  # min max_i fn_i
+    MARGIN_L2 = "margin_l2"  # min ||f - c|| with f - c in the cones: least norm with a margin (problems.margin)
 
 
 class OptionError(ValueError):

@@ -104,9 +104,20 @@ def objective_value(kind: Objective, forces: np.ndarray) -> float:
     return float(np.linalg.norm(forces))
 
 
-def reference(formulation: Formulation, cone: Cone) -> MethodResult:
+def reference(formulation: Formulation, cone: Cone, objective: Objective = Objective.L2) -> MethodResult:
     name = "socp-clarabel" if cone is Cone.EXACT else "qp-clarabel"
     cls = get_method(name)
+    if objective is Objective.MARGIN_L2:  # least norm with a margin: the shifted problem's optimum, plus c
+        from dataclasses import replace
+
+        from graspbench.problems import build_formulation
+        from graspbench.problems.margin import margin_preload, shifted_wrench
+
+        c = margin_preload(formulation.grasp_matrix, formulation.wrench)
+        shifted = formulation.problem.with_wrench(shifted_wrench(formulation.grasp_matrix, formulation.wrench, c))
+        built = build_formulation(shifted, formulation.faces, str(formulation.pyramid))
+        answer = cls().solve(built, cls.resolve_options())
+        return answer if answer.forces is None else replace(answer, forces=answer.forces + c)
     return cls().solve(formulation, cls.resolve_options())
 
 
@@ -146,7 +157,7 @@ def agreement(method_cls: type[Method], method: Method, options: dict[str, Any],
     The answer must pass the runner's own check (``runners.checking.verify``) on private data."""
     copy = checking.ProblemCopy.of(f.problem, f.faces, str(f.pyramid))
     result = solve_checked(method, f, options)
-    ref = reference(f, method_cls.cone)
+    ref = reference(f, method_cls.cone, method_cls.objective)
     label = f"{f.problem.name} m={f.faces} {f.pyramid}"
     if result.status in (Status.ITERATION_LIMIT, Status.BUDGET_EXHAUSTED, Status.TIME_LIMIT):
         return f"{GAVE_UP}{label}: {result.status}"
@@ -160,7 +171,7 @@ def agreement(method_cls: type[Method], method: Method, options: dict[str, Any],
         return f"{label}: {verdict.status}: {verdict.message}"
     ours = objective_value(method_cls.objective, result.forces)
     best = objective_value(method_cls.objective, ref.forces)
-    if method_cls.objective is Objective.L2:
+    if method_cls.objective in (Objective.L2, Objective.MARGIN_L2):
         if abs(ours - best) > rtol * max(best, 1e-12):
             return f"{label}: ||f|| = {ours:.10g}, reference {best:.10g} (rtol {rtol:g})"
     elif ours > best * (1 + rtol) + rtol:  # an LP objective: no worse than the L2 optimum's

@@ -65,6 +65,8 @@ def judge(
     """Judge ``result`` (any object: a plugin's result is not trusted) on ``copy``, the private data
     made before the solve; ``references`` maps ``"pyramid"`` and ``"exact"`` to the runner's
     references of the two cones (None where not solved)."""
+    if objective_kind == MARGIN_L2:
+        return _judge_margin(copy, result, cone, tol, changed)
     checked = checking.validate_result(result, copy.n_vars)
     metrics: dict[str, Any] = {}
     own = references.get(cone)
@@ -96,6 +98,36 @@ def judge(
     return Judgement(
         str(status), checked.status, message, checked.forces, checked.iterations, metrics, checked.warm_state, accepted
     )
+
+
+MARGIN_L2 = "margin_l2"
+
+
+def _judge_margin(
+    copy: checking.ProblemCopy, result: Any, cone: str, tol: float, changed: list[str] | None
+) -> Judgement:
+    """The margin objective (:mod:`problems.margin`): ``g = f - c`` judged as a least-norm answer of
+    the shifted wrench ``w + G c`` (the runner computes ``c`` from its own copy), certified by the
+    answer's multipliers or the runner's own dual bound (no reference is solved for the shifted
+    problem); the forces and objective reported are ``f``'s."""
+    from dataclasses import replace
+
+    from graspbench.problems.margin import margin_preload, shifted_wrench
+
+    preload = margin_preload(copy.grasp_matrix, copy.wrench)
+    wrench = shifted_wrench(copy.grasp_matrix, copy.wrench, preload)
+    wrench.setflags(write=False)
+    shifted = replace(copy, wrench=wrench)
+    checked = checking.validate_result(result, copy.n_vars)
+    beyond = result
+    if checked.forces is not None and not checked.broken:
+        beyond = replace(result, forces=checked.forces - preload)  # a MethodResult: validate_result checked it
+    verdict = judge(shifted, beyond, cone, "l2", tol, {}, changed)
+    if verdict.forces is None:
+        return verdict
+    forces = verdict.forces + preload
+    metrics = {**verdict.metrics, "objective": float(np.linalg.norm(forces)), "pyramid_gap": None, "cone_gap": None}
+    return replace(verdict, forces=forces, metrics=metrics)
 
 
 def expected_label(

@@ -24,7 +24,7 @@ from graspbench.methods import UnknownMethodError, get_method
 
 from ..errors import UsageError
 
-DEFAULT_METHODS = ("dual-active-set", "socp-clarabel", "qp-margin", "socp-margin", "lp-max-margin")
+DEFAULT_METHODS = ("dual-active-set", "socp-clarabel", "qp-margin", "socp-margin")
 DEFAULT_FACES = (4, 16)
 DEFAULT_PYRAMIDS = ("outer", "inner")
 DEFAULT_SAFETY = (1.0, 0.9, 0.8)

@@ -1,0 +1,53 @@
+"""The robust objective (issue 26): least norm with a friction margin, ``min ||f - c||`` subject to
+``G f = -w`` and ``f - c`` in the cones (``c`` the normal preload of :mod:`problems.margin`).
+
+With ``f = c + g`` it is the least-norm problem of the shifted wrench ``w + G c`` in ``g``, solved by
+the references' own solver (Clarabel's own API, at their settings): ``socp-margin`` on the exact
+cones, ``qp-margin`` on the pyramid. The runner judges ``g = f - c`` on the shifted problem with the
+check of every least-norm answer (``runners.judge``, objective ``margin_l2``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+from graspbench.problems import Formulation, build_formulation
+from graspbench.problems.margin import margin_preload, shifted_wrench
+
+from ..base import Method, MethodResult, Objective
+from .clarabel_solver import QpClarabel, SocpClarabel
+
+
+class _Margin(Method):
+    objective = Objective.MARGIN_L2
+    requires = ("clarabel",)
+    options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
+    base: type[Method]
+
+    def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
+        del warm_start
+        preload = margin_preload(formulation.grasp_matrix, formulation.wrench)
+        problem = formulation.problem.with_wrench(shifted_wrench(formulation.grasp_matrix, formulation.wrench, preload))
+        shifted = build_formulation(problem, formulation.faces, str(formulation.pyramid))
+        result = self.base().solve(shifted, options)
+        if result.forces is None:
+            return result
+        return replace(result, forces=result.forces + preload)
+
+
+class SocpMargin(_Margin):
+    name = "socp-margin"
+    description = "Exact cones, least norm with a friction margin: min ||f - c||, f - c in the cones (Clarabel)"
+    family = "interior-point"
+    cone = SocpClarabel.cone
+    base = SocpClarabel
+
+
+class QpMargin(_Margin):
+    name = "qp-margin"
+    description = "Pyramid, least norm with a friction margin: min ||f - c||, f - c in the pyramid (Clarabel)"
+    family = "interior-point"
+    cone = QpClarabel.cone
+    base = QpClarabel
