@@ -29,13 +29,17 @@ def load_scale(grasp_matrix: np.ndarray, wrench: np.ndarray) -> float:
     return max(force, moment / lever) if lever > 0 else force
 
 
-def margin_preload(grasp_matrix: np.ndarray, wrench: np.ndarray, share: float = MARGIN_SHARE) -> np.ndarray:
-    """The stacked preload ``c`` (3n, point contacts): ``share * load / n`` on every normal."""
+def margin_preload(
+    grasp_matrix: np.ndarray, wrench: np.ndarray, normal_index: np.ndarray | None = None, share: float = MARGIN_SHARE
+) -> np.ndarray:
+    """The stacked preload ``c``: ``share * load / n`` on every contact's normal force (``normal_index``:
+    each fn's index in f, every third without it; a soft contact's fn column is unscaled in the
+    formulation's x = W f, so ``c`` and ``G c`` are the same in f and x)."""
     n_vars = np.asarray(grasp_matrix).shape[1]
-    n = n_vars // 3
+    index = np.arange(0, n_vars, 3) if normal_index is None else np.asarray(normal_index, dtype=int)
     c = np.zeros(n_vars)
-    if n:
-        c[0::3] = share * load_scale(grasp_matrix, wrench) / n
+    if index.size:
+        c[index] = share * load_scale(grasp_matrix, wrench) / index.size
     return c
 
 

@@ -113,7 +113,7 @@ def reference(formulation: Formulation, cone: Cone, objective: Objective = Objec
         from graspbench.problems import build_formulation
         from graspbench.problems.margin import margin_preload, shifted_wrench
 
-        c = margin_preload(formulation.grasp_matrix, formulation.wrench)
+        c = margin_preload(formulation.grasp_matrix, formulation.wrench, formulation.problem.grasp.normal_indices())
         shifted = formulation.problem.with_wrench(shifted_wrench(formulation.grasp_matrix, formulation.wrench, c))
         built = build_formulation(shifted, formulation.faces, str(formulation.pyramid))
         answer = cls().solve(built, cls.resolve_options())

@@ -116,7 +116,7 @@ def _judge_margin(
 
     from graspbench.problems.margin import margin_preload, shifted_wrench
 
-    preload = margin_preload(copy.grasp_matrix, copy.wrench)
+    preload = margin_preload(copy.grasp_matrix, copy.wrench, copy.normal_index)
     wrench = shifted_wrench(copy.grasp_matrix, copy.wrench, preload)
     wrench.setflags(write=False)
     shifted = replace(copy, wrench=wrench)

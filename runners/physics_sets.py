@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from graspbench.problems import GraspProblem
+from graspbench.problems.model import Grasp
 from graspbench.problems.physics import (
     SCENES,
     Episode,
@@ -39,10 +40,10 @@ HELD_DISTURBANCES = (0.25, 0.5, 1.0)  # force (x weight) and torque (x weight x 
 INITIAL_DISTURBANCE = 0.25
 TRAJECTORY_DISTURBANCE = 0.25
 REFERENCE_GRID = (("exact", None), ("outer", 8))
-# Issue 22's fields (a contact's "torsion", a problem's "torque_rows"/"max_torque") need the data
-# model that carries them (branch contacts); off until it is merged.
-TORSION = False
-TORQUE_ROWS = False
+# Issue 22's fields: a condim >= 4 contact's "torsion" (its torsional coefficient, m) and the hand's
+# joint-torque limits ("torque_rows"/"max_torque", through the contact Jacobian at the state).
+TORSION = True
+TORQUE_ROWS = True
 CITATIONS = {
     "shadow": "Plappert et al. (2018), 'Multi-Goal Reinforcement Learning: Challenging Robotics Environments and "
     "Request for Research', arXiv:1802.09464 (the Shadow Dexterous Hand manipulate scenes); Gymnasium-Robotics, "
@@ -136,9 +137,8 @@ def with_torque_rows(model: Any, problem: GraspProblem) -> GraspProblem:
     if not len(rows):
         return problem
     meta = {**problem.metadata, "torque_joints": names}
-    return GraspProblem.create(problem.grasp, problem.wrench, problem.name, meta).with_torque_limits(
-        np.round(rows, 9) + 0.0, np.round(limits, 9)
-    )
+    grasp = Grasp.from_contacts(problem.grasp.contacts, np.round(rows, 9) + 0.0, np.round(limits, 9))
+    return GraspProblem.create(grasp, problem.wrench, problem.name, meta)
 
 
 def make_physics_sets(

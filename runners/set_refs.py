@@ -13,7 +13,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from graspbench.methods import Status, get_method
 from graspbench.problems import GraspProblem, build_formulation, problem_to_dict
 from graspbench.problems.owned import OwnershipError, write_atomic
@@ -23,6 +22,19 @@ from graspbench.problems.sets import FORMAT, MANIFEST_NAME, ProblemSet, validate
 # leaves room for SCS's first-order accuracy without accepting a different optimum.
 VERIFY_RTOL = 1e-5
 SOLVERS = {"exact": ("socp-clarabel", "socp-scs"), "pyramid": ("qp-clarabel", "dual-active-set")}
+# The second pyramid solver where dual-active-set cannot express the problem (soft contacts, bounds,
+# torque rows: issue 22): DAQP, another dual active set, through its own API.
+FALLBACK = {"dual-active-set": "qp-daqp"}
+
+
+def solvers(problem: GraspProblem, cone: str) -> tuple[str, str]:
+    """The two solvers whose agreement verifies a reference of ``cone`` on ``problem``."""
+    from graspbench.methods.base import unsupported_features
+
+    pair = SOLVERS["exact" if cone == "exact" else "pyramid"]
+    return tuple(  # type: ignore[return-value]
+        FALLBACK.get(name, name) if unsupported_features(get_method(name), problem) else name for name in pair
+    )
 
 
 def solve_reference(problem: GraspProblem, cone: str, faces: int | None, method: str) -> tuple[str, float | None]:
@@ -35,7 +47,7 @@ def solve_reference(problem: GraspProblem, cone: str, faces: int | None, method:
     except Exception as err:  # a solver failure is a missing reference, not a crash of the writer
         return f"error: {type(err).__name__}: {err}", None
     if result.status is Status.OPTIMAL and result.forces is not None:
-        return "optimal", float(np.linalg.norm(result.forces))
+        return "optimal", problem.grasp.objective(result.forces)  # ||W f||: ||f|| for point contacts
     return str(result.status), None
 
 
@@ -50,7 +62,7 @@ def agree(a: tuple[str, float | None], b: tuple[str, float | None], rtol: float 
 def computed_reference(problem: GraspProblem, file: str, cone: str, faces: int | None = None) -> dict[str, Any] | None:
     """A reference entry for the manifest: verified where both solvers agree, else None (nothing
     is stored that this machine cannot reproduce)."""
-    first, second = SOLVERS["exact" if cone == "exact" else "pyramid"]
+    first, second = solvers(problem, cone)
     a = solve_reference(problem, cone, faces, first)
     b = solve_reference(problem, cone, faces, second)
     if not agree(a, b):
@@ -72,7 +84,7 @@ def computed_reference(problem: GraspProblem, file: str, cone: str, faces: int |
 def check_reference(problem: GraspProblem, ref: Mapping[str, Any], rtol: float) -> tuple[bool, str]:
     """Does this machine reproduce a stored reference? (reproduced, what was found)."""
     cone = ref["cone"]
-    first, second = SOLVERS["exact" if cone == "exact" else "pyramid"]
+    first, second = solvers(problem, cone)
     found = [solve_reference(problem, cone, ref.get("faces"), name) for name in (first, second)]
     stored = (ref["status"], ref["objective"])
     ok = all(agree(stored, value, rtol) for value in found)

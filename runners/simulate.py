@@ -86,6 +86,22 @@ def scaled_friction(problem: GraspProblem, safety: float) -> GraspProblem:
     return problem_from_dict(data)
 
 
+def solved_model(problem: GraspProblem, torsion: bool = True, torque_limits: bool = False) -> GraspProblem:
+    """The problem the methods solve: without its joint-torque rows unless ``torque_limits`` (the
+    simulation applies the torques directly, past the actuators' force ranges), and as point
+    contacts where ``torsion`` is off (the sets before issue 22)."""
+    data = problem_to_dict(problem)
+    changed = False
+    if not torque_limits and "torque_rows" in data:
+        data.pop("torque_rows")
+        data.pop("max_torque", None)
+        changed = True
+    if not torsion:
+        for contact in data.get("contacts", []):
+            changed |= contact.pop("torsion", None) is not None
+    return problem_from_dict(data) if changed else problem
+
+
 def margin(forces: np.ndarray, widths: Sequence[int], mu: np.ndarray) -> float:
     """The grasp's friction margin: ``min_i (mu_i fn_i - ||ft_i||) / ||f||`` over the contacts that
     carry force (negative: outside a cone; a contact that lost touch carries none and is not in it)."""
@@ -292,14 +308,18 @@ def simulate_grasps(
     safeties: Sequence[float],
     contact_models: Sequence[str] = CONTACT_MODELS,
     hold_s: float = HOLD_S,
+    torsion: bool = True,
+    torque_limits: bool = False,
 ) -> list[dict[str, Any]]:
-    """One record per (grasp, setting, safety, contact model); see the module's docstring."""
+    """One record per (grasp, setting, safety, contact model); see the module's docstring (``torsion``,
+    ``torque_limits``: :func:`solved_model`)."""
     import mujoco
 
     from .api import solve as judged_solve
 
     records = []
-    for file, problem in problems:
+    for file, stored in problems:
+        problem = solved_model(stored, torsion, torque_limits)
         try:
             state = problem_state(problem, file)
         except StateError as err:
@@ -323,7 +343,7 @@ def simulate_grasps(
                     scaled_friction(problem, safety), setting.method, verify=True, **_solve_args(setting)
                 )
                 commanded = result.status == "optimal" and result.forces is not None
-                forces = np.asarray(result.forces, float).ravel() if commanded else None
+                forces = np.concatenate([np.ravel(f) for f in result.forces]) if commanded else None
                 for cm in contact_models:
                     record: dict[str, Any] = {
                         "problem": file,

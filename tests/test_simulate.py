@@ -58,8 +58,9 @@ def test_a_state_restores_its_contacts_and_maps_forces_to_the_slide_joints(gripp
     # A slide joint's generalized force is the contact force along its axis (left +x, right -x), in
     # world coordinates; the palm's contacts load neither.
     rng = np.random.default_rng(0)
-    f = rng.standard_normal(3 * problem.grasp.n_contacts)
-    world = [jac.frames[i] @ f[3 * i : 3 * i + 3] for i in range(problem.grasp.n_contacts)]
+    offsets = problem.grasp.offsets
+    f = rng.standard_normal(int(offsets[-1]))
+    world = [jac.frames[i] @ f[offsets[i] : offsets[i] + 3] for i in range(problem.grasp.n_contacts)]
     parts = problem.metadata["contact_parts"]
     left = sum(w[0] for w, p in zip(world, parts, strict=True) if p == "left")
     right = sum(-w[0] for w, p in zip(world, parts, strict=True) if p == "right")
@@ -67,9 +68,24 @@ def test_a_state_restores_its_contacts_and_maps_forces_to_the_slide_joints(gripp
     assert "palm" in parts and "left" in parts and "right" in parts
 
 
+def test_the_set_carries_torsion_and_the_joint_torque_limits(gripper_set: Path) -> None:
+    """Issue 22: a condim 4 contact's torsion is the geoms' friction[1]; the torque rows are the slide
+    joints' (the palm's contacts load neither), limited by the servos' force range."""
+    problem = load_problem(gripper_set / "gripper-e01-held-d0.json")
+    assert all(c.torsion == pytest.approx(0.005) for c in problem.grasp.contacts)
+    assert problem.metadata["contact_condim"] == [4] * problem.grasp.n_contacts
+    assert problem.metadata["torque_joints"] == ["left_slide", "right_slide"]
+    rows = np.asarray(problem.torque_rows)
+    assert rows.shape == (2, int(problem.grasp.offsets[-1])) and np.allclose(problem.max_torque, 10.0)
+    parts = problem.metadata["contact_parts"]
+    for i, part in enumerate(parts):
+        block = rows[:, problem.grasp.offsets[i] : problem.grasp.offsets[i + 1]]
+        assert np.any(block) == (part != "palm")
+
+
 def test_simulate_json_rows_have_exactly_the_issue_keys(gripper_set: Path, capsys: pytest.CaptureFixture) -> None:
     argv = ["simulate", "--set", str(gripper_set), "--assets", str(FIXTURES)]
-    argv += ["--methods", "dual-active-set,socp-clarabel", "--faces", "4", "--pyramids", "outer,inner"]
+    argv += ["--methods", "qp-clarabel,socp-clarabel", "--faces", "4", "--pyramids", "outer,inner"]
     argv += ["--safety", "1,0.8", "--json"]
     assert main(argv) == 0
     rows = json.loads(capsys.readouterr().out)

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any
+from typing import Any, ClassVar
 
 from graspbench.problems import Formulation, build_formulation
 from graspbench.problems.margin import margin_preload, shifted_wrench
+from graspbench.problems.model import SOFT
 
 from ..base import Method, MethodResult, Objective
 from .clarabel_solver import QpClarabel, SocpClarabel
@@ -23,12 +24,17 @@ from .clarabel_solver import QpClarabel, SocpClarabel
 class _Margin(Method):
     objective = Objective.MARGIN_L2
     requires = ("clarabel",)
+    # Soft contacts shift like point ones (the preload is on fn); a bound or torque row would not
+    # (|T (c + g)| <= t is no longer symmetric in g), so those models are unsupported.
+    supports = frozenset({SOFT})
     options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
-    base: type[Method]
+    base: ClassVar[type[Method]]
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
         del warm_start
-        preload = margin_preload(formulation.grasp_matrix, formulation.wrench)
+        preload = margin_preload(
+            formulation.grasp_matrix, formulation.wrench, formulation.problem.grasp.normal_indices()
+        )
         problem = formulation.problem.with_wrench(shifted_wrench(formulation.grasp_matrix, formulation.wrench, preload))
         shifted = build_formulation(problem, formulation.faces, str(formulation.pyramid))
         result = self.base().solve(shifted, options)

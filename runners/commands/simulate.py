@@ -2,7 +2,7 @@
 
     graspbench simulate --set NAME|DIR [--assets WHEEL|DIR] [--methods A,B] [--faces 4,16]
         [--pyramids outer,inner] [--safety 1,0.9,0.8] [--contact-models scene,elliptic]
-        [--grasps N] [--json] [--out FILE]
+        [--grasps N] [--torque-limits] [--no-torsion] [--json] [--out FILE]
 
 The engine and what it measures: :mod:`runners.simulate`. ``--json`` prints a JSON list, one object
 per (method setting, safety, contact model) with the keys ``runners.simulate.SUMMARY_KEYS``;
@@ -24,7 +24,7 @@ from graspbench.methods import UnknownMethodError, get_method
 
 from ..errors import UsageError
 
-DEFAULT_METHODS = ("dual-active-set", "socp-clarabel", "qp-margin", "socp-margin")
+DEFAULT_METHODS = ("qp-clarabel", "socp-clarabel", "qp-margin", "socp-margin")
 DEFAULT_FACES = (4, 16)
 DEFAULT_PYRAMIDS = ("outer", "inner")
 DEFAULT_SAFETY = (1.0, 0.9, 0.8)
@@ -43,6 +43,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--safety", default=",".join(f"{s:g}" for s in DEFAULT_SAFETY), help="friction safety factors s")
     p.add_argument("--contact-models", default="scene,elliptic", help="scene (the file's own) and/or elliptic")
     p.add_argument("--grasps", type=int, help="only the first N settled grasps (a quick run)")
+    p.add_argument(
+        "--torque-limits",
+        action="store_true",
+        help="solve with the set's joint-torque rows (default: without; the simulation applies torques unlimited)",
+    )
+    p.add_argument("--no-torsion", action="store_true", help="solve as point contacts (drop each contact's torsion)")
     p.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     p.add_argument("--out", help="write the rows and every grasp's record to this JSON file")
     p.set_defaults(handler=run)
@@ -151,14 +157,24 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as scratch:
         folder = _assets(args, problem_set.manifest, Path(scratch))
         try:
-            records = engine.simulate_grasps(grasps, engine.Scenes.of(folder), chosen, safeties, contact_models)
+            records = engine.simulate_grasps(
+                grasps,
+                engine.Scenes.of(folder),
+                chosen,
+                safeties,
+                contact_models,
+                torsion=not args.no_torsion,
+                torque_limits=args.torque_limits,
+            )
         except (engine.SimulateError, engine.StateError) as err:
             raise UsageError(str(err)) from None
     rows = engine.summarize(records)
     if args.out:
-        document = {"set": problem_set.name, "settings": _run_settings(), "rows": rows, "grasps": records}
+        run_settings = {**_run_settings(), "torsion": not args.no_torsion, "torque_limits": args.torque_limits}
+        document = {"set": problem_set.name, "settings": run_settings, "rows": rows, "grasps": records}
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(_safe(document), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        text = json.dumps(_safe(document), separators=(",", ":"), allow_nan=False)
+        Path(args.out).write_text(text.replace('},{"problem"', '},\n{"problem"') + "\n", encoding="utf-8")
     if args.json:
         print(json.dumps(_safe(rows), indent=1, allow_nan=False))
     else:
