@@ -20,6 +20,7 @@ from .families import family_section
 from .formats import _ci, _exp, _int, _missing, _pct, _ratio, _sci, _us
 from .pick import add_pick
 from .render import Figure, Pre, Section, Table, Text, format_value, to_html, to_markdown
+from .simulate import simulate_section
 
 SECTION_TITLES = {
     "verdict": "1. Verdict: which method, at which size",
@@ -33,6 +34,7 @@ SECTION_TITLES = {
     "paper": "9. The paper's table",
     "environment": "10. Environment and provenance",
     "comparison": "11. Comparison with another run",
+    "simulation": "12. Does it hold? The answers closed-loop in MuJoCo",
 }
 FIGURE_DIR = "figures"
 TABLE_DIR = "tables"
@@ -49,6 +51,7 @@ class Run:
     refs: pd.DataFrame | None = None
     # the command that wrote this report, as the report's footer prints it (runnable as printed)
     command: str | None = None
+    simulation: Mapping[str, Any] | None = None  # a 'graspbench simulate --out' document (section 12)
 
 
 @dataclass
@@ -589,6 +592,8 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
         _environment_section(run.manifest, run),
         _comparison_section(df, summary, other, run),
     ]
+    if run.simulation is not None:
+        sections.append(simulate_section(run.simulation))
     return sections, {"summary": summary}
 
 

@@ -117,6 +117,15 @@ def test_simulate_writes_per_grasp_records(gripper_set: Path, tmp_path: Path) ->
     assert initial["force_error"] is None  # nothing commanded to a finger
     assert held["commanded"] and 1 <= held["passive_contacts"] < held["contacts"]  # the palm's and the pads'
     assert held["force_error"] >= 0 and held["drift_m"] >= 0
+    # The report's section reads the document alone.
+    from graspbench.report.render import Figure, Table
+    from graspbench.report.simulate import simulate_section
+
+    section = simulate_section(document)
+    names = {b.name for b in section.blocks if isinstance(b, Table | Figure)}
+    assert {"simulate-hold", "simulate-confusion", "simulate-forces"} <= names
+    hold = next(b for b in section.blocks if isinstance(b, Table) and b.name == "simulate-hold").data
+    assert hold.iloc[0]["s = 1"] == f"{document['rows'][0]['held']}/2 ({document['rows'][0]['held'] / 2:.0%})"
 
 
 def _error(argv: list[str], capsys: pytest.CaptureFixture) -> str:

@@ -9,6 +9,7 @@ results/reference``."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +28,23 @@ def add_parser(sub: Any) -> None:
                         "regressions flagged")
     p.add_argument("--keep-run", action="store_true",
                    help="also keep the run's results, references and manifest in DIR/run/ (gzipped CSV) for --compare")
+    p.add_argument("--simulation", metavar="FILE",
+                   help="a 'graspbench simulate --out' file: adds the section 'Does it hold?'")
     p.set_defaults(handler=run)
+
+
+def _simulation(path: str | None) -> dict[str, Any] | None:
+    """A simulate --out document, checked for the fields the section reads (one line where not)."""
+    if not path:
+        return None
+    try:
+        document = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise UsageError(f"--simulation {path}: cannot read it as JSON ({err})") from None
+    for key in ("rows", "grasps"):
+        if not isinstance(document, dict) or not isinstance(document.get(key), list):
+            raise UsageError(f"--simulation {path}: {key}: missing or not a list (not a 'simulate --out' file?)")
+    return document
 
 
 KEPT_DIR = "run"
@@ -166,8 +183,10 @@ def run(args: argparse.Namespace) -> int:
         command += f" --compare {shlex.quote(args.compare)}"
     if args.keep_run:
         command += " --keep-run"
+    if args.simulation:
+        command += f" --simulation {shlex.quote(args.simulation)}"
     results, manifest = _load(args.run)
-    this = Run(results, manifest, Path(args.run).name, _refs(args.run), command)
+    this = Run(results, manifest, Path(args.run).name, _refs(args.run), command, _simulation(args.simulation))
     other = None
     if args.compare:
         other_results, other_manifest = _load(args.compare)
