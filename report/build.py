@@ -591,9 +591,8 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
         _paper_section(run.manifest),
         _environment_section(run.manifest, run),
         _comparison_section(df, summary, other, run),
+        simulate_section(run.simulation),
     ]
-    if run.simulation is not None:
-        sections.append(simulate_section(run.simulation))
     return sections, {"summary": summary}
 
 

@@ -100,6 +100,7 @@ def _draw(rows: Sequence[Mapping[str, Any]]) -> Any:
             ax.plot(part["safety"], rate, style, marker="o", ms=3, color=cmap(k % 10), label=setting)
         ax.set_title("the scene's contact model" if model == "scene" else "elliptic cones", fontsize=9)
         ax.set_xlabel("safety factor s (solved at mu s)")
+        ax.set_xticks(sorted(set(frame["safety"])))
         ax.invert_xaxis()
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("held / commanded")
@@ -127,23 +128,36 @@ def simulate_section(document: Mapping[str, Any] | None, anchor: str = "simulati
         f"{'on' if settings.get('torsion', True) else 'off (point contacts)'}; joint-torque limits "
         f"{'in the problem' if settings.get('torque_limits') else 'not in the problem (torques applied unlimited)'}."
     ))  # fmt: skip
-    s.add(Text("What it does not show: whether a real hand holds (one simulator, one contact model per run, "
-               "soft contacts that let a grasp creep), the controller's effect (the torques are constant, computed "
-               "once at the settled state, without feedback on the object), or time: no answer is timed here."))
+    s.add(
+        Text(
+            "What it does not show: whether a real hand holds (one simulator, one contact model per run, "
+            "soft contacts that let a grasp creep), the controller's effect (the torques are constant, computed "
+            "once at the settled state, without feedback on the object), or time: no answer is timed here."
+        )
+    )
     s.add(Table("simulate-hold", hold_table(rows)))
     rates = [r["held"] / r["predicted_feasible"] for r in rows if r["predicted_feasible"]]
     if rates:
         fig = Figure("simulate-hold", render_png(_draw, rows),
                      "Held / commanded against the safety factor (dashed: the margin objective).")  # fmt: skip
         s.add(fig)
-    s.add(Text("Confusion at s = 1 with the scene's own contact model: predicted feasible (the checked answer "
-               "was commanded) against held; the grasps a method did not command are counted by the baseline "
-               "(the scene's own servos at their recorded targets under the same disturbance)."))
+    s.add(
+        Text(
+            "Confusion at s = 1 with the scene's own contact model: predicted feasible (the checked answer "
+            "was commanded) against held; the grasps a method did not command are counted by the baseline "
+            "(the scene's own servos at their recorded targets under the same disturbance)."
+        )
+    )
     s.add(Table("simulate-confusion", confusion_table(rows, 1.0, "scene")))
     forces = forces_table(grasps, 1.0)
-    s.add(Text("Realized against commanded forces at s = 1 (mj_contactForce at the end, summed onto the problem's "
-               "contacts; error ||f_real - f_cmd|| / ||f_cmd|| over the actuated contacts of the held grasps); "
-               "the margin is min_i (mu_i fn_i - ||ft_i||) / ||f|| at the true mu."))
+    s.add(
+        Text(
+            "Realized against commanded forces at s = 1 (mj_contactForce at the end, summed onto the problem's "
+            "contacts; error ||f_real - f_cmd|| / ||f_cmd|| over the actuated contacts of the held grasps); "
+            "the margin is min_i mu_i (fn_i - sqrt(||ft_i||^2 / mu_i^2 + tn_i^2 / mu_t,i^2)) / ||f|| at the true "
+            "mu and mu_t (mu fn - ||ft|| for a point contact), over the contacts that carry force."
+        )
+    )
     formats = {c: _num(3) for c in forces.columns if c.startswith("median")}
     s.add(Table("simulate-forces", forces, formats=formats))
     return s

@@ -102,15 +102,24 @@ def solved_model(problem: GraspProblem, torsion: bool = True, torque_limits: boo
     return problem_from_dict(data) if changed else problem
 
 
-def margin(forces: np.ndarray, widths: Sequence[int], mu: np.ndarray) -> float:
-    """The grasp's friction margin: ``min_i (mu_i fn_i - ||ft_i||) / ||f||`` over the contacts that
-    carry force (negative: outside a cone; a contact that lost touch carries none and is not in it)."""
+def margin(forces: np.ndarray, widths: Sequence[int], mu: np.ndarray, torsion: np.ndarray | None = None) -> float:
+    """The grasp's friction margin: ``min_i mu_i (fn_i - sqrt(||ft_i||^2 / mu_i^2 + tn_i^2 / mu_t,i^2)) / ||f||``
+    (``mu fn - ||ft||`` for a point contact) over the contacts that carry force (negative: outside a
+    cone; a contact that lost touch carries none and is not in it)."""
     parts = np.split(np.asarray(forces, float), np.cumsum(widths)[:-1])
     total = float(np.linalg.norm(forces))
     loaded = [i for i, f in enumerate(parts) if np.linalg.norm(f) > 1e-9 * max(total, 1e-300)]
     if total == 0.0 or not loaded:
         return math.nan
-    return min(float(mu[i] * parts[i][0] - np.linalg.norm(parts[i][1:3])) for i in loaded) / total
+
+    def one(i: int) -> float:
+        f = parts[i]
+        use = np.linalg.norm(f[1:3]) / mu[i]
+        if len(f) == 4 and torsion is not None and torsion[i] > 0:
+            use = float(np.hypot(use, f[3] / torsion[i]))
+        return float(mu[i] * (f[0] - use))
+
+    return min(one(i) for i in loaded) / total
 
 
 def lost_contacts(forces: np.ndarray, widths: Sequence[int], mask: np.ndarray) -> int:
@@ -333,6 +342,7 @@ def simulate_grasps(
         pushed = actuated(problem, base, data, state)
         widths = force_widths(problem)
         mu = np.asarray(problem.grasp.mu, float)
+        mu_t = np.asarray(problem.grasp.torsion, float)
         act = np.repeat(pushed, widths)
         baseline = {
             cm: run_hold(scenes.model(xml, cm, "servo", state), problem, state, None, hold_s) for cm in contact_models
@@ -370,8 +380,8 @@ def simulate_grasps(
                             drift_m=hold.drift_m,
                             rotation_rad=hold.rotation_rad,
                             force_error=error,
-                            commanded_margin=margin(forces, widths, mu),
-                            realized_margin=margin(hold.realized, widths, mu),
+                            commanded_margin=margin(forces, widths, mu, mu_t),
+                            realized_margin=margin(hold.realized, widths, mu, mu_t),
                             lost_contacts=lost_contacts(hold.realized, widths, pushed),
                             objective=result.objective,
                         )

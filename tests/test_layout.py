@@ -19,7 +19,8 @@ FOLDERS = {"problems": "graspbench.problems", "methods": "graspbench.methods", "
 OURS = ("dual-active-set", "dual-bb", "dual-exact-fista", "dual-exact-newton", "dual-fista", "dual-safe-step",
         "kkt-enum", "paper-dual", "paper-dual-exact", "socp-ipm")
 ADAPTERS = ("lp-max-normal", "lp-sum-normal", "qp-clarabel", "qp-cvxpy", "qp-daqp", "qp-highs", "qp-osqp", "qp-piqp",
-            "qp-proxqp", "qp-quadprog", "socp-clarabel", "socp-cvxpy", "socp-max-normal", "socp-scs", "socp-sum-normal")
+            "qp-proxqp", "qp-quadprog", "socp-clarabel", "socp-cvxpy", "socp-max-normal", "socp-scs", "socp-sum-normal",
+            "qp-margin", "socp-margin")
 BUILT_IN = {**dict.fromkeys(OURS, "native"), **dict.fromkeys(ADAPTERS, "adapters")}
 # What each layer may import of graspbench (beyond itself).
 ALLOWED = {

@@ -27,7 +27,7 @@ class _Margin(Method):
     # Soft contacts shift like point ones (the preload is on fn); a bound or torque row would not
     # (|T (c + g)| <= t is no longer symmetric in g), so those models are unsupported.
     supports = frozenset({SOFT})
-    options = {"accuracy": "high", "form": "reduced", "max_iter": 200}
+    options = dict(SocpClarabel.option_specs)  # the same declarations and defaults as the solver it shifts
     base: ClassVar[type[Method]]
 
     def solve(self, formulation: Formulation, options: Mapping[str, Any], warm_start: Any = None) -> MethodResult:
