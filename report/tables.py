@@ -502,7 +502,8 @@ def problem_classes(df: pd.DataFrame) -> list[tuple[str, str]]:
 
 def class_name(problem_class: tuple[str, str]) -> str:
     objective, cone = problem_class
-    what = {"l2": "least-norm ||f||", "sum_normal": "sum of normal forces", "max_normal": "largest normal force"}
+    what = {"l2": "least-norm ||f||", "sum_normal": "sum of normal forces", "max_normal": "largest normal force",
+            "margin_l2": "least norm with a friction margin ||f - c||"}
     return f"{what.get(objective, objective)}, {'exact cone' if cone == 'exact' else 'pyramid'}"
 
 

@@ -350,7 +350,9 @@ def method_code(methods: list[str]) -> dict[str, str]:
 
 def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
     """Registered method names matching any pattern (a name, a glob or a method family), in registry
-    order, and a note for each one skipped as unavailable. ``*``-style globs skip the null method."""
+    order, and a note for each one skipped as unavailable. ``*``-style globs skip the null method and
+    the margin objective's methods (named only: their feasible set is not the problem's, so the
+    sweep's expected status, from the least-norm references, would count a right "infeasible" as wrong)."""
     registry = all_methods()
     chosen: list[str] = []
     notes: list[str] = []
@@ -358,7 +360,9 @@ def select_methods(patterns: list[str]) -> tuple[list[str], list[str]]:
         matched = [
             name
             for name, cls in registry.items()
-            if name == pattern or cls.family == pattern or (name != NULL_METHOD and fnmatch.fnmatchcase(name, pattern))
+            if name == pattern
+            or cls.family == pattern
+            or (name != NULL_METHOD and str(cls.objective) != "margin_l2" and fnmatch.fnmatchcase(name, pattern))
         ]
         if not matched:
             offered = [name for name in registry if name != NULL_METHOD]  # the harness's own, not a choice

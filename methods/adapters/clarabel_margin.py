@@ -46,7 +46,7 @@ class _Margin(Method):
 class SocpMargin(_Margin):
     name = "socp-margin"
     description = "Exact cones, least norm with a friction margin: min ||f - c||, f - c in the cones (Clarabel)"
-    family = "interior-point"
+    family = "margin"
     cone = SocpClarabel.cone
     base = SocpClarabel
 
@@ -54,6 +54,6 @@ class SocpMargin(_Margin):
 class QpMargin(_Margin):
     name = "qp-margin"
     description = "Pyramid, least norm with a friction margin: min ||f - c||, f - c in the pyramid (Clarabel)"
-    family = "interior-point"
+    family = "margin"
     cone = QpClarabel.cone
     base = QpClarabel
