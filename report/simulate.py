@@ -155,7 +155,9 @@ def simulate_section(document: Mapping[str, Any] | None, anchor: str = "simulati
             "Realized against commanded forces at s = 1 (mj_contactForce at the end, summed onto the problem's "
             "contacts; error ||f_real - f_cmd|| / ||f_cmd|| over the actuated contacts of the held grasps); "
             "the margin is min_i mu_i (fn_i - sqrt(||ft_i||^2 / mu_i^2 + tn_i^2 / mu_t,i^2)) / ||f|| at the true "
-            "mu and mu_t (mu fn - ||ft|| for a point contact), over the contacts that carry force."
+            "mu and mu_t (mu fn - ||ft|| for a point contact), over the contacts that carry force. The joint "
+            "torques set only the part of f the fingers can push (J_c^T f); the rest settles as the contacts find "
+            "their equilibrium, with the palm's passive contacts taking the load instead."
         )
     )
     formats = {c: _num(3) for c in forces.columns if c.startswith("median")}
