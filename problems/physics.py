@@ -14,8 +14,11 @@ with ``mujoco`` (no RL environment). One *episode* of a scene, seeded:
 Each recorded state gives a grasp: the hand-object contacts MuJoCo reports (position, contact
 frame, the geom pair's sliding friction), expressed in the object's inertial frame (origin at its
 centre of mass), with near-duplicates merged (:func:`merge_contacts`). The wrench is the object's
-weight (mass and gravity from the model) plus a seeded disturbance. Only :func:`simulate_episode`
-and :func:`load_scene` need MuJoCo; the rest works on plain arrays (and is tested without it).
+weight (mass and gravity from the model) plus a seeded disturbance. A contact of condim >= 4 keeps its
+torsional coefficient (the soft-finger model of issue 22), and each state the simulator state its
+contacts were computed at (:func:`state_record`: restored by :mod:`problems.physics_hand`). Only
+:func:`simulate_episode`, :func:`load_scene` and :func:`scene_sha256`'s callers need MuJoCo; the rest
+works on plain arrays (and is tested without it).
 """
 
 from __future__ import annotations

@@ -30,7 +30,9 @@ from graspbench.problems.paper import paper_example
 from graspbench.runners.cli import main
 from graspbench.runners.sweep import apply_overrides, expand_cases, load_config
 
-EXPORT = ["--families", "paper,pinch,infeasible,ill-conditioned", "--set", "shadow-block", "--set-cases", "4"]
+# A committed set of point contacts (the physics sets carry soft contacts and torque rows since issue 22:
+# the exchange formats skip them, test_soft_problems_are_skipped).
+EXPORT = ["--families", "paper,pinch,infeasible,ill-conditioned", "--set", "paper-published", "--set-cases", "4"]
 EXPORT += ["--n", "4", "--problems-per-cell", "1"]
 
 
@@ -44,7 +46,7 @@ def _norm(problem: GraspProblem, method: str, faces: int, pyramid: str) -> tuple
 def _originals() -> dict[str, GraspProblem]:
     config = apply_overrides(
         load_config("quick"),
-        {"families": "paper,pinch,infeasible,ill-conditioned", "sets": ["shadow-block"], "set_cases": 4, "n": "4",
+        {"families": "paper,pinch,infeasible,ill-conditioned", "sets": ["paper-published"], "set_cases": 4, "n": "4",
          "problems_per_cell": 1},
     )  # fmt: skip
     return {pid: p for case in expand_cases(config) for p, pid in zip(case.problems, case.ids, strict=True)}
@@ -92,7 +94,8 @@ def test_the_parquet_problem_list_reads_back_to_the_same_qps_and_grasps(exported
     qps = read_qp_parquet(exported["parquet"])
     config = load_config("quick")
     assert len(qps) == len(originals) * len(config["faces"]) * len(config["pyramids"]) == len(index)
-    assert {row["family"] for row in index} >= {"paper", "pinch", "infeasible", "shadow-block"}
+    # (paper-published's problems are the paper family's, the same ids: exported once, as "paper")
+    assert {row["family"] for row in index} >= {"paper", "pinch", "infeasible"}
     checked = {"optimal": 0, "infeasible": 0}
     for qp, row in zip(qps, index, strict=True):
         assert qp["name"] == row["name"] and qp["lb"] is None and qp["ub"] is None
@@ -212,3 +215,14 @@ def test_bad_exchange_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.Ca
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and expected in err, err
     assert not (tmp_path / "c").exists()
+
+
+def test_soft_problems_are_skipped(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A soft-contact set (shadow-block: condim 4, torque rows) is not written as a point-contact QP."""
+    out = tmp_path / "cbf"
+    argv = ["export-problems", "--format", "cbf", "--out", str(out), "--families", "paper", "--n", "4"]
+    assert main([*argv, "--problems-per-cell", "1", "--set", "shadow-block", "--set-cases", "2"]) == 0
+    captured = capsys.readouterr()
+    assert "skipped" in captured.err and "point contacts only" in captured.err
+    index = json.loads((out / "index.json").read_text())
+    assert index and all(row["family"] != "shadow-block" for row in index)

@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import re
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -68,6 +69,7 @@ def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[st
     that an earlier export did not write (``OwnershipError``, before a file is written); each file
     is written whole or not at all, and a failed export removes the files it had added."""
     seen: set[str] = set()
+    skipped: list[str] = []
     index: list[dict[str, Any]] = []
     outputs: dict[str, str] = {}  # CBF file name -> text
     qps: list[dict[str, Any]] = []
@@ -76,6 +78,9 @@ def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[st
             if pid in seen:
                 continue
             seen.add(pid)
+            if problem.features:  # the formats hold point contacts only: never a wrong QP or SOCP
+                skipped.append(problem.name)
+                continue
             label = SAFE_NAME.sub("_", f"{problem.name}-{pid}")
             facts = {"problem_id": pid, "family": case.family, "case": case.name, "n": problem.n_contacts}
             if fmt == "cbf":
@@ -87,6 +92,14 @@ def export_problems(config: dict[str, Any], fmt: str, out: Path) -> list[dict[st
                     qp = pyramid_qp(problem, faces, pyramid, label)
                     qps.append(qp)
                     index.append({"name": qp["name"], "faces": faces, "pyramid": pyramid, **facts})
+    if skipped:
+        print(
+            f"export-problems: skipped {len(skipped)} problems with soft contacts, normal bounds or torque rows "
+            f"(e.g. {skipped[0]}): the exchange formats hold point contacts only",
+            file=sys.stderr,
+        )
+    if not index:
+        raise UsageError("no point-contact problems to export (the exchange formats hold point contacts only)")
     index_path = out / "index.json" if fmt == "cbf" else out.with_suffix(".index.json")
     _check_owned(out, index_path, outputs, fmt)
     added: list[Path] = []
