@@ -34,6 +34,14 @@ def test_the_readme_quotes_the_committed_run() -> None:
     outer = rows[("qp-clarabel", OUTER4, 1.0, "elliptic")]["held"]
     assert f"exact-cone least-norm answer holds all {held}" in readme and held == commanded
     assert f"outer 4-face pyramid's {outer}" in readme
+    grasps = json.loads(RUN.read_text())["grasps"]
+    outside = sum(
+        g["commanded"] and g["commanded_margin"] < -1e-9
+        for g in grasps
+        if g["method"] == "qp-clarabel" and g["options"] == {"faces": 4, "pyramid": "outer"}
+        and g["safety"] == 1.0 and g["contact_model"] == "scene"
+    )  # fmt: skip
+    assert f"({outside} of its answers leave the true cone)" in readme
     plain = [rows[("socp-clarabel", EXACT, s, "scene")]["held"] for s in (1.0, 0.8)]
     margin = [rows[("socp-margin", EXACT, s, "scene")]["held"] for s in (1.0, 0.8)]
     assert f"least-norm answer holds {plain[0]} at s = 1 and {plain[1]} at s = 0.8" in readme
