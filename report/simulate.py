@@ -14,7 +14,7 @@ from .figures import render_png
 from .formats import _missing
 from .render import Figure, Section, Table, Text
 
-TITLE = "12. Does it hold? The answers closed-loop in MuJoCo"
+TITLE = "13. Does it hold? The answers closed-loop in MuJoCo"
 
 
 def setting_label(method: str, options: Mapping[str, Any]) -> str:

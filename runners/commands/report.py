@@ -29,7 +29,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--keep-run", action="store_true",
                    help="also keep the run's results, references and manifest in DIR/run/ (gzipped CSV) for --compare")
     p.add_argument("--simulation", metavar="FILE",
-                   help="a 'graspbench simulate --out' file: adds the section 'Does it hold?'")
+                   help="a 'graspbench simulate --out' file: adds section 13, 'Does it hold?'")
     p.set_defaults(handler=run)
 
 
