@@ -206,7 +206,7 @@ def _safe(value: Any) -> Any:
 
 
 def _fmt(value: Any, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
+    return format("-", f">{spec.split('.')[0]}") if value is None else format(value, spec)
 
 
 def table(rows: list[dict[str, Any]]) -> str:
