@@ -20,6 +20,7 @@ from .families import family_section
 from .formats import _ci, _exp, _int, _missing, _pct, _ratio, _sci, _us
 from .pick import add_pick
 from .render import Figure, Pre, Section, Table, Text, format_value, to_html, to_markdown
+from .simulate import simulate_section
 
 SECTION_TITLES = {
     "verdict": "1. Verdict: which method, at which size",
@@ -34,6 +35,7 @@ SECTION_TITLES = {
     "environment": "10. Environment and provenance",
     "comparison": "11. Comparison with another run",
     "contact-models": contact_models.TITLE,
+    "simulation": "13. Does it hold? The answers closed-loop in MuJoCo",
 }
 FIGURE_DIR = "figures"
 TABLE_DIR = "tables"
@@ -50,6 +52,7 @@ class Run:
     refs: pd.DataFrame | None = None
     # the command that wrote this report, as the report's footer prints it (runnable as printed)
     command: str | None = None
+    simulation: Mapping[str, Any] | None = None  # a 'graspbench simulate --out' document (section 13)
 
 
 @dataclass
@@ -593,6 +596,7 @@ def build_sections(run: Run, other: Run | None = None) -> tuple[list[Section], d
         _environment_section(run.manifest, run),
         _comparison_section(df, summary, other, run),
         contact_models.contact_model_section(every, run.refs),
+        simulate_section(run.simulation),
     ]
     return sections, {"summary": summary}
 
