@@ -242,7 +242,7 @@ def _on_ellipsoid(rng: np.random.Generator, p: Mapping[str, Any]) -> tuple[np.nd
 
 # A generated grasp is drawn again until it holds its wrench (``problems.feasibility``), at most this
 # many times: a cell of K problems holds K feasible ones (the infeasible family holds the others).
-MAX_DRAWS = 500
+MAX_DRAWS = 2000  # an ellipsoid at n = 3, mu 0.2-1.0 took up to 297 draws in 10 cases
 
 
 def _feasible_draw(draw: Callable[[], tuple[list[Contact], np.ndarray]], family: str, n: int) -> tuple[list, str, dict]:
@@ -274,7 +274,10 @@ def _surface_family(name: str, sampler: Callable, lever_key: str) -> Generator:
 
 def _fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
     """A thumb at azimuth pi opposing n-1 fingers spread around azimuth 0, near the equator of a
-    sphere (the paper's Fig. 3 layout with jitter)."""
+    sphere (the paper's Fig. 3 layout with jitter). At n = 2 (a thumb and one finger, a pinch that
+    need not be antipodal) no force has a moment about the line through the two contacts: the
+    wrench's moment about that line is taken out (the object's weight acts through that line), so
+    that the grasp can hold it."""
     spread = np.radians(p["spread_deg"])
     jitter = np.radians(p["jitter_deg"])
     fingers = n - 1
@@ -287,9 +290,20 @@ def _fingertips(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any
             el = rng.uniform(-jitter, jitter)
             u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
             contacts.append(_contact(rng, p["radius"] * u, -u, mu))
-        return contacts, _wrench(rng, p["wrench"], p["scale"], p["radius"])
+        w = _wrench(rng, p["wrench"], p["scale"], p["radius"])
+        return contacts, (_without_axis_moment(contacts, w) if n == 2 else w)
 
     return _feasible_draw(draw, "fingertips", n)
+
+
+def _without_axis_moment(contacts: list[Contact], w: np.ndarray) -> np.ndarray:
+    """``w`` less its moment about the line through two contacts (what two point contacts cannot
+    resist): the torque's component along the line, taken about a point of it."""
+    a, b = (np.asarray(c.position, float) for c in contacts)
+    axis = _unit(b - a)
+    force, torque = w[:3], w[3:]
+    about_line = float(axis @ (torque - np.cross(a, force)))
+    return np.concatenate([force, torque - about_line * axis])
 
 
 def _pinch(rng: np.random.Generator, n: int, mu: float, p: Mapping[str, Any]) -> tuple[list, str, dict]:
@@ -432,7 +446,8 @@ FAMILIES: dict[str, Family] = {
         ),
         Family(
             "fingertips",
-            "Precision grasps like the paper's Fig. 3: a thumb opposing n-1 fingertips (n = 2..5)",
+            "Precision grasps like the paper's Fig. 3: a thumb opposing n-1 fingertips (n = 2..32; at n = 2 "
+            "a pinch whose wrench has no moment about the contact line)",
             _fingertips,
             {
                 **_RADIUS,
@@ -440,7 +455,7 @@ FAMILIES: dict[str, Family] = {
                 "jitter_deg": (12.0, "random jitter of each fingertip"),
                 **WRENCH_PARAMS,
             },
-            n_range=(3, 5),
+            n_range=(2, 32),
         ),
         Family(
             "pinch",
@@ -513,12 +528,22 @@ def _label(problem: GraspProblem, name: str, metadata: dict[str, Any]) -> GraspP
     return GraspProblem.create(problem.grasp, problem.wrench, name, metadata)
 
 
-def generate_cases(
-    family: str, n: int, mu: float, count: int, seed: int = 0, params: Mapping[str, Any] | None = None
-) -> list[Case]:
-    """``count`` cases of a family at (n, mu) (the paper's families ignore n, mu and count).
+def takes_mu_range(family: str) -> bool:
+    """Whether a family draws each case's mu from a sweep's ``mu_range`` (a generated family that
+    takes the grid's mu: not the paper's, nor the stress family, which draws its own)."""
+    spec = get_family(family)
+    return spec.generator is not None and spec.fixed_mu is None and spec.fixed_count is None
 
-    Deterministic: case ``i`` depends only on (family, n, mu, seed, i, params).
+
+def generate_cases(
+    family: str, n: int, mu: float, count: int, seed: int = 0, params: Mapping[str, Any] | None = None,
+    mu_range: tuple[float, float] | None = None,
+) -> list[Case]:
+    """``count`` cases of a family at (n, mu) (the paper's families ignore n, mu and count). With
+    ``mu_range`` (lo, hi), a family that ``takes_mu_range`` draws each case's mu uniformly in it
+    (``mu`` is then unused); the drawn value is in the case's params.
+
+    Deterministic: case ``i`` depends only on (family, n, mu or mu_range, seed, i, params).
     """
     spec = get_family(family)
     resolved = spec.resolve_params(params)
@@ -545,11 +570,20 @@ def generate_cases(
     cases: list[Case] = []
     if spec.fixed_count is not None and resolved.get("kind", "mixed") == "mixed":
         count = spec.fixed_count
+    ranged = mu_range is not None and takes_mu_range(family)
     for index in range(int(count)):
-        rng = case_rng(family, n, mu, seed, index, resolved)
+        if ranged:
+            lo, hi = (float(v) for v in mu_range)  # type: ignore[union-attr]
+            rng = case_rng(family, n, lo, seed, index, {**resolved, "_mu_range": [lo, hi]})
+            mu = float(rng.uniform(lo, hi))
+            case = f"{family}-n{n}-mu{lo:g}to{hi:g}-s{seed}-{index:03d}"
+        else:
+            rng = case_rng(family, n, mu, seed, index, resolved)
+            case = f"{family}-n{n}-mu{float(mu):g}-s{seed}-{index:03d}"
         problems, expected, extra = spec.generator(rng, n, float(mu), {**resolved, "_index": index})
-        case = f"{family}-n{n}-mu{float(mu):g}-s{seed}-{index:03d}"
         params = {**resolved, **extra, "n": n, "mu": float(mu), "seed": seed, "index": index}
+        if ranged:
+            params["mu_range"] = [lo, hi]
         meta = {"family": family, "params": params, "expected": expected, "case": case}
         if spec.trajectory:
             cases.append(tuple(_label(p, f"{case}-step{k:03d}", {**meta, "step": k}) for k, p in enumerate(problems)))
@@ -588,4 +622,5 @@ __all__ = [
     "generate_cases",
     "get_family",
     "problem_id",
+    "takes_mu_range",
 ]

@@ -97,6 +97,7 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     for column in TEXT_COLUMNS:
         df[column] = df[column].fillna("").astype(str)
     df["warm"] = df["warm"].fillna(False).astype(bool)
+    df = _one_cell_without_m(df)
     several_accuracies = df["accuracy"].nunique() > 1
     labels = {}
     for method, group in df.groupby("method", sort=True):
@@ -135,6 +136,24 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
     gap = np.where(df["cone"] == "exact", df["cone_gap"], df["pyramid_gap"])
     df["objective_error"] = np.where(df["objective_kind"] == "l2", np.abs(gap), np.nan)
     return df
+
+
+def _one_cell_without_m(df: pd.DataFrame) -> pd.DataFrame:
+    """Exact-cone rows at faces 0, pyramid ``exact`` (m does not apply to them; a sweep solves them
+    once per case). A run from before that solved each at every (m, pyramid): its cells at the
+    smallest m (outer where it has it) are kept, the copies dropped, so no problem counts twice."""
+    exact = df["cone"] == "exact"
+    legacy = exact & (df["faces"].fillna(0) != 0)
+    if not legacy.any():
+        return df
+    rows = df[legacy]
+    first_m = rows["faces"].min()
+    first_pyramid = "outer" if (rows.loc[rows["faces"] == first_m, "pyramid"] == "outer").any() else rows[
+        "pyramid"].min()
+    keep = ~legacy | ((df["faces"] == first_m) & (df["pyramid"] == first_pyramid))
+    out = df[keep].copy()
+    out.loc[out["cone"] == "exact", ["faces", "pyramid"]] = [0, "exact"]
+    return out.reset_index(drop=True)
 
 
 def method_labels(df: pd.DataFrame) -> list[str]:

@@ -60,8 +60,20 @@ def _scaled_friction(document: Mapping[str, Any], factor: float) -> dict[str, An
     return scaled
 
 
+# A cell of a method that ignores m (``sweep.NO_FACES``: faces 0, pyramid "exact") builds its
+# formulation at this grid point: the exact cone reads none of the pyramid's data; the setup time
+# includes the cached face rows of a 4-face pyramid (the smallest m of every built-in config).
+NO_FACES_BUILD = (4, "outer")
+
+
+def _build_point(task: CellTask) -> tuple[int, str]:
+    return NO_FACES_BUILD if task.pyramid == "exact" else (task.faces, task.pyramid)
+
+
 def _reference(task: CellTask, pid: str, exact: bool) -> dict[str, Any]:
     refs = task.refs
+    if not exact and task.pyramid == "exact":  # a cell without m has no pyramid reference
+        return {"status": None, "objective": None}
     key = f"{pid}|0|exact" if exact else f"{pid}|{task.faces}|{task.pyramid}"
     return refs.get(key) or {"status": None, "objective": None}
 
@@ -170,17 +182,18 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         beat()
         problem = problem_from_dict(document)
         # What the answer is judged on: copied before the method sees anything of this step.
-        private = checking.ProblemCopy.of(problem, task.faces, task.pyramid)
+        faces, pyramid = _build_point(task)
+        private = checking.ProblemCopy.of(problem, faces, pyramid)
         same_grasp = formulation is not None and formulation.same_grasp(problem)
         if same_grasp:
             # A trajectory step with a fixed grasp: only f_p and b change (matrix-vector products).
             formulation, setup_s = _timed_setup(functools.partial(formulation.with_wrench, problem), task)
         else:
-            setup = functools.partial(build_formulation, problem, task.faces, task.pyramid)
+            setup = functools.partial(build_formulation, problem, faces, pyramid)
             formulation, setup_s = _timed_setup(setup, task)
         if private.differences(formulation):  # shared data written by an earlier method: rebuilt
             checking.forget_shared_data()
-            formulation = build_formulation(problem, task.faces, task.pyramid)
+            formulation = build_formulation(problem, faces, pyramid)
         inputs = checking.input_fingerprint(formulation, options)
         timed = timed_solves(
             method,
@@ -208,6 +221,8 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         row["repeats"] = len(timed.times_ns)
         row["iterations"] = verdict.iterations
         row.update(verdict.metrics)
+        if task.pyramid == "exact":  # no pyramid applies: none of the build point's pyramid metrics
+            row.update(pyramid_violation=None, pyramid_gap=None)
         status = verdict.status
         if changed:
             checking.forget_shared_data()

@@ -27,7 +27,7 @@ from typing import Any
 from graspbench.methods import ACCURACY, Method, MethodContractError, all_methods, register
 from graspbench.methods.registry import stdout_to_stderr
 from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
-from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
+from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id, takes_mu_range
 from graspbench.problems.sets import find_set, pick_cases
 
 from .tasks import CellTask, RefsTask
@@ -60,7 +60,15 @@ DEFAULTS: dict[str, Any] = {
     "family_params": {},  # family -> {parameter: value}
     "sets": [],  # problem sets (committed names or folders), each run as its own family
     "set_cases": 0,  # cases taken from each set, spread evenly over it; 0 takes every case
+    # [lo, hi]: each generated case draws its mu uniformly in it (the mu grid then applies only to
+    # families that ignore the range); [] takes the mu grid
+    "mu_range": [],
+    "problems_per_n": {},  # n (a string key) -> problems per cell at that n, over problems_per_cell
+    # method name or glob -> {repeats, time_limit, max_timing_s, max_cases}: a slow method's budget
+    # (max_cases: at most this many cases of each (family or set, n)); the report states each
+    "method_budgets": {},
 }
+BUDGET_KEYS = ("repeats", "time_limit", "max_timing_s", "max_cases")
 
 
 class ConfigError(ValueError):
@@ -178,9 +186,67 @@ def validate_config(data: Mapping[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"[{key}.<name>] tables must map option names to values")
     for family, params in config["family_params"].items():
         get_family_checked(family).resolve_params(params)
+    _check_grid_extras(config)
     if not isinstance(config["name"], str):
         raise ConfigError("name must be a string")
     return config
+
+
+def _positive_int(value: Any, where: str, high: int = 10_000) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+        raise ConfigError(f"{where} must be an integer in [1, {high}], got {_short(value)}")
+    return value
+
+
+def _check_grid_extras(config: dict[str, Any]) -> None:
+    """``mu_range``, ``problems_per_n`` and ``method_budgets``, checked in place."""
+    mu_range = config["mu_range"]
+    if not isinstance(mu_range, list) or len(mu_range) not in (0, 2) or any(
+        isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in mu_range
+    ):
+        raise ConfigError(f"mu_range must be [] or [lo, hi] (numbers), got {_short(mu_range)}")
+    if mu_range and not 0 < mu_range[0] <= mu_range[1] <= 1e12:
+        raise ConfigError(f"mu_range must have 0 < lo <= hi, got {_short(mu_range)}")
+    config["mu_range"] = [float(v) for v in mu_range]
+    per_n = config["problems_per_n"]
+    if not isinstance(per_n, dict):
+        raise ConfigError("problems_per_n must be a table of n = count")
+    checked = {}
+    for key, value in per_n.items():
+        try:
+            n = int(key)
+        except ValueError:
+            raise ConfigError(f"problems_per_n: {key!r} is not a contact count") from None
+        checked[str(n)] = _positive_int(value, f"problems_per_n.{key}")
+    config["problems_per_n"] = checked
+    budgets = config["method_budgets"]
+    if not isinstance(budgets, dict) or not all(isinstance(v, dict) for v in budgets.values()):
+        raise ConfigError("[method_budgets.<method>] tables must map budget keys to values")
+    for method, budget in budgets.items():
+        for key, value in budget.items():
+            where = f"method_budgets.{method}.{key}"
+            if key not in BUDGET_KEYS:
+                raise ConfigError(f"{where}: unknown budget key (known: {', '.join(BUDGET_KEYS)})")
+            if key in ("repeats", "max_cases"):
+                _positive_int(value, where, 1_000_000)
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_SECONDS:
+                raise ConfigError(f"{where} must be a number of seconds in (0, {MAX_SECONDS:g}], got {_short(value)}")
+
+
+def method_budget(name: str, config: Mapping[str, Any]) -> dict[str, Any]:
+    """A method's budget: the first ``method_budgets`` entry whose name or glob matches it."""
+    for pattern, budget in config.get("method_budgets", {}).items():
+        if name == pattern or fnmatch.fnmatchcase(name, pattern):
+            return dict(budget)
+    return {}
+
+
+def ignores_faces(name: str) -> bool:
+    """A method on which the face count m has no effect: an exact-cone method, or one that declares
+    it (``ignores_faces = True`` on its class). Its cells are one per case, stored at faces 0 and
+    pyramid ``exact``, as the references of the exact cone are."""
+    cls = all_methods()[name]
+    return bool(getattr(cls, "ignores_faces", str(getattr(cls, "cone", "")) == "exact"))
 
 
 def _sets_checked(value: Any) -> list[str]:
@@ -419,14 +485,17 @@ def expand_cases(config: Mapping[str, Any]) -> list[CaseSpec]:
     for family in config["families"]:
         spec = FAMILIES[family]
         params = config["family_params"].get(family, {})
+        mu_range = tuple(config.get("mu_range") or ()) or None
+        ranged = mu_range is not None and takes_mu_range(family)
         for n in spec.contact_counts(config["n"]):
-            for mu in spec.frictions(config["mu"]):
-                for case in generate_cases(family, n, mu, config["problems_per_cell"], config["seed"], params):
+            count = int(config.get("problems_per_n", {}).get(str(n), config["problems_per_cell"]))
+            for mu in [mu_range[0]] if ranged else spec.frictions(config["mu"]):
+                for case in generate_cases(family, n, mu, count, config["seed"], params, mu_range if ranged else None):
                     cases.append(
                         CaseSpec(
                             family,
                             n,
-                            float(mu),
+                            float(case[0].metadata["params"]["mu"]) if ranged else float(mu),
                             str(case[0].metadata.get("case", case[0].name)),
                             case,
                             tuple(problem_id(p) for p in case),
@@ -463,46 +532,62 @@ def task_key(case: CaseSpec, method: str, options: str, faces: int, pyramid: str
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
+# The face grid point of a method that ignores m: one cell per case (the exact cone's references are
+# stored at faces 0 too).
+NO_FACES = (0, "exact")
+
+
 def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[str]) -> list[CellTask]:
-    """One task per (case, method, faces, pyramid): what a worker runs (payload without references)."""
+    """One task per (case, method, faces, pyramid): what a worker runs (payload without references).
+    A method that ``ignores_faces`` gets one task per case, at ``NO_FACES``; one with a
+    ``max_cases`` budget only the first cases of each (family or set, n)."""
     settings = [(name, options_json(options)) for name in methods for options in method_settings(name, config)]
     warm_capable = {name: bool(all_methods()[name].supports_warm_start) for name in methods}
+    budgets = {name: method_budget(name, config) for name in methods}
+    free = {name: ignores_faces(name) for name in methods}
+    grid = [(faces, pyramid) for faces in config["faces"] for pyramid in config["pyramids"]]
     tasks = []
     seen: set[str] = set()
+    ordinal: dict[tuple[str, int], int] = {}
     for case in cases:
         documents = tuple(problem_to_dict(p) for p in case.problems)
-        for faces in config["faces"]:
-            for pyramid in config["pyramids"]:
-                for name, options in settings:
-                    warm = case.trajectory and config["warm_start"] and warm_capable[name]
-                    key = task_key(case, name, options, faces, pyramid, warm)
-                    if key in seen:  # the very same case reached twice (two n giving one fixed-n family)
-                        continue
-                    seen.add(key)
-                    tasks.append(
-                        CellTask(
-                            key=key,
-                            case=case.name,
-                            family=case.family,
-                            n=case.n,
-                            mu=case.mu,
-                            trajectory=case.trajectory,
-                            problems=documents,
-                            ids=case.ids,
-                            method=name,
-                            options=options,
-                            faces=faces,
-                            pyramid=pyramid,
-                            warm=warm,
-                            # Along a trajectory of one grasp a method may update its last build in place.
-                            update=case.trajectory and config["warm_start"],
-                            accuracy=config["accuracy"],
-                            repeats=config["repeats"],
-                            time_limit=config["time_limit"],
-                            max_timing_s=config["max_timing_s"],
-                            kill_grace_s=config["kill_grace_s"],
-                        )
+        index = ordinal[(case.family, case.n)] = ordinal.get((case.family, case.n), -1) + 1
+        for faces, pyramid in [*grid, NO_FACES]:
+            for name, options in settings:
+                if free[name] != ((faces, pyramid) == NO_FACES):
+                    continue
+                budget = budgets[name]
+                if index >= budget.get("max_cases", index + 1):
+                    continue
+                warm = case.trajectory and config["warm_start"] and warm_capable[name]
+                key = task_key(case, name, options, faces, pyramid, warm)
+                if key in seen:  # the very same case reached twice (two n giving one fixed-n family)
+                    continue
+                seen.add(key)
+                tasks.append(
+                    CellTask(
+                        key=key,
+                        case=case.name,
+                        family=case.family,
+                        n=case.n,
+                        mu=case.mu,
+                        trajectory=case.trajectory,
+                        problems=documents,
+                        ids=case.ids,
+                        method=name,
+                        options=options,
+                        faces=faces,
+                        pyramid=pyramid,
+                        warm=warm,
+                        # Along a trajectory of one grasp a method may update its last build in place.
+                        update=case.trajectory and config["warm_start"],
+                        accuracy=config["accuracy"],
+                        repeats=int(budget.get("repeats", config["repeats"])),
+                        time_limit=float(budget.get("time_limit", config["time_limit"])),
+                        max_timing_s=float(budget.get("max_timing_s", config["max_timing_s"])),
+                        kill_grace_s=config["kill_grace_s"],
                     )
+                )
     return tasks
 
 

@@ -128,7 +128,7 @@ def test_bad_family_input_is_a_clear_error() -> None:
     with pytest.raises(FamilyError, match="unknown family"):
         generate_cases("nope", 3, 0.5, 1)
     with pytest.raises(FamilyError, match="takes n in"):
-        generate_cases("fingertips", 6, 0.5, 1)
+        generate_cases("fingertips", 33, 0.5, 1)
     with pytest.raises(FamilyError, match="no parameter"):
         generate_cases("sphere", 3, 0.5, 1, params={"radiuss": 2.0})
 
@@ -154,3 +154,40 @@ def test_generated_grasps_hold_their_wrench_on_every_cone(family: str) -> None:
         assert solve_reference(problem, 3, "inner", "pyramid").status == "optimal", problem.name
         assert solve_reference(problem, 3, "outer", "exact").status == "optimal", problem.name
         assert build_formulation(problem, 3, "inner").n_contacts == n
+
+
+def test_fingertips_pinch_at_two_contacts_holds_its_wrench() -> None:
+    """At n = 2 (a thumb and one finger, not antipodal) the wrench has no moment about the contact
+    line, so the grasp holds it: the references find an optimum on the exact cone and the pyramid."""
+    from graspbench.runners.judge import solve_reference
+
+    for (problem,) in generate_cases("fingertips", 2, 0.5, 4, seed=3):
+        assert problem.metadata["expected"] == FEASIBLE
+        a, b = (c.position for c in problem.grasp.contacts)
+        axis = (b - a) / np.linalg.norm(b - a)
+        force, torque = problem.wrench[:3], problem.wrench[3:]
+        assert abs(axis @ (torque - np.cross(a, force))) < 1e-12
+        assert solve_reference(problem, 4, "inner", "pyramid").status == "optimal", problem.name
+        assert solve_reference(problem, 3, "outer", "exact").status == "optimal", problem.name
+
+
+def test_mu_range_draws_each_case_its_own_mu() -> None:
+    first = generate_cases("sphere", 4, 0.5, 6, seed=2, mu_range=(0.2, 1.0))
+    again = generate_cases("sphere", 4, 0.5, 6, seed=2, mu_range=(0.2, 1.0))
+    assert [problem_id(c[0]) for c in first] == [problem_id(c[0]) for c in again]
+    mus = [c[0].metadata["params"]["mu"] for c in first]
+    assert all(0.2 <= mu <= 1.0 for mu in mus) and len(set(mus)) == len(mus)
+    assert all(float(min(c[0].grasp.mu)) == mu for c, mu in zip(first, mus, strict=True))
+    # the paper's examples keep their own mu
+    assert generate_cases("paper", 3, 0.5, 1, mu_range=(0.2, 1.0))[0][0].metadata["expected"] == FEASIBLE
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 8, 12, 16, 32])
+def test_every_size_has_feasible_generated_families(n: int) -> None:
+    """Each n from 2 to 32 has generated families whose every case is feasible by construction."""
+    families = [name for name, spec in FAMILIES.items() if spec.generator is not None and not spec.trajectory
+                and n in spec.contact_counts([n]) and name not in ("infeasible", "ill-conditioned", "stress")]
+    assert len(families) >= 2, families
+    for family in families:
+        cases = generate_cases(family, n, 0.5, 2, seed=5, mu_range=(0.2, 1.0))
+        assert all(c[0].metadata["expected"] == FEASIBLE and c[0].n_contacts == n for c in cases), family
