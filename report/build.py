@@ -16,6 +16,7 @@ from graspbench.problems.contract import BRACKET_TOLERANCE
 from graspbench.problems.owned import MARKER, claim, record, write_atomic
 
 from . import figures, stats, tables
+from . import verdict as verdict_mod
 from .families import family_section
 from .formats import _ci, _exp, _int, _missing, _pct, _ratio, _sci, _us
 from .pick import add_pick
@@ -80,6 +81,20 @@ def repeats_text(df: pd.DataFrame, manifest: Mapping[str, Any]) -> str:
             f"(max_timing_s), so their medians are of fewer samples: {names}{more}.")
 
 
+def budgets_text(manifest: Mapping[str, Any]) -> str | None:
+    """The run's per-method budgets (``method_budgets``), as a sentence; None where it has none."""
+    budgets = (manifest.get("config") or {}).get("method_budgets") or {}
+    if not isinstance(budgets, Mapping) or not budgets:
+        return None
+    words = {"repeats": "{} repeats", "time_limit": "a {} s limit a solve", "max_timing_s": "{} s of timing a cell",
+             "max_cases": "at most {} cases of each family and n"}
+    parts = [f"{name}: " + ", ".join(words[k].format(v) for k, v in budget.items() if k in words)
+             for name, budget in sorted(budgets.items()) if isinstance(budget, Mapping)]
+    return ("Per-method budgets of this run (slow methods; every other method has the configuration's): "
+            + "; ".join(parts) + ". A method whose cases were capped is ranked in the verdict only where it "
+            "covers every problem of the grid point.")
+
+
 def calibration_text(calibration: Any) -> str:
     """What the workers' calibration solves say about the machine's speed during the run."""
     if not isinstance(calibration, Mapping) or not isinstance(calibration.get("max_abs_drift"), int | float):
@@ -97,7 +112,7 @@ def calibration_text(calibration: Any) -> str:
 def _verdict_section(df: pd.DataFrame) -> Section:
     s = Section("verdict", SECTION_TITLES["verdict"])
     add_pick(s, df)
-    verdict = tables.verdict_table(df)
+    verdict = verdict_mod.verdict_table(df)
     if verdict.empty:
         return s.add(Text("This run has no least-norm solves of feasible problems: no verdict."))
     _, tolerance = tables.run_accuracy(df)
@@ -110,39 +125,12 @@ def _verdict_section(df: pd.DataFrame) -> Section:
         "intervals overlap this run cannot tell them apart: read them as equal. Worst error: the largest |gap| "
         "of the winner's ||f|| to the exact-cone optimum (the pyramid's linearization error included)."
         + (" Build: the method's one-off build phase (median), and build + solve." if has_build else "")))
-    shown = pd.DataFrame({
-        "n": verdict["n"],
-        "m": [("exact" if p == "exact" else str(int(f))) for f, p in zip(verdict["faces"], verdict["pyramid"],
-                                                                         strict=True)],
-        "pyramid": verdict["pyramid"], "accuracy": verdict["accuracy"],
-        "problems": [f"{a} + {b} infeasible" for a, b in zip(verdict["feasible"], verdict["infeasible"], strict=True)],
-        "reliable": verdict["reliable_methods"], "method": verdict["method"],
-        "median_s": verdict["median_s"],
-        "median_ci": [_ci(lo, hi) for lo, hi in zip(verdict["median_ci_low_s"], verdict["median_ci_high_s"],
-                                                     strict=True)],
-        "p99_s": verdict["p99_s"],
-        "p99_ci": [_ci(lo, hi) for lo, hi in zip(verdict["p99_ci_low_s"], verdict["p99_ci_high_s"], strict=True)],
-        "worst_error": verdict["worst_error"],
-    })
-    if has_build:
-        shown["build_median_s"] = verdict["build_median_s"]
-        shown["build_solve_median_s"] = verdict["build_solve_median_s"]
-    shown["runner_up"] = verdict["runner_up"]
-    shown["runner_up_median_s"] = verdict["runner_up_median_s"]
-    shown["runner_up_ci"] = [_ci(lo, hi) for lo, hi in zip(verdict["runner_up_ci_low_s"],
-                                                            verdict["runner_up_ci_high_s"], strict=True)]
-    shown["versus_runner_up"] = verdict["versus_runner_up"]
-    s.add(Table("verdict", shown, formats={"median_s": _us, "p99_s": _us, "worst_error": _sci,
-                                           "build_median_s": _us, "build_solve_median_s": _us,
-                                           "runner_up_median_s": _us},
-                headers={"reliable": "reliable methods", "median_s": "median solve (us)", "median_ci": "95% CI (us)",
-                         "p99_s": "p99 solve (us)", "p99_ci": "p99 95% CI (us)",
-                         "worst_error": "worst error vs exact cone", "build_median_s": "build (us)",
-                         "build_solve_median_s": "build + solve (us)", "runner_up": "runner-up",
-                         "runner_up_median_s": "runner-up median (us)", "runner_up_ci": "runner-up 95% CI (us)",
-                         "versus_runner_up": "winner vs runner-up"}))
-    for sentence in tables.exact_cone_sentences(verdict, tolerance):
+    s.add(Text("Population: cold solves of static problems (each solved from scratch), as the summary and the "
+               "profiles; the warm verdict below is of warm-started trajectory steps."))
+    s.add(verdict_mod.verdict_display("verdict", verdict))
+    for sentence in verdict_mod.exact_cone_sentences(verdict, tolerance):
         s.add(Text(sentence))
+    verdict_mod.add_warm_and_stability(s, df)
     return s
 
 
@@ -209,6 +197,8 @@ def _summary_section(df: pd.DataFrame, manifest: Mapping[str, Any], styles: dict
                    "so absolute times are inflated and noisier than a one-job run."))
     s.add(Text(calibration_text(manifest.get("calibration"))))
     s.add(Text(repeats_text(df, manifest)))
+    if budgets_text(manifest):
+        s.add(Text(str(budgets_text(manifest))))
     if summary.empty:
         s.add(Text("This run has no result rows."))
         return s, summary
@@ -448,7 +438,10 @@ def _realtime_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str
                "feasible step, or infeasible on a step whose grasp cannot hold its wrench (a controller must learn "
                "that as promptly; such steps are counted apart); a failed step (any other outcome) misses every "
                "deadline. The latency percentiles and iterations are over the optimal steps, the deadline misses "
-               "over every step. Trajectories of different lengths are kept apart (one row of "
+               "over every step. Each step's latency is of repeated timings: the median of its timed repeats for "
+               "each phase, the setup (or in-place update) repeated like the solve; a p99 rests on the table's "
+               "'timed steps', each a median of 'repeats' timings (below 100 timed steps a p99 lies between "
+               "the two largest steps). Trajectories of different lengths are kept apart (one row of "
                "panels, one table row each): a longer trajectory has more steps to warm-start from."))
     s.add(Figure("trajectory-latency", figures.render_png(figures.trajectory_latency, traj, styles, families),
                  "Per-step latency along trajectories, per trajectory length and method family, with 1 ms and 10 ms "
@@ -456,11 +449,11 @@ def _realtime_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str
     table = tables.realtime_table(df)
     formats = {c: _us for c in ("p50_s", "p99_s", "max_s", "solve_p50_s")}
     formats.update({c: _pct for c in table.columns if c.startswith("miss_")})
-    formats["median_iterations"] = _int
+    formats["median_iterations"] = formats["median_repeats"] = _int
     s.add(Table("realtime", table, formats=formats, headers={
         "p50_s": "p50 (us)", "p99_s": "p99 (us)", "max_s": "max (us)", "solve_p50_s": "solve only p50 (us)",
         "miss_1ms": "miss 1 ms", "miss_10ms": "miss 10 ms", "failed_steps": "failed steps", "faces": "m",
-        "infeasible_steps": "steps rightly infeasible",
+        "infeasible_steps": "steps rightly infeasible", "timed_steps": "timed steps", "median_repeats": "repeats",
         "median_iterations": "median iterations", "trajectory_steps": "trajectory length (steps)"}))
     return s
 
@@ -536,9 +529,14 @@ def _comparison_section(this: pd.DataFrame, this_summary: pd.DataFrame, other: R
         return s.add(Text("No other run given (graspbench report RUN --compare OTHER_RUN puts two runs side by side)."))
     other_df = tables.prepare(other.results)
     other_summary = tables.summary_table(other_df[other_df["static"]], other.manifest)  # cold, as this summary
-    compared = tables.compare_table(this_summary, other_summary)
+    differences = tables.machine_differences(run.manifest, other.manifest)
+    compared = tables.compare_table(this_summary, other_summary, same_machine=not differences)
     flagged = compared[compared["flag"].str.contains("REGRESSION")]
     this_name = run.name
+    if differences:
+        s.add(Text(f"The runs differ in {', '.join(differences)}: their time ratios compare machines and loads as "
+                   "well as code, so none is flagged as a regression of time (success, claims and errors still "
+                   "are). Compare times only between runs of one machine and one job count."))
     s.add(Text(f"This run '{this_name}' against '{other.name}'. Ratios are this / other. A regression is a drop of "
                f"more than {tables.REGRESSION_SUCCESS_DROP * 100:g} percentage point(s) in success rate or claims "
                f"true, a shifted-geometric-mean time ratio above {tables.REGRESSION_TIME_RATIO:g}, or a worst "
@@ -561,8 +559,6 @@ def _comparison_section(this: pd.DataFrame, this_summary: pd.DataFrame, other: R
               Table("newly-failed", failed.head(20).rename(columns={"label": "method"})))
     else:
         s.add(Text("No problem solved by the other run fails in this one."))
-    if run.manifest.get("cpu") != other.manifest.get("cpu"):
-        s.add(Text("The runs were taken on different CPUs: time ratios compare machines as well as code."))
     return s
 
 

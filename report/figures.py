@@ -522,3 +522,20 @@ def trajectory_latency(traj: pd.DataFrame, styles: dict, families: Mapping[str, 
     fig.suptitle("Per-step latency along trajectories (median over trajectories and m; x: failed step, a wrong or "
                  "missing answer; dashed: deadlines)")
     return fig
+
+
+def label_agreement(summary: pd.DataFrame) -> Figure:
+    """Per n, the share of verdict rows whose winner and label the two halves of the repeats agree on."""
+    fig, (ax,) = _figure(7.0, 3.2)
+    share = summary["agree"] / summary["rows"]
+    positions = np.arange(len(summary))
+    ax.bar(positions, share, color=(0.3, 0.45, 0.7), width=0.6)
+    for x, s, k, total in zip(positions, share, summary["agree"], summary["rows"], strict=True):
+        ax.annotate(f"{int(k)}/{int(total)}", (x, s), xytext=(0, 2), textcoords="offset points", ha="center",
+                    fontsize=8)
+    ax.set_xticks(positions, [str(int(n)) for n in summary["n"]])
+    ax.set_ylim(0, 1.12)
+    ax.set_xlabel("contacts n")
+    ax.set_ylabel("verdict rows that agree (share)")
+    fig.suptitle("Verdict labels in agreement between the first and the second half of the timed repeats")
+    return fig

@@ -24,7 +24,7 @@ from graspbench.problems.contract import (
     Status,
 )
 
-from .stats import TIME_SHIFT_S, bootstrap_ci, intervals_overlap
+from .stats import TIME_SHIFT_S, bootstrap_ci
 from .stats import shifted_geometric_mean as _sgm
 
 # A statistic of time, iterations or growth is drawn or tabled for a (method, grid point) only when at
@@ -140,20 +140,19 @@ def prepare(results: pd.DataFrame) -> pd.DataFrame:
 
 def _one_cell_without_m(df: pd.DataFrame) -> pd.DataFrame:
     """Exact-cone rows at faces 0, pyramid ``exact`` (m does not apply to them; a sweep solves them
-    once per case). A run from before that solved each at every (m, pyramid): its cells at the
-    smallest m (outer where it has it) are kept, the copies dropped, so no problem counts twice."""
-    exact = df["cone"] == "exact"
-    legacy = exact & (df["faces"].fillna(0) != 0)
+    once per case). A run from before that solved each at every (m, pyramid): of each problem's
+    copies (per method setting, step and warm start) the one at the smallest m, outer first, is
+    kept, so no problem counts twice."""
+    legacy = (df["cone"] == "exact") & (df["faces"].fillna(0) != 0)
     if not legacy.any():
         return df
-    rows = df[legacy]
-    first_m = rows["faces"].min()
-    first_pyramid = "outer" if (rows.loc[rows["faces"] == first_m, "pyramid"] == "outer").any() else rows[
-        "pyramid"].min()
-    keep = ~legacy | ((df["faces"] == first_m) & (df["pyramid"] == first_pyramid))
-    out = df[keep].copy()
-    out.loc[out["cone"] == "exact", ["faces", "pyramid"]] = [0, "exact"]
-    return out.reset_index(drop=True)
+    rows = df[legacy].assign(_inner=df.loc[legacy, "pyramid"] != "outer")
+    key = [c for c in ("problem_id", "method", "options", "accuracy", "trajectory_step", "warm", "case")
+           if c in rows.columns]
+    first = rows.sort_values(["faces", "_inner"], kind="stable").drop_duplicates(
+        [c for c in key], keep="first").drop(columns="_inner")
+    out = pd.concat([df[~legacy], first.assign(faces=0, pyramid="exact")])
+    return out.sort_index().reset_index(drop=True)
 
 
 def method_labels(df: pd.DataFrame) -> list[str]:
@@ -439,20 +438,23 @@ def outer_cone_violation(df: pd.DataFrame) -> pd.DataFrame:
 
 def grouped_quantiles(df: pd.DataFrame, keys: list[str], value: str = "solve_time_median_s") -> pd.DataFrame:
     """Per group of feasible static cells: median and interquartile range of ``value`` over its
-    optimal answers (``timed`` rows), their count and the group's cell count. A group with fewer than
-    ``MIN_TIMED_CELLS`` such answers keeps its row with NaN statistics and ``enough`` False, so the
-    report can say which points it left out and why."""
-    columns = [*keys, "median", "q25", "q75", "count", "cells", "enough"]
+    optimal answers (``timed`` rows), their count, the distinct problems they are of and the group's
+    cell count. A group whose answers are of fewer than ``MIN_TIMED_CELLS`` distinct problems keeps
+    its row with NaN statistics and ``enough`` False, so the report can say which points it left out
+    and why: one grasp solved at every m is one problem, not a point (the n = 4 dip of one grasp)."""
+    columns = [*keys, "median", "q25", "q75", "count", "problems", "cells", "enough"]
     base = df[df["feasible"] & df["static"]]
     base = base[base[keys].notna().all(axis=1)]
     if base.empty:
         return pd.DataFrame(columns=columns)
     rows = []
     for key, g in base.groupby(keys, sort=True):
-        values = g.loc[g["timed"], value].dropna().to_numpy(float)
-        enough = len(values) >= MIN_TIMED_CELLS
+        timed = g[g["timed"] & g[value].notna()]
+        values = timed[value].to_numpy(float)
+        problems = int(timed["problem_id"].nunique())
+        enough = problems >= MIN_TIMED_CELLS
         stats = np.quantile(values, [0.5, 0.25, 0.75]) if enough else [np.nan] * 3
-        rows.append([*(key if isinstance(key, tuple) else (key,)), *stats, len(values), len(g), enough])
+        rows.append([*(key if isinstance(key, tuple) else (key,)), *stats, len(values), problems, len(g), enough])
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -460,6 +462,8 @@ def time_quantiles(df: pd.DataFrame, by: str, cone: str | None = None) -> pd.Dat
     """Median and interquartile range of solve time per method and ``by`` (faces or n), over optimal
     answers on feasible static problems; ``cone`` keeps only methods of that cone."""
     rows = df if cone is None else df[df["cone"] == cone]
+    if by == "n":  # only sizes the verdict accepts (and each point of distinct problems)
+        rows = rows[rows["n"].isin(accepted_sizes(df))]
     q = grouped_quantiles(rows, ["label", by])
     return q[q["enough"].astype(bool)].drop(columns="enough").reset_index(drop=True)
 
@@ -471,8 +475,18 @@ def omitted_points(df: pd.DataFrame) -> pd.DataFrame:
     q = q[~q["enough"].astype(bool)]
     return pd.DataFrame({"method": q["label"], "n": q["n"], "faces": q["faces"], "optimal_feasible": q["count"],
                          "feasible_solves": q["cells"],
-                         "why": [f"{c} of {k} solves of feasible problems optimal (a point needs {MIN_TIMED_CELLS})"
-                                 for c, k in zip(q["count"], q["cells"], strict=True)]}).reset_index(drop=True)
+                         "why": [f"{c} of {k} solves of feasible problems optimal, of {d} distinct problems (a point "
+                                 f"needs {MIN_TIMED_CELLS})"
+                                 for c, k, d in zip(q["count"], q["cells"], q["problems"], strict=True)]}
+                        ).reset_index(drop=True)
+
+
+def accepted_sizes(df: pd.DataFrame) -> set[int]:
+    """The contact counts n the verdict does not refuse for too few problems: at least
+    ``MIN_TIMED_CELLS`` distinct feasible static problems (figures and fits draw only these)."""
+    base = df[df["static"] & (df["expected_status"] == "feasible") & df["n"].notna()]
+    counts = base.groupby("n")["problem_id"].nunique()
+    return {int(n) for n, c in counts.items() if c >= MIN_TIMED_CELLS}
 
 
 def growth_exponent(quantiles: pd.DataFrame, by: str) -> dict[str, float]:
@@ -613,12 +627,13 @@ def pareto_points(df: pd.DataFrame, tolerance: float | None = None) -> pd.DataFr
     if tolerance is None:
         _, tolerance = run_accuracy(df)
     rows = df[df["timed"] & (df["objective_kind"] == "l2") & df["cone_gap"].notna() & df["static"]]
+    rows = rows[rows["n"].isin(accepted_sizes(df))]  # no point at a size the verdict refuses
     if rows.empty:
         return pd.DataFrame(columns=["n", "label", "faces", "time_s", "error", "pareto"])
     rows = rows.assign(abs_gap=rows["cone_gap"].abs(), faces=np.where(rows["cone"] == "exact", 0, rows["faces"]))
     points = rows.groupby(["n", "label", "faces"], dropna=False).agg(
         time_s=("solve_time_median_s", "median"), error=("abs_gap", "median"),
-        count=("abs_gap", "size")).reset_index()
+        count=("problem_id", "nunique")).reset_index()
     points = points[points["count"] >= MIN_TIMED_CELLS].drop(columns="count").reset_index(drop=True)
     points["pareto"] = False
     for _n, g in points.groupby("n"):
@@ -691,6 +706,10 @@ def realtime_table(df: pd.DataFrame) -> pd.DataFrame:
             "warm": bool(g["warm"].any()),
             "failed_steps": int((~answered).sum()),
             "infeasible_steps": int((answered & g["infeasible"]).sum()),  # answered: rightly reported infeasible
+            # what the percentiles rest on: this many steps, each the median of its repeats
+            "timed_steps": len(lat),
+            "median_repeats": float(pd.to_numeric(g.loc[ok, "repeats"], errors="coerce").median()) if ok.any()
+            else np.nan,
             "p50_s": lat.median() if len(lat) else np.nan,
             "p99_s": lat.quantile(0.99) if len(lat) else np.nan,
             "max_s": lat.max() if len(lat) else np.nan,
@@ -763,9 +782,21 @@ def versions_table(manifest: Mapping[str, Any]) -> pd.DataFrame:
         [{"package": str(k), "version": str(v)} for k, v in sorted(versions.items(), key=lambda kv: str(kv[0]))])
 
 
-def compare_table(this: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
+def machine_differences(this: Mapping[str, Any], other: Mapping[str, Any]) -> list[str]:
+    """What differs between two runs' machines (their manifests) that changes every time: the CPU,
+    the CPU count, the worker count; one phrase each."""
+    out = []
+    for key, what in (("cpu", "CPUs"), ("cores", "core counts"), ("jobs", "job counts"), ("dask", "schedulers")):
+        a, b = this.get(key), other.get(key)
+        if a is not None and b is not None and a != b:
+            out.append(f"{what} ({a} here, {b} there)")
+    return out
+
+
+def compare_table(this: pd.DataFrame, other: pd.DataFrame, same_machine: bool = True) -> pd.DataFrame:
     """Section 9: per method present in either run, this run beside the other, with ratios
-    (this / other) and regressions flagged."""
+    (this / other) and regressions flagged. Where the machines differ (``same_machine`` False) a
+    time ratio is the machines' as well: flagged as such, never as a regression."""
     merged = this.merge(other, on="method", how="outer", suffixes=("", "_other"))
     out = pd.DataFrame({"method": merged["method"]})
     for column in ("success_rate", "claims_true", "sgm_time_s", "median_time_s", "worst_objective_error"):
@@ -786,7 +817,7 @@ def compare_table(this: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
             if r["claims_true"] < r["claims_true_other"] - REGRESSION_SUCCESS_DROP:
                 why.append("REGRESSION: status correctness")
             if r["sgm_time_ratio"] > REGRESSION_TIME_RATIO:
-                why.append("REGRESSION: time")
+                why.append("REGRESSION: time" if same_machine else "slower (other machine: not a regression)")
             err, err_other = r["worst_objective_error"], r["worst_objective_error_other"]
             if pd.notna(err) and (pd.isna(err_other) or err > 10 * max(err_other, 1e-12)) and err > 1e-9:
                 why.append("REGRESSION: objective error")
@@ -803,145 +834,3 @@ def newly_failed_cells(this: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
     joined = a.merge(b[[*key, "solved", "status"]], on=key, suffixes=("", "_other"))
     failed = joined[joined["solved_other"] & ~joined["solved"]]
     return failed[["label", "problem", "faces", "pyramid", "status_other", "status", "message"]].reset_index(drop=True)
-
-
-# ------------------------------------------------------------------ the verdict
-
-VERDICT_KEYS = ["n", "faces", "pyramid", "accuracy"]
-
-
-def _verdict_candidate(label: str, g: pd.DataFrame, exact: bool, has_build: bool) -> dict[str, Any]:
-    """One method in one verdict cell: whether it is reliable there (every feasible problem optimal,
-    every infeasible one detected, enough timed answers) and its time statistics with intervals."""
-    feasible = g[g["expected_status"] == "feasible"]
-    infeasible = g[g["expected_status"] == "infeasible"]
-    timed = g[g["timed"]]
-    # an exact-cone method solves one problem at every m: one time per problem (the median)
-    per_problem = timed.groupby("problem_id")
-    times = (per_problem["solve_time_median_s"].median() if exact else timed["solve_time_median_s"]).to_numpy(float)
-    reliable = bool(len(feasible) and feasible["status"].eq(Status.OPTIMAL).all()
-                    and infeasible["status"].isin(list(NO_FORCES)).all() and len(times) >= MIN_TIMED_CELLS)
-    out: dict[str, Any] = {"method": label, "reliable": reliable, "timed": len(times)}
-    if reliable:
-        out["median_s"] = float(np.median(times))
-        out["median_ci"] = bootstrap_ci(times, "median")
-        out["p99_s"] = float(np.quantile(times, 0.99))
-        out["p99_ci"] = bootstrap_ci(times, "p99")
-        gaps = g.loc[g["status"] == Status.OPTIMAL, "cone_gap"].abs().dropna()
-        out["worst_error"] = float(gaps.max()) if len(gaps) else np.nan
-        if has_build:
-            build = pd.to_numeric(timed[BUILD_COLUMN], errors="coerce")
-            out["build_median_s"] = float(build.median()) if build.notna().any() else np.nan
-            total = (build + timed["solve_time_median_s"]).dropna()
-            out["build_solve_median_s"] = float(total.median()) if len(total) else np.nan
-    return out
-
-
-def verdict_table(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (n, m, pyramid, accuracy) of the run, and per (n, accuracy) for the exact cone (pyramid
-    'exact', faces 0): among least-norm methods of that cone, the fastest by median solve time that
-    solved every feasible problem of the cell and detected every infeasible one; its median and p99
-    with bootstrap 95% intervals, its worst |gap| to the exact-cone optimum, and the runner-up, with
-    whether their median intervals overlap (then the run cannot tell them apart)."""
-    has_build = BUILD_COLUMN in df.columns and df[BUILD_COLUMN].notna().any()
-    base = df[df["static"] & (df["objective_kind"] == "l2") & df["n"].notna()]
-    rows = []
-    for cone in ("pyramid", "exact"):
-        part = base[base["cone"] == cone]
-        if part.empty:
-            continue
-        if cone == "exact":
-            part = part.assign(faces=0, pyramid="exact")
-        for key, cell in part.groupby(VERDICT_KEYS, sort=True):
-            n, faces, pyramid, accuracy = key
-            feasible_ids = cell.loc[cell["expected_status"] == "feasible", "problem_id"].nunique()
-            if feasible_ids == 0:
-                continue
-            candidates = [_verdict_candidate(label, g, cone == "exact", has_build)
-                          for label, g in cell.groupby("label", sort=True)]
-            ranked = sorted((c for c in candidates if c["reliable"]), key=lambda c: c["median_s"])
-            row: dict[str, Any] = {
-                "n": int(n), "faces": int(faces), "pyramid": pyramid, "accuracy": accuracy,
-                "feasible": int(feasible_ids),
-                "infeasible": int(cell.loc[cell["expected_status"] == "infeasible", "problem_id"].nunique()),
-                "reliable_methods": f"{len(ranked)} of {len(candidates)}",
-            }
-            best = ranked[0] if ranked else None
-            second = ranked[1] if len(ranked) > 1 else None
-            row["method"] = best["method"] if best else ""
-            for name in ("median_s", "p99_s", "worst_error"):
-                row[name] = best[name] if best else np.nan
-            for name in ("median_ci", "p99_ci"):
-                low, high = best[name] if best else (np.nan, np.nan)
-                row[f"{name}_low_s"], row[f"{name}_high_s"] = low, high
-            if has_build:
-                row["build_median_s"] = best["build_median_s"] if best else np.nan
-                row["build_solve_median_s"] = best["build_solve_median_s"] if best else np.nan
-            row["runner_up"] = second["method"] if second else ""
-            row["runner_up_median_s"] = second["median_s"] if second else np.nan
-            row["runner_up_ci_low_s"], row["runner_up_ci_high_s"] = second["median_ci"] if second else (np.nan,) * 2
-            if best is None and feasible_ids < MIN_TIMED_CELLS:
-                row["versus_runner_up"] = (f"too few feasible problems ({feasible_ids}) for a time statistic "
-                                           f"(a verdict needs {MIN_TIMED_CELLS})")
-            elif best is None:
-                row["versus_runner_up"] = "no method solved every feasible problem and detected every infeasible one"
-            elif second is None:
-                row["versus_runner_up"] = "the only reliable method"
-            elif intervals_overlap(best["median_ci"], second["median_ci"]):
-                row["versus_runner_up"] = "not distinguishable (median intervals overlap)"
-            else:
-                row["versus_runner_up"] = f"faster ({second['median_s'] / best['median_s']:.2f}x, intervals disjoint)"
-            rows.append(row)
-    table = pd.DataFrame(rows)
-    if table.empty:
-        return table
-    # each n's pyramid cells, then its exact-cone row
-    order = table.assign(_exact=table["pyramid"] == "exact").sort_values(["n", "accuracy", "_exact", "faces",
-                                                                           "pyramid"], kind="stable")
-    return order.drop(columns="_exact").reset_index(drop=True)
-
-
-def exact_cone_sentences(verdict: pd.DataFrame, tolerance: float) -> list[str]:
-    """One sentence per (n, accuracy): where the exact cone's verdict beats every pyramid's, and
-    whether any pyramid reaches the exact cone's error (within the tolerance) at all."""
-    if verdict.empty:
-        return []
-    sentences = []
-    several = verdict["accuracy"].nunique() > 1
-    for (n, accuracy), g in verdict.groupby(["n", "accuracy"], sort=True):
-        where = f"n = {n}" + (f", accuracy {accuracy}" if several else "")
-        exact = g[(g["pyramid"] == "exact") & (g["method"] != "")]
-        pyramids = g[(g["pyramid"] != "exact") & (g["method"] != "")]
-        if exact.empty:
-            why = g.loc[g["pyramid"] == "exact", "versus_runner_up"]
-            reason = why.iloc[0] if len(why) else "no exact-cone method in this run"
-            sentences.append(f"{where}: no exact-cone verdict ({reason}), so no comparison.")
-            continue
-        e = exact.iloc[0]
-        e_ci = (e["median_ci_low_s"], e["median_ci_high_s"])
-        floor = max(tolerance, float(e["worst_error"]) if np.isfinite(e["worst_error"]) else 0.0)
-        equal = pyramids[pyramids["worst_error"] <= floor]
-        faster_than = [f"m = {int(r.faces)} {r.pyramid}" for r in pyramids.itertuples()
-                       if not intervals_overlap(e_ci, (r.median_ci_low_s, r.median_ci_high_s))
-                       and e["median_s"] < r.median_s]
-        head = (f"{where}: the exact cone ({e['method']}, median {e['median_s'] * 1e6:.3g} us, 95% CI "
-                f"[{e_ci[0] * 1e6:.3g}, {e_ci[1] * 1e6:.3g}])")
-        if equal.empty:
-            closest = pyramids.loc[pyramids["worst_error"].idxmin()] if len(pyramids) else None
-            near = (f"; the closest is m = {int(closest['faces'])} {closest['pyramid']} at worst error "
-                    f"{closest['worst_error']:.2g}" if closest is not None else "")
-            text = (f"{head} beats every pyramid at equal error: no pyramid setting on this grid comes within "
-                    f"{floor:.0e} of the exact optimum{near}")
-        else:
-            beaten = [r for r in equal.itertuples() if e["median_s"] < r.median_s
-                      and not intervals_overlap(e_ci, (r.median_ci_low_s, r.median_ci_high_s))]
-            names = ", ".join(f"m = {int(r.faces)} {r.pyramid}" for r in equal.itertuples())
-            verdict_text = ("beats every pyramid at equal error" if len(beaten) == len(equal)
-                            else f"beats {len(beaten)} of the {len(equal)} pyramid settings at equal error")
-            text = f"{head} {verdict_text} ({names} reach its error)"
-        text += (f"; ignoring error, it is faster (disjoint intervals) than the best pyramid method at "
-                 f"{', '.join(faster_than)}." if faster_than else
-                 "; ignoring error, it is faster than the best pyramid method at no m of the grid (beyond the "
-                 "intervals).")
-        sentences.append(text)
-    return sentences

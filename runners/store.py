@@ -153,6 +153,12 @@ class Store:
         """A store of another row key is refused for writing (``report`` and ``export`` still read it)."""
         info = self.db.execute("PRAGMA table_info(results)").fetchall()
         key = tuple(name for _, name, _, _, _, pk in sorted(info, key=lambda c: c[5]) if pk)
+        missing = [name for name in ALL_COLUMNS if info and name not in {c[1] for c in info}]
+        if key == KEY_COLUMNS and missing:
+            raise StoreError(
+                f"{path}: a store of an older layout (no column {missing[0]!r}); it cannot be resumed: start a new "
+                "run with another --out (report and export still read it)"
+            )
         if key != KEY_COLUMNS:
             raise StoreError(
                 f"{path}: a store of an older layout (rows keyed by {', '.join(key) or 'nothing'}, not by their case); "

@@ -64,6 +64,7 @@ DEFAULTS: dict[str, Any] = {
     # families that ignore the range); [] takes the mu grid
     "mu_range": [],
     "problems_per_n": {},  # n (a string key) -> problems per cell at that n, over problems_per_cell
+    "family_counts": {},  # family -> problems per cell of that family at every n, over the two above
     # method name or glob -> {repeats, time_limit, max_timing_s, max_cases}: a slow method's budget
     # (max_cases: at most this many cases of each (family or set, n)); the report states each
     "method_budgets": {},
@@ -219,6 +220,12 @@ def _check_grid_extras(config: dict[str, Any]) -> None:
             raise ConfigError(f"problems_per_n: {key!r} is not a contact count") from None
         checked[str(n)] = _positive_int(value, f"problems_per_n.{key}")
     config["problems_per_n"] = checked
+    counts = config["family_counts"]
+    if not isinstance(counts, dict):
+        raise ConfigError("family_counts must be a table of family = count")
+    for family, value in counts.items():
+        get_family_checked(family)
+        _positive_int(value, f"family_counts.{family}")
     budgets = config["method_budgets"]
     if not isinstance(budgets, dict) or not all(isinstance(v, dict) for v in budgets.values()):
         raise ConfigError("[method_budgets.<method>] tables must map budget keys to values")
@@ -488,7 +495,8 @@ def expand_cases(config: Mapping[str, Any]) -> list[CaseSpec]:
         mu_range = tuple(config.get("mu_range") or ()) or None
         ranged = mu_range is not None and takes_mu_range(family)
         for n in spec.contact_counts(config["n"]):
-            count = int(config.get("problems_per_n", {}).get(str(n), config["problems_per_cell"]))
+            count = int(config.get("family_counts", {}).get(
+                family, config.get("problems_per_n", {}).get(str(n), config["problems_per_cell"])))
             for mu in [mu_range[0]] if ranged else spec.frictions(config["mu"]):
                 for case in generate_cases(family, n, mu, count, config["seed"], params, mu_range if ranged else None):
                     cases.append(

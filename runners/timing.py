@@ -72,6 +72,12 @@ class Timed:
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {**time_summary("solve_time", self.times_ns), **time_summary("build_time", self.build_ns)}
+        # The repeats in two halves, in the order timed (a drift of the machine lands in one): the
+        # report's label agreement between the verdicts of the two halves.
+        half = len(self.times_ns) // 2
+        first, second = self.times_ns[:half], self.times_ns[half:2 * half]
+        out["solve_time_half_a_s"] = float(np.median(first)) * 1e-9 if half else float("nan")
+        out["solve_time_half_b_s"] = float(np.median(second)) * 1e-9 if half else float("nan")
         out["output_time_median_s"] = float(np.median(self.output_ns)) * 1e-9 if self.output_ns else float("nan")
         out["solver_time_s"] = float(np.median(self.solver_s)) if self.solver_s else None
         out["solve_mode"] = self.mode

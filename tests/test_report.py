@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 from graspbench.report import SECTION_TITLES, Run, tables, write_report
 from graspbench.report import figures as report_figures
+from graspbench.report import verdict as verdict_mod
 from matplotlib import image as mpimg
 
 _spec = importlib.util.spec_from_file_location(
@@ -319,7 +320,7 @@ def _statistics(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
         "profile": tables.performance_ratios(df),
         "pareto": tables.pareto_points(df),
         "realtime": tables.realtime_table(df),
-        "verdict": tables.verdict_table(df),
+        "verdict": verdict_mod.verdict_table(df),
         "deadlines": tables.deadline_table(df),
     }
 
@@ -331,9 +332,11 @@ def test_every_time_statistic_comes_from_optimal_answers_on_feasible_problems(re
     eligible = (df["expected_status"] == "feasible") & (df["status"] == "optimal")
     assert (~eligible).sum() > 100 and (df["infeasible"] & (df["status"] == "infeasible")).any()
     poisoned = results.copy()
+    # on the input rows (prepare folds the exact cone's copies at every m into one)
+    eligible = ((results["expected_status"] == "feasible") & (results["status"] == "optimal")).to_numpy()
     for column in ("solve_time_min_s", "solve_time_median_s", "solve_time_p90_s", "setup_time_s"):
-        poisoned.loc[~eligible.to_numpy(), column] = 1234.5
-    poisoned.loc[~eligible.to_numpy(), "iterations"] = 10**9
+        poisoned.loc[~eligible, column] = 1234.5
+    poisoned.loc[~eligible, "iterations"] = 10**9
     before, after = _statistics(df), _statistics(tables.prepare(poisoned))
     for name in before:
         pd.testing.assert_frame_equal(before[name], after[name], check_dtype=False, obj=name)
@@ -625,7 +628,7 @@ def _verdict_rows(build: bool) -> pd.DataFrame:
 def test_verdict_picks_the_fastest_reliable_method_and_words_ties_as_ties():
     for build in (False, True):
         df = tables.prepare(_verdict_rows(build))
-        verdict = tables.verdict_table(df).set_index("pyramid")
+        verdict = verdict_mod.verdict_table(df).set_index("pyramid")
         pyr = verdict.loc["outer"]
         # "blind" is fastest but missed the infeasible grasp: not a candidate
         assert pyr["method"] == "steady" and pyr["runner_up"] == "twin" and pyr["reliable_methods"] == "3 of 4"
@@ -638,12 +641,12 @@ def test_verdict_picks_the_fastest_reliable_method_and_words_ties_as_ties():
             assert pyr["build_solve_median_s"] == pytest.approx(13.5e-6)
         exact = verdict.loc["exact"]
         assert exact["method"] == "cone" and exact["faces"] == 0 and exact["median_s"] == pytest.approx(301.5e-6)
-        sentences = tables.exact_cone_sentences(tables.verdict_table(df), 1e-6)
+        sentences = verdict_mod.exact_cone_sentences(verdict_mod.verdict_table(df), 1e-6)
         assert len(sentences) == 1 and "beats every pyramid at equal error" in sentences[0]
         assert "ignoring error, it is faster than the best pyramid method at no m" in sentences[0]
     # without the twin, the slow one is the runner-up and the gap is real
     df = tables.prepare(_verdict_rows(False).query("method != 'twin'"))
-    pyr = tables.verdict_table(df).set_index("pyramid").loc["outer"]
+    pyr = verdict_mod.verdict_table(df).set_index("pyramid").loc["outer"]
     assert pyr["runner_up"] == "slow" and pyr["versus_runner_up"].startswith("faster (")
 
 
