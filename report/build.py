@@ -317,13 +317,13 @@ def _timing_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str])
     by_n = tables.time_quantiles(df, "n")
     if by_faces.empty and by_n.empty:
         return s.add(Text("No optimal answers on feasible problems with timings: nothing to show."))
-    s.add(Text("Median over optimal answers on feasible problems (excluding trajectory steps) of each solve's median "
-               "solve time, with the interquartile band, log scale; a point needs at least "
-               f"{tables.MIN_TIMED_CELLS} such answers. Exact-cone methods solve the same problem at every m: "
-               "against m they are a dashed reference line (their median over all their solves), not a series. The "
-               "growth "
-               "exponent is the least-squares slope of log(median time) against log(m) (pyramid methods) and "
-               "against log(n) over those points."))
+    s.add(Text("Population: cold solves of static problems. Median over optimal answers on feasible problems of each "
+               "solve's median solve time, with the interquartile band, log scale; a point needs such answers on at "
+               f"least {tables.MIN_TIMED_CELLS} distinct problems (one grasp solved at every m is one problem), and "
+               "against n only the sizes the verdict accepts are drawn. Exact-cone methods are solved once a "
+               "problem: against m they are a dashed reference line (their median over all their solves), not a "
+               "series. The growth exponent is the least-squares slope of log(median time) against log(m) (pyramid "
+               "methods) and against log(n) over those points."))
     if len(by_faces) or len(exact):
         s.add(Figure("time-vs-m", figures.render_png(figures.time_vs_faces, by_faces, exact, styles, families),
                      "Solve time against the face count m, by method family; exact cone as reference lines"))
@@ -386,12 +386,14 @@ def _profile_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str]
 
 def _deadline_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str]) -> Section:
     s = Section("deadlines", SECTION_TITLES["deadlines"])
+    df = df[df["static"]]  # the cold population, as the verdict, the summary and the profiles
     by_class = {c: tables.instance_times(df, c) for c in tables.problem_classes(df)}
     by_class = {c: t for c, t in by_class.items() if not t.empty}
     if not by_class:
         return s.add(Text("No feasible instance in this run: no data profile."))
     budgets = ", ".join(figures.budget_text(b) for b in tables.BUDGETS_S)
-    s.add(Text("Data profiles (More and Wild): for each method, the share of its problem class's feasible instances "
+    s.add(Text("Population: cold solves of static problems (trajectory steps are in the real-time section). "
+               "Data profiles (More and Wild): for each method, the share of its problem class's feasible instances "
                "it solves to the accuracy preset (an optimal answer after the runner's check) within a time budget, "
                "against the budget; the time is the median of the stored repeats of the solve. Unlike the "
                "performance profile it needs no other method: it answers whether a solve fits a control loop. "
@@ -412,7 +414,9 @@ def _pareto_section(df: pd.DataFrame, styles: dict, families: Mapping[str, str])
     points = tables.pareto_points(df, tolerance)
     if points.empty:
         return s.add(Text("No optimal answers with an exact-cone reference: no accuracy-time plot."))
-    s.add(Text("Each point is one method at one face count m (an exact-cone method: one point): median solve time "
+    s.add(Text("Population: cold solves of static problems, at the sizes n the verdict accepts (a point of at least "
+               f"{tables.MIN_TIMED_CELLS} distinct problems). "
+               "Each point is one method at one face count m (an exact-cone method: one point): median solve time "
                "against the median |gap| of ||f|| to the exact-cone optimum (the error a user sees against the true "
                "friction cone), over optimal answers on feasible problems of n contacts. The front, from the fastest "
                f"point on: a point joins it only when it is more accurate than every faster front point by more than "
