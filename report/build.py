@@ -87,7 +87,7 @@ def budgets_text(manifest: Mapping[str, Any]) -> str | None:
     if not isinstance(budgets, Mapping) or not budgets:
         return None
     words = {"repeats": "{} repeats", "time_limit": "a {} s limit a solve", "max_timing_s": "{} s of timing a cell",
-             "max_cases": "a cap of {} cases of each family (or set) and n"}
+             "max_cases": "a cap of {} cases of each family (or set) and n", "max_n": "no case above n = {}"}
     parts = [f"{name}: " + ", ".join(words[k].format(v) for k, v in budget.items() if k in words)
              for name, budget in sorted(budgets.items()) if isinstance(budget, Mapping)]
     return ("Per-method budgets of this run (slow methods; every other method has the configuration's): "

@@ -65,11 +65,12 @@ DEFAULTS: dict[str, Any] = {
     "mu_range": [],
     "problems_per_n": {},  # n (a string key) -> problems per cell at that n, over problems_per_cell
     "family_counts": {},  # family -> problems per cell of that family at every n, over the two above
-    # method name or glob -> {repeats, time_limit, max_timing_s, max_cases}: a slow method's budget
-    # (max_cases: at most this many cases of each (family or set, n)); the report states each
+    # method name or glob -> {repeats, time_limit, max_timing_s, max_cases, max_n}: a slow method's
+    # budget (max_cases: at most this many cases of each (family or set, n); max_n: no case of more
+    # contacts); the report states each
     "method_budgets": {},
 }
-BUDGET_KEYS = ("repeats", "time_limit", "max_timing_s", "max_cases")
+BUDGET_KEYS = ("repeats", "time_limit", "max_timing_s", "max_cases", "max_n")
 
 
 class ConfigError(ValueError):
@@ -234,7 +235,7 @@ def _check_grid_extras(config: dict[str, Any]) -> None:
             where = f"method_budgets.{method}.{key}"
             if key not in BUDGET_KEYS:
                 raise ConfigError(f"{where}: unknown budget key (known: {', '.join(BUDGET_KEYS)})")
-            if key in ("repeats", "max_cases"):
+            if key in ("repeats", "max_cases", "max_n"):
                 _positive_int(value, where, 1_000_000)
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_SECONDS:
                 raise ConfigError(f"{where} must be a number of seconds in (0, {MAX_SECONDS:g}], got {_short(value)}")
@@ -565,7 +566,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                 if free[name] != ((faces, pyramid) == NO_FACES):
                     continue
                 budget = budgets[name]
-                if index >= budget.get("max_cases", index + 1):
+                if index >= budget.get("max_cases", index + 1) or case.n > budget.get("max_n", case.n):
                     continue
                 warm = case.trajectory and config["warm_start"] and warm_capable[name]
                 key = task_key(case, name, options, faces, pyramid, warm)

@@ -41,6 +41,9 @@ def test_budgets_cap_cases_repeats_and_limits() -> None:
     assert Counter(t.family for t in capped) == {"sphere": 4, "fingertips": 4}  # one case each, at 4 grid points
     assert {(t.repeats, t.time_limit) for t in capped} == {(3, 0.5)}
     assert {t.repeats for t in tasks if t.method == "socp-ipm"} == {20}
+    config = _config(n=[3, 5], method_budgets={"qp-daqp": {"max_n": 4}})
+    tasks = cell_tasks(config, expand_cases(config), ["qp-daqp", "socp-ipm"])
+    assert {t.n for t in tasks if t.method == "qp-daqp"} == {3} and {t.n for t in tasks} == {3, 5}
 
 
 def test_mu_range_and_counts() -> None:
