@@ -37,6 +37,8 @@ plugin_errors: list[str] = []  # one line per plugin that could not be loaded
 # An entry-point plugin's import, tried first in a child process, must end within this.
 ENTRY_POINT_PROBE_TIMEOUT_S = 60.0
 _PROBE_MARK = "graspbench-entry-point-probe-done"
+# Set in a process that must import no plugin code (the workers that judge): entry points are not loaded.
+BUILTIN_ONLY_ENV = "GRASPBENCH_BUILTIN_ONLY"
 _PROBED_ENV = "GRASPBENCH_PROBED_ENTRY_POINTS"  # the probes' answers, for the workers of this process
 DEFAULT_FAMILY = "other"  # the family of a method that declares none
 _not_installed: dict[str, str] = {}  # entry-point name -> why it could not be loaded
@@ -142,6 +144,8 @@ def _load() -> dict[str, type[Method]]:
     _loaded = True
     for method in builtin_methods():
         _add(method)
+    if os.environ.get(BUILTIN_ONLY_ENV) == "1":
+        return _registry
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         problem = probe_entry_point(ep)
         if problem is None:

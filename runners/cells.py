@@ -1,6 +1,8 @@
-"""The sweep's two task kinds, as a worker runs them (``worker.execute_task``): a problem's
-references and a cell (a method on a case at one (faces, pyramid)): the setup and the timing
-protocol, then the one judge (``runners.judge``) on private copies, into the declared result row.
+"""The sweep's task kinds, as a worker runs them (``worker.execute_task``): a problem's references
+and a cell (a method on a case at one (faces, pyramid)): the setup and the timing protocol, then the
+one judge (``runners.judge``) on private copies, into the declared result row. A plugin's cell is
+run by a worker that imported the plugin and returns its raw answers (``cell_raw``); a worker that
+never imported plugin code judges them (``judge_raw``), so a plugin cannot reach the judge.
 """
 
 from __future__ import annotations
@@ -10,12 +12,14 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
+from graspbench.methods.base import MethodResult
 from graspbench.problems.contract import Status, outcome_defaults
 
 from .instances import forget, prepared
-from .tasks import CellTask, RefsTask
+from .tasks import CellTask, JudgeTask, RefsTask
 
 
 def reference_rows(task: RefsTask) -> list[dict[str, Any]]:
@@ -91,11 +95,13 @@ def _trusted(task: CellTask, pid: str, exact: bool) -> Any:
     return Reference(ref["status"], ref["objective"])
 
 
-def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
-    """The identifying and reference columns of one row (shared by results and fault rows)."""
+def base_row(task: CellTask, step: int, meta: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The identifying and reference columns of one row (shared by results and fault rows);
+    ``meta`` is the method's declared family, cone and objective (``method_meta``)."""
     pid = task.ids[step]
     document = task.problems[step]
-    exact = str(method_cls.cone) == "exact" if method_cls is not None else False
+    meta = meta or {}
+    exact = meta.get("cone") == "exact"
     ref_pyr, ref_exact = _reference(task, pid, exact=False), _reference(task, pid, exact=True)
     from .judge import expected_label
 
@@ -117,9 +123,9 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
         "faces": task.faces,
         "pyramid": task.pyramid,
         "method": task.method,
-        "method_family": getattr(method_cls, "family", None),
-        "cone": str(getattr(method_cls, "cone", "")) or None,
-        "objective_kind": str(getattr(method_cls, "objective", "")) or None,
+        "method_family": meta.get("family"),
+        "cone": meta.get("cone"),
+        "objective_kind": meta.get("objective"),
         "options": task.options,
         "accuracy": task.accuracy,
         "expected_status": expected,
@@ -130,39 +136,165 @@ def base_row(task: CellTask, step: int, method_cls: Any) -> dict[str, Any]:
     }
 
 
-def fault_rows(task: CellTask, status: str, message: str) -> list[dict[str, Any]]:
-    """Rows for a task whose worker died or was killed: every step gets the fault."""
-    from graspbench.methods import all_methods
+def fault_rows(
+    task: CellTask, status: str, message: str, meta: Mapping[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """Rows for a task whose worker died or was killed: every step gets the fault. Without
+    ``meta`` the method's declarations are read from this process's registry."""
+    if meta is None:
+        from graspbench.methods import all_methods
 
-    method_cls = all_methods().get(task.method)
+        meta = method_meta(all_methods().get(task.method))
     rows = []
     for step in range(len(task.ids)):
-        row = base_row(task, step, method_cls)
+        row = base_row(task, step, meta)
         row.update(outcome_defaults(status, message))
         rows.append(row)
     return rows
 
 
+@dataclass(frozen=True)
+class Measured:
+    """One step as its worker measured it: the method's result (a MethodResult, or any object a
+    plugin returned), the timing summary, the setup's median time, the repeats and the changed inputs."""
+
+    result: Any
+    summary: Mapping[str, Any]
+    setup_s: float
+    repeats: int
+    changed: list[str]
+
+
+def method_meta(method_cls: Any) -> dict[str, str | None]:
+    """A method's declared family, cone and objective as plain strings (None where undeclared)."""
+    return {
+        "family": None if method_cls is None else (str(getattr(method_cls, "family", "")) or None),
+        "cone": None if method_cls is None else (str(getattr(method_cls, "cone", "")) or None),
+        "objective": None if method_cls is None else (str(getattr(method_cls, "objective", "")) or None),
+    }
+
+
 def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
-    """Run one cell: each step built once (setup timed), then the timing protocol, then scoring."""
+    """Run one cell and judge it here: each step built (setup timed), the timing protocol, the judge."""
+    rows: list[dict[str, Any]] = []
+
+    def on_step(step: int, private: Any, meta: Mapping[str, Any], measured: Measured) -> Any:
+        row, verdict = judged_row(task, step, meta, private, measured)
+        rows.append(row)
+        # The next step starts from what the method claimed optimal (as a controller would), whatever
+        # the check made of it; never from a broken result or a method that wrote into its inputs.
+        ok = verdict.claimed_status == Status.OPTIMAL and row["status"] != Status.ERROR
+        return verdict.warm_state if ok else None
+
+    faults = _run_steps(task, beat, on_step)
+    return faults if faults is not None else rows
+
+
+def cell_raw(task: CellTask, beat: Callable[[], None]) -> dict[str, Any]:
+    """Run one plugin cell, judged elsewhere: each step's answer as plain data (``runners.wire``)."""
+    from .wire import wire_result
+
+    steps: list[dict[str, Any]] = []
+
+    def on_step(step: int, private: Any, meta: Mapping[str, Any], measured: Measured) -> Any:
+        steps.append({"result": wire_result(measured.result), "summary": dict(measured.summary),
+                      "setup_s": measured.setup_s, "repeats": measured.repeats, "changed": list(measured.changed)})
+        result = measured.result
+        claimed = isinstance(result, MethodResult) and result.status == Status.OPTIMAL
+        return result.warm_state if claimed and not measured.changed else None
+
+    faults = _run_steps(task, beat, on_step)
+    return {"rows": faults} if faults is not None else {"raw": steps}
+
+
+def judge_raw(task: JudgeTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
+    """A plugin cell's raw answers judged in this process (which never imported plugin code): the
+    rows are made here from the task the parent sent, so they cannot name another method or problem."""
+    from graspbench.problems import problem_from_dict
+
+    from . import checking
+    from .wire import result_from_wire
+
+    cell = task.cell
+    rows = []
+    for step, sent in enumerate(task.steps_raw[: cell.steps]):
+        beat()
+        private = checking.ProblemCopy.of(problem_from_dict(cell.problems[step]), cell.faces, cell.pyramid)
+        try:
+            measured = Measured(result_from_wire(sent.get("result")), _summary(sent.get("summary")),
+                                float(sent.get("setup_s")), int(sent.get("repeats")),
+                                [str(name)[:100] for name in sent.get("changed", [])][:20])
+        except (AttributeError, TypeError, ValueError):
+            measured = Measured(None, {}, math.nan, 0, [])
+        rows.append(judged_row(cell, step, task.meta, private, measured)[0])
+    if not rows:
+        rows = fault_rows(cell, Status.ERROR, "the plugin's worker sent no answer", task.meta)
+    return rows
+
+
+def _summary(sent: Any) -> dict[str, Any]:
+    """A timing summary sent by a plugin's worker: the timing columns only (``timing.SUMMARY_KEYS``),
+    numbers, or short text for the two text columns."""
+    from .timing import SUMMARY_KEYS
+
+    if not isinstance(sent, Mapping):
+        return {}
+    out: dict[str, Any] = {}
+    for key in SUMMARY_KEYS:
+        value = sent.get(key)
+        if key in ("solve_mode", "repeats_limited_by"):
+            out[key] = value[:40] if type(value) is str else None
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[key] = float(value)
+    return out
+
+
+def judged_row(task: CellTask, step: int, meta: Mapping[str, Any], private: Any,
+               measured: Measured) -> tuple[dict[str, Any], Any]:
+    """One step's row: the cell's identity, the one judge's status and metrics, the timing."""
+    from . import checking
+    from .judge import expected_label, judge, status_correct
+
+    row = base_row(task, step, meta)
+    cone = "exact" if row["cone"] == "exact" else "pyramid"
+    refs = {kind: _trusted(task, task.ids[step], kind == "exact") for kind in ("pyramid", "exact")}
+    verdict = judge(private, measured.result, cone, str(row["objective_kind"]), checking.tolerance(task.accuracy),
+                    refs, measured.changed)  # fmt: skip
+    row.update(outcome_defaults(verdict.claimed_status, ""))
+    row.update(measured.summary)
+    row["setup_time_s"] = measured.setup_s
+    row["repeats"] = measured.repeats
+    row["iterations"] = verdict.iterations
+    row.update(verdict.metrics)
+    row["status"] = str(verdict.status)
+    row["message"] = verdict.message
+    row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict,
+                                            proven=_proven(task.problems[step], cone))
+    row["status_correct"] = status_correct(verdict.status, row["expected_status"])
+    return _plain(row), verdict
+
+
+def _run_steps(task: CellTask, beat: Callable[[], None],
+               on_step: Callable[[int, Any, Mapping[str, Any], Measured], Any]) -> list[dict[str, Any]] | None:
+    """Each step built once (setup timed), then the timing protocol; ``on_step`` gets what was
+    measured and returns the next step's warm start. Fault rows where the method cannot run."""
     from graspbench.methods import all_methods
     from graspbench.problems import build_formulation, problem_from_dict
 
     from . import checking
-    from .judge import expected_label, judge, status_correct
     from .timing import timed_solves
 
     method_cls = all_methods().get(task.method)
     if method_cls is None:
         return fault_rows(task, Status.ERROR, f"method {task.method!r} is not registered in the worker")
+    meta = method_meta(method_cls)
     options = method_cls.resolve_options(json.loads(task.options))
     try:
         method = prepared(task.method, options, task.options)
     except MemoryError:
         raise
     except Exception as err:
-        return fault_rows(task, Status.ERROR, f"prepare failed: {type(err).__name__}: {err}")
-    rows = []
+        return fault_rows(task, Status.ERROR, f"prepare failed: {type(err).__name__}: {err}", meta)
     warm_state = None
     formulation = None
     previous_build = None
@@ -197,34 +329,13 @@ def cell_rows(task: CellTask, beat: Callable[[], None]) -> list[dict[str, Any]]:
         if isinstance(timed.raised, MemoryError):
             raise timed.raised
         changed = checking.changed_inputs(inputs, formulation, options)
-        row = base_row(task, step, method_cls)
-        cone = "exact" if row["cone"] == "exact" else "pyramid"
-        refs = {kind: _trusted(task, task.ids[step], kind == "exact") for kind in ("pyramid", "exact")}
-        verdict = judge(private, timed.result, cone, str(row["objective_kind"]), checking.tolerance(task.accuracy),
-                        refs, changed)  # fmt: skip
-        row.update(outcome_defaults(verdict.claimed_status, ""))
-        row.update(timed.summary())
-        row["setup_time_s"] = setup_s
-        row["repeats"] = len(timed.times_ns)
-        row["iterations"] = verdict.iterations
-        row.update(verdict.metrics)
-        status = verdict.status
+        measured = Measured(timed.result, timed.summary(), setup_s, len(timed.times_ns), changed)
+        warm_state = on_step(step, private, meta, measured)
         if changed:
             checking.forget_shared_data()
             forget(task.method, task.options)
-            formulation = None  # the next step builds afresh
-        row["status"] = str(status)
-        row["message"] = verdict.message
-        row["expected_status"] = expected_label(row["expected_status"], refs[cone].status, verdict,
-                                                proven=_proven(task.problems[step], cone))
-        row["status_correct"] = status_correct(status, row["expected_status"])
-        # The next step starts from what the method claimed optimal (as a controller would), whatever
-        # the check made of it; never from a broken result or a method that wrote into its inputs.
-        warm_state = verdict.warm_state if verdict.claimed_status == Status.OPTIMAL and status != Status.ERROR else None
-        rows.append(_plain(row))
-        if changed:
-            break
-    return rows
+            break  # a method that wrote into its inputs is not run on further steps
+    return None
 
 
 # The setup is timed with repeats like the phases, within this share of the cell's timing budget: a

@@ -50,7 +50,7 @@ from .sweep import (
 )
 from .tasks import CellTask, RefsTask
 from .timing import harness_overhead
-from .worker import DaskUnavailable, LocalPool, result_rows, run_dask
+from .worker import DaskUnavailable, LocalPool, plugin_free, result_rows, run_dask
 
 EXIT_INTERRUPTED = 130
 ENVIRONMENT_KEYS = ("versions", "cpu", "cores", "blas", "os", "python", "git_commit", "git_dirty")
@@ -448,6 +448,12 @@ def _execute(
     worker_jobs = 1 if request.dask else jobs
     ref_progress = Progress("references", len(ref_todo), request.quiet or not ref_todo)
     cell_progress = Progress("cells", len(todo), request.quiet)
+    judges: list[LocalPool] = []  # the parent's plugin-free worker that judges plugins' raw answers
+
+    def judge_pool() -> LocalPool:
+        if not judges:
+            judges.append(LocalPool(1, plugin_free(worker_config)))
+        return judges[0]
 
     def on_ref(task: RefsTask, result: dict[str, Any]) -> None:
         _keep_calibration(calibrations, result)
@@ -458,10 +464,15 @@ def _execute(
 
     def on_cell(task: CellTask, result: dict[str, Any]) -> None:
         _keep_calibration(calibrations, result)
-        # Nothing a worker sends is trusted: rows that cannot be stored become the cell's error
-        # rows, so neither this sweep nor a resume can stop at the cell.
+        if isinstance(result, Mapping) and "raw" in result and "fault" not in result:
+            result = _judged(task, result, judge_pool())
+        # Nothing a worker sends is trusted: rows that cannot be stored, or that are not this
+        # task's, become the cell's error rows, so neither this sweep nor a resume can stop at the cell.
         try:
             rows = storable_rows(result_rows(task, result)["rows"], store_mod.RESULT_COLUMNS + store_mod.EXTRA_COLUMNS)
+            foreign = _foreign(task, rows)
+            if foreign:
+                rows = fault_rows(task, Status.ERROR, f"the worker sent rows that are not this cell's ({foreign})")
             for row in rows:
                 row["worker_jobs"] = worker_jobs
             # A fault of the machinery (and a cell judged without its lost references) heals on --resume.
@@ -491,11 +502,18 @@ def _execute(
             ref_progress.show(final=True)
             run_dask(request.dask, list(_with_refs(todo, store)), worker_config, on_cell)
         else:
-            pool = LocalPool(jobs, worker_config)
+            # References and built-in methods in workers that never import plugin code; plugins'
+            # cells in workers of their own, their answers judged by the plugin-free judge.
+            pool = LocalPool(jobs, plugin_free(worker_config))
             pool.run(ref_todo, on_ref)
             ref_progress.show(final=True)
-            pool.run(_with_refs(todo, store), on_cell)
+            pool.run(_with_refs([t for t in todo if not t.raw], store), on_cell)
             pool.close()
+            plugin_cells = [t for t in todo if t.raw]
+            if plugin_cells:
+                pool = LocalPool(jobs, worker_config)
+                pool.run(_with_refs(plugin_cells, store), on_cell)
+                pool.close()
             pool = None
         cell_progress.show(final=True)
         return False
@@ -506,8 +524,40 @@ def _execute(
     finally:
         if pool is not None:
             pool.terminate()
+        for judging in judges:
+            judging.close()
         if in_main:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _judged(task: CellTask, result: Mapping[str, Any], judging: LocalPool) -> dict[str, Any]:
+    """A plugin cell's raw answers judged by the plugin-free worker ``judging``: its rows, or a fault."""
+    from graspbench.methods import all_methods
+
+    from .cells import method_meta
+    from .tasks import JudgeTask
+
+    sent = result.get("raw")
+    if not isinstance(sent, list) or not all(isinstance(step, Mapping) for step in sent):
+        return {"fault": (Status.ERROR, "the plugin's worker sent no readable answers")}
+    meta = method_meta(all_methods().get(task.method))
+    judge_task = JudgeTask(key=task.key, time_limit=task.time_limit, cell=task, meta=meta, steps_raw=tuple(sent))
+    answer = judging.run_one(judge_task)
+    if "fault" in answer:
+        status, message = answer["fault"]
+        return {"fault": (status, f"judge: {message}"), "retry": True}  # the judge's fault: run it again
+    return {"rows": answer.get("rows", [])}
+
+
+def _foreign(task: CellTask, rows: list[dict[str, Any]]) -> str:
+    """What makes ``rows`` not the task's own (another method, options, setting or problem), or ''."""
+    ids = set(task.ids)
+    for row in rows:
+        if row.get("task_key") != task.key or row.get("method") != task.method or row.get("options") != task.options:
+            return f"method {str(row.get('method'))[:60]!r}"
+        if row.get("problem_id") not in ids or row.get("faces") != task.faces or row.get("pyramid") != task.pyramid:
+            return f"problem {str(row.get('problem_id'))[:60]!r}"
+    return ""
 
 
 def _keep_calibration(calibrations: dict[str, dict[str, Any]], result: Mapping[str, Any]) -> None:

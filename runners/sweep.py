@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from graspbench.methods import ACCURACY, Method, MethodContractError, all_methods, register
-from graspbench.methods.registry import stdout_to_stderr
+from graspbench.methods.registry import builtin_methods, stdout_to_stderr
 from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
 from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id
 from graspbench.problems.sets import find_set, pick_cases
@@ -467,6 +467,8 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
     """One task per (case, method, faces, pyramid): what a worker runs (payload without references)."""
     settings = [(name, options_json(options)) for name in methods for options in method_settings(name, config)]
     warm_capable = {name: bool(all_methods()[name].supports_warm_start) for name in methods}
+    # A plugin's cells run in workers that import it and are judged in workers that never do.
+    own = {cls.name for cls in builtin_methods()} | {NULL_METHOD}
     tasks = []
     seen: set[str] = set()
     for case in cases:
@@ -501,6 +503,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                             time_limit=config["time_limit"],
                             max_timing_s=config["max_timing_s"],
                             kill_grace_s=config["kill_grace_s"],
+                            raw=name not in own,
                         )
                     )
     return tasks

@@ -4,6 +4,7 @@ and to Dask alike.
 - ``CellTask``: a method on one case (a problem, or a trajectory's steps) at one (faces, pyramid)
   of a sweep (``sweep.cell_tasks``), with the references it is judged against (``with_refs``);
 - ``RefsTask``: a problem's reference optima (``sweep.reference_tasks``);
+- ``JudgeTask``: a plugin cell's raw answers, judged where no plugin code was imported;
 - ``SolveTask``: one file of ``graspbench solve``; ``CheckTask``: one check of ``check-method``.
 
 Every task has a ``key`` and the fields its worker's deadline is counted from (``time_limit``,
@@ -61,6 +62,9 @@ class CellTask(Task):
     # The stored references of its problems ("pid|faces|pyramid" and "pid|0|exact"), added just
     # before it is sent (``with_refs``): reference tasks run first.
     refs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    # A plugin's cell: its worker (which imported the plugin) returns the raw answers only, and a
+    # worker that never imported plugin code judges them (``JudgeTask``).
+    raw: bool = False
 
     @property
     def steps(self) -> int:
@@ -82,6 +86,18 @@ class CellTask(Task):
                 if key in refs:
                     wanted[key] = refs[key]
         return dataclasses.replace(self, refs=wanted)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class JudgeTask(Task):
+    """A plugin cell's raw answers (``cells.wire_result`` per step, from the plugin's worker), judged
+    in a worker that never imported plugin code; ``meta`` is the method's declared family, cone
+    and objective, read in the parent (the judging worker does not know the plugin's class)."""
+
+    kind: ClassVar[str] = "judge"
+    cell: CellTask
+    meta: Mapping[str, Any]
+    steps_raw: tuple[Mapping[str, Any], ...]
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -44,6 +44,13 @@ class SolveTimeout(Exception):
     """Raised inside a solve by the per-solve alarm."""
 
 
+# The keys of ``TimedSolves.summary()``: the row's timing columns a worker fills.
+SUMMARY_KEYS = (
+    *(f"{phase}_{stat}_s" for phase in ("solve_time", "build_time") for stat in ("min", "median", "p90")),
+    "output_time_median_s", "solver_time_s", "solve_mode", "repeats_limited_by",
+)
+
+
 def time_summary(prefix: str, times_ns: list[int]) -> dict[str, float]:
     """``{prefix}_min_s``, ``_median_s`` and ``_p90_s`` of the times (NaN when there are none)."""
     if not times_ns:

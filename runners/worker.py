@@ -26,7 +26,7 @@ from graspbench.problems.contract import Status
 
 from .instances import STATE
 from .processes import RETRIED, SubprocessContext, death_fault, is_stopped, kill_group, own_group
-from .tasks import PREPARE_TIMEOUT_S, CellTask, CheckTask, RefsTask, SolveTask, Task
+from .tasks import PREPARE_TIMEOUT_S, CellTask, CheckTask, JudgeTask, RefsTask, SolveTask, Task
 
 EXIT_AFTER_MEMORY_ERROR = 3
 CALIBRATION_EVERY_S = 2.0  # a worker re-times its calibration solve after a task at most this often
@@ -119,7 +119,7 @@ def _die_with_parent(parent_pid: int | None) -> None:
 
 
 def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str, Any]:
-    from .cells import cell_rows, reference_rows
+    from .cells import cell_raw, cell_rows, judge_raw, reference_rows
 
     if isinstance(task, RefsTask):
         out: dict[str, Any] = {"refs": reference_rows(task)}
@@ -131,6 +131,10 @@ def execute_task(task: Task, beat: Callable[[], None] | None = None) -> dict[str
         from .battery import check_task
 
         return {"check": check_task(task, beat)}
+    elif isinstance(task, JudgeTask):  # a plugin cell's raw answers; this worker imported no plugin
+        return {"rows": judge_raw(task, beat or (lambda: None))}
+    elif isinstance(task, CellTask) and task.raw:  # a plugin's cell: judged elsewhere
+        out = cell_raw(task, beat or (lambda: None))
     elif isinstance(task, CellTask):
         out = {"rows": cell_rows(task, beat or (lambda: None))}
     else:
@@ -244,9 +248,13 @@ class LocalPool:
     def _start(self) -> _Worker:
         """A new worker, started with the BLAS/OpenMP thread variables set: children read them at
         import, before threadpoolctl could act (e.g. OpenBLAS buffers). The parent's stay as they were."""
-        saved = {key: os.environ.get(key) for key in BLAS_ENV}
+        from graspbench.methods.registry import BUILTIN_ONLY_ENV
+
+        saved = {key: os.environ.get(key) for key in (*BLAS_ENV, BUILTIN_ONLY_ENV)}
         for key in BLAS_ENV:
             os.environ[key] = str(self.worker_config.get("blas_threads", 1))
+        if self.worker_config.get("builtin_only"):  # a judge's worker: no entry point is imported
+            os.environ[BUILTIN_ONLY_ENV] = "1"
         try:
             return _Worker(self.context, self.worker_config)
         finally:
@@ -368,13 +376,25 @@ def dask_execute(task: Task, worker_config: Mapping[str, Any]) -> dict[str, Any]
     """What a Dask worker runs: the task in a local worker process of its own (``LocalPool``), so
     each cell's deadline, memory limit and crash isolation hold where the cell runs, as in a local
     sweep. A hanging method costs its own cell; the Dask worker thread is free at its deadline."""
-    pool = getattr(_local, "pool", None)
+    # References and built-in methods' cells run (and are judged) in a process that never imports
+    # plugin code; a plugin's cell in one that does, returning its raw answers to the parent's judge.
+    plugin = isinstance(task, CellTask) and task.raw
+    name = "plugin_pool" if plugin else "pool"
+    pool = getattr(_local, name, None)
     if pool is None:
         # A subprocess, not a multiprocessing child: Dask's process workers are daemonic.
-        pool = _local.pool = LocalPool(1, worker_config, start_method="subprocess")
+        config = worker_config if plugin else plugin_free(worker_config)
+        pool = LocalPool(1, config, start_method="subprocess")
+        setattr(_local, name, pool)
         with _pools_lock:
             _pools.append(pool)
     return pool.run_one(task)
+
+
+def plugin_free(worker_config: Mapping[str, Any]) -> dict[str, Any]:
+    """``worker_config`` for a worker that imports no plugin (no ``plugins``, no entry points):
+    it solves references, runs built-in methods and judges plugins' answers."""
+    return {**worker_config, "plugins": [], "builtin_only": True}
 
 
 _pools: list[LocalPool] = []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from graspbench.problems import Contact, Grasp, GraspProblem
 
@@ -69,3 +71,19 @@ def feasible_sphere_problems(count: int, n: int = 4, mu: float = 0.7, wrench_sca
             found.append(problem)
         seed += 1
     return found
+
+
+def cell_rows_of(task: Any) -> list[dict[str, Any]]:
+    """A sweep cell run in this process as a worker runs it; a plugin's cell (``task.raw``) returns
+    its raw answers, judged here as the sweep's plugin-free judge does (``cells.judge_raw``)."""
+    from graspbench.methods import all_methods
+    from graspbench.runners import worker
+    from graspbench.runners.cells import judge_raw, method_meta
+    from graspbench.runners.tasks import JudgeTask
+
+    out = worker.execute_task(task)
+    if "raw" not in out:
+        return out["rows"]
+    judge = JudgeTask(key=task.key, time_limit=task.time_limit, cell=task,
+                      meta=method_meta(all_methods().get(task.method)), steps_raw=tuple(out["raw"]))  # fmt: skip
+    return judge_raw(judge, lambda: None)

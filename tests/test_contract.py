@@ -29,6 +29,8 @@ from graspbench.runners import cells, checking, store, worker
 from graspbench.runners.cli import main
 from graspbench.runners.sweep import cell_tasks, expand_cases, validate_config
 
+from tests.grasps import cell_rows_of
+
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location(
     "report_synthetic", Path(__file__).parent / "fixtures" / "report" / "synthetic.py")
@@ -119,7 +121,7 @@ def test_a_method_claiming_crashed_is_an_error_in_its_row() -> None:
                               "problems_per_cell": 1, "repeats": 1})
     (task,) = cell_tasks(config, expand_cases(config), [ClaimsCrashed.name])
     worker._state.update(initialized=True, prepared={})
-    (row,) = worker.execute_task(task.with_refs({}))["rows"]
+    (row,) = cell_rows_of(task.with_refs({}))
     assert row["status"] == "error" and "runner's own" in row["message"], row
 
 
@@ -174,7 +176,7 @@ def test_the_worker_rows_have_exactly_the_declared_columns() -> None:
     tasks = cell_tasks(config, expand_cases(config), ["qp-clarabel", "socp-clarabel"])
     worker._state.update(initialized=True, prepared={})
     expected = set(ROW_NAMES) - set(contract.columns_from("sweep"))
-    rows = [row for task in tasks for row in worker.execute_task(task.with_refs({}))["rows"]]
+    rows = [row for task in tasks for row in cell_rows_of(task.with_refs({}))]
     assert len(rows) == 2 * (1 + 2)
     for row in rows:
         assert set(row) == expected, (set(row) ^ expected)

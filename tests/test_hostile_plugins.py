@@ -18,6 +18,7 @@ from graspbench.runners import worker
 from graspbench.runners.cli import main
 from graspbench.runners.store import load_results
 
+from tests.grasps import cell_rows_of
 from tests.plugins.hostile import RETURN_VALUE_BREAKERS
 
 pytestmark = pytest.mark.slow  # sweeps of hostile plugins
@@ -333,12 +334,12 @@ def test_a_demoted_claim_still_warm_starts_the_next_step_a_broken_one_does_not()
     )  # fmt: skip
     (task,) = cell_tasks(config, expand_cases(config), ["test-warm-liar"])
     worker._state.update(initialized=True, prepared={})
-    rows = worker.execute_task(task.with_refs({}))["rows"]
+    rows = cell_rows_of(task.with_refs({}))
     assert [row["status"] for row in rows] == ["inaccurate"] * 3
     assert [row["message"].split(";")[0] for row in rows] == ["warm=False", "warm=True", "warm=True"]
     WarmLiar.broken = True
     worker._state.update(prepared={})
-    rows = worker.execute_task(task.with_refs({}))["rows"]
+    rows = cell_rows_of(task.with_refs({}))
     assert [row["status"] for row in rows] == ["error"] * 3
 
 

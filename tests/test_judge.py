@@ -15,6 +15,8 @@ from graspbench.problems import Contact, Grasp, GraspProblem, build_formulation
 from graspbench.runners import certify, checking, worker
 from graspbench.runners.judge import judge, solve_reference, status_correct
 
+from tests.grasps import cell_rows_of
+
 
 @pytest.fixture(autouse=True)
 def _clean_registry():
@@ -294,5 +296,5 @@ def test_a_sweep_row_of_a_mislabelled_set_grasp_is_judged_feasible() -> None:
     task = dataclasses.replace(task, problems=(document,)).with_refs(
         {key: {"status": ref.status, "objective": ref.objective}})
     worker._state.update(initialized=True, prepared={})
-    (row,) = worker.execute_task(task)["rows"]
+    (row,) = cell_rows_of(task)
     assert row["expected_status"] == "feasible" and row["status_correct"] is True, row
