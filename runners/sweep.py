@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from graspbench.methods import ACCURACY, Method, MethodContractError, all_methods, register
-from graspbench.methods.registry import stdout_to_stderr
+from graspbench.methods.registry import builtin_methods, stdout_to_stderr
 from graspbench.problems import GraspProblem, ProblemError, problem_to_dict
 from graspbench.problems.families import FAMILIES, UNKNOWN, generate_cases, get_family, problem_id, takes_mu_range
 from graspbench.problems.sets import find_set, pick_cases
@@ -559,6 +559,8 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
     budgets = {name: method_budget(name, config) for name in methods}
     free = {name: ignores_faces(name) for name in methods}
     grid = [(faces, pyramid) for faces in config["faces"] for pyramid in config["pyramids"]]
+    # A plugin's cells run in workers that import it and are judged in workers that never do.
+    own = {cls.name for cls in builtin_methods()} | {NULL_METHOD}
     tasks = []
     seen: set[str] = set()
     ordinal: dict[tuple[str, int], int] = {}
@@ -599,6 +601,7 @@ def cell_tasks(config: Mapping[str, Any], cases: list[CaseSpec], methods: list[s
                         time_limit=float(budget.get("time_limit", config["time_limit"])),
                         max_timing_s=float(budget.get("max_timing_s", config["max_timing_s"])),
                         kill_grace_s=config["kill_grace_s"],
+                        raw=name not in own,
                     )
                 )
     return tasks
