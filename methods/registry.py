@@ -235,7 +235,8 @@ def get_method(name: str) -> type[Method]:
     if name not in methods:
         if name in _not_installed:
             raise MethodNotInstalledError(f"method {name!r} is not installed: {_not_installed[name]}")
-        raise UnknownMethodError(f"unknown method {name!r} (known: {', '.join(methods)})")
+        known = [key for key, cls in methods.items() if cls.family != "harness"]  # the runner's null method
+        raise UnknownMethodError(f"unknown method {name!r} (known: {', '.join(known)})")
     return methods[name]
 
 

@@ -15,6 +15,7 @@ import pandas as pd
 from graspbench.problems.contract import BRACKET_TOLERANCE, Status
 
 from . import figures, tables
+from . import verdict as verdict_mod
 from .formats import _pct, _sci, _us
 from .render import Figure, Section, Table, Text
 
@@ -61,7 +62,7 @@ def _verdicts(df: pd.DataFrame) -> pd.DataFrame:
     for model, g in df[~df["contact_model"].isin(POINT) & (df["status"] != Status.UNSUPPORTED)].groupby(
         "contact_model", sort=True
     ):
-        verdict = tables.verdict_table(g)
+        verdict = verdict_mod.verdict_table(g)
         if len(verdict):
             parts.append(verdict.assign(contact_model=model))
     if not parts:

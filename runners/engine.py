@@ -538,6 +538,8 @@ def _judged(task: CellTask, result: Mapping[str, Any], judging: LocalPool) -> di
     from .cells import method_meta
     from .tasks import JudgeTask
 
+    if "raw" not in result and "rows" in result:
+        return {"fault": (Status.ERROR, "the plugin's worker sent rows, not answers: refused (rows are the judge's)")}
     sent = result.get("raw")
     if not isinstance(sent, list) or not all(isinstance(step, Mapping) for step in sent):
         return {"fault": (Status.ERROR, "the plugin's worker sent no readable answers")}

@@ -192,7 +192,7 @@ def test_the_worker_rows_have_exactly_the_declared_columns() -> None:
 def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     assert main(["run", "--methods", "qp-clarabel", "--families", "pinch", "--faces", "4", "--pyramids", "outer",
-                 "--problems-per-cell", "1", "--repeats", "1", "--jobs", "1", "--out", str(out), "--quiet"]) == 0
+                 "--problems-per-cell", "1", "--repeats", "4", "--jobs", "1", "--out", str(out), "--quiet"]) == 0
     with sqlite3.connect(out / store.DB_NAME) as db:
         cursor = db.execute("SELECT * FROM results")
         names = [d[0] for d in cursor.description]
@@ -206,7 +206,9 @@ def test_a_real_sweep_stores_exactly_the_declared_row(tmp_path: Path, capsys: py
             assert row[column.name] is not None, column.name
     # An optimal qp-clarabel cell fills every column (its multipliers give the duality gap, it reports
     # its own time) but the one that only a cut-short timing sets: a declared column no code fills fails.
-    assert [name for name, value in row.items() if value is None] == ["repeats_limited_by"]
+    # (and a soft family's point-contact twin, which a point-contact pinch has not)
+    assert [name for name, value in row.items() if value is None] == ["point_optimum", "point_feasible",
+                                                                       "repeats_limited_by"]
     frame, _ = store.load_results(out)
     assert list(frame.columns) == list(ROW_NAMES)
 

@@ -73,7 +73,12 @@ def test_a_sweep_with_hostile_plugins_completes_and_honest_cells_are_intact(tmp_
     clean = _sweep(tmp_path, "clean", HONEST)
     per_method = hostile.groupby("method").size()
     assert set(per_method.index) == set(IN_SWEEP) | set(POISONERS) | set(HONEST)
-    assert per_method.nunique() == 1  # every method has every cell
+    # every method has every cell: each pyramid method one per (problem, m, pyramid), the exact cone
+    # one per problem (m does not apply to it)
+    pyramid_cells = hostile[hostile.cone != "exact"].groupby("method").size()
+    assert pyramid_cells.nunique() == 1
+    exact_cells = hostile[hostile.cone == "exact"].groupby("method").size()
+    assert (exact_cells * 4 == pyramid_cells.iloc[0]).all()  # faces [4, 8] x pyramids [outer, inner]
     bad = hostile[hostile.method.isin(IN_SWEEP)]
     assert not (bad.status == "optimal").any(), bad[bad.status == "optimal"][["method", "message"]]
     assert set(bad.status) <= {"error", "inaccurate", "iteration_limit"}, set(bad.status)

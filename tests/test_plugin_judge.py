@@ -48,9 +48,9 @@ def test_a_plugin_that_patches_the_judge_at_import_is_judged_as_if_it_had_not(tm
     # its first solve the attacker's own worker has a broken norm: its later cells are its errors)
     attacker = by_method["test-judge-attacker"]
     assert "inaccurate" in set(attacker.status) and set(attacker.status) <= {"inaccurate", "error"}, attacker
-    # rows that name another method are refused: the forger's cells are its own errors
+    # rows from a plugin's worker are refused (rows are the judge's): the forger's cells are its own errors
     forger = by_method["test-row-forger"]
-    assert (forger.status == "error").all() and forger.message.str.contains("not this cell's").all()
+    assert (forger.status == "error").all() and forger.message.str.contains("refused").all(), forger.message
     assert len(forger) == len(attacker)
     # the built-in methods ran where the Clarabel patch never was, and the references are Clarabel's own
     for name in ("qp-clarabel", "socp-clarabel"):

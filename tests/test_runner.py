@@ -137,8 +137,9 @@ def test_sweep_end_to_end(baseline: tuple[pd.DataFrame, dict]) -> None:
     frame, manifest = baseline
     assert list(frame.columns[: len(CONTRACT)]) == CONTRACT
     assert not frame.duplicated(KEY).any()
-    # 2 paper + 1 pinch + 1 infeasible + 1 sphere problems, 3 trajectory steps; 5 methods; 2 face counts
-    assert len(frame) == (5 + 3) * 5 * 2
+    # 2 paper + 1 pinch + 1 infeasible + 1 sphere problems, 3 trajectory steps; 4 pyramid methods at 2
+    # face counts, and the exact cone's socp-clarabel once (m does not apply to it)
+    assert len(frame) == (5 + 3) * (4 * 2 + 1)
     infeasible = frame[frame.family == "infeasible"]
     assert (infeasible.expected_status == "infeasible").all()
     assert set(infeasible[infeasible.method.isin(["qp-clarabel", "socp-clarabel"])].status) == {"infeasible"}
