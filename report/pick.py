@@ -58,11 +58,16 @@ def pick_table(df: pd.DataFrame) -> pd.DataFrame:
             continue
         part = part.assign(setting=_setting_key(part))
         for n, at_n in part.groupby("n", sort=True):
+            # A feasible problem without a certified exact optimum measures no one's error: left out, counted.
+            reference = pd.to_numeric(at_n["reference_exact_objective"], errors="coerce")
+            unmeasured = set(at_n.loc[(at_n["expected_status"] == "feasible") & reference.isna(), "problem_id"])
+            at_n = at_n[~at_n["problem_id"].isin(unmeasured)]
             problems = set(at_n["problem_id"])
             feasible = int(at_n.loc[at_n["expected_status"] == "feasible", "problem_id"].nunique())
             for target in TARGETS:
                 row: dict[str, Any] = {"n": int(n), "target": target, "population": population,
-                                       "problems": len(problems), "feasible": feasible}
+                                       "problems": len(problems), "feasible": feasible,
+                                       "unreferenced": len(unmeasured)}
                 best: tuple[float, str, pd.DataFrame] | None = None
                 if len(problems) >= MIN_PROBLEMS:
                     for setting, g in at_n.groupby("setting", sort=True):
@@ -98,7 +103,8 @@ def pick_shown(picks: pd.DataFrame) -> pd.DataFrame:
     yes = {True: "yes", False: "no"}
     shown = pd.DataFrame({
         "n": picks["n"], "target": picks["target"], "population": picks["population"],
-        "problems": picks["problems"], "method": picks["method"], "m": picks.get("where", ""),
+        "problems": picks["problems"], "unreferenced": picks.get("unreferenced", 0), "method": picks["method"],
+        "m": picks.get("where", ""),
         "solve_median_s": picks.get("solve_median_s", np.nan), "solve_p99_s": picks.get("solve_p99_s", np.nan),
         "whole_median_s": picks.get("whole_median_s", np.nan), "whole_p99_s": picks.get("whole_p99_s", np.nan),
     })
@@ -120,11 +126,14 @@ def add_pick(s: Section, df: pd.DataFrame) -> None:
         "steps, warm-started), the fastest method setting that reaches the target on every problem of that n "
         "and population (every feasible one optimal within the target, every infeasible one detected), by the "
         "median solve time. Whole call: build + solve, what a new grasp pays; the budgets are met when the "
-        "whole call's p99 fits them. The p99 rests on the number of problems shown."))
+        "whole call's p99 fits them. The p99 rests on the number of problems shown. A feasible problem whose exact "
+        "optimum the reference could not certify measures no one's error: it is left out (column \"without a certified "
+        "optimum\"), its answers judged in the other tables."))
     shown = pick_shown(picks)
     s.add(Table("pick", shown, formats={"target": _sci, "solve_median_s": _us, "solve_p99_s": _us,
                                         "whole_median_s": _us, "whole_p99_s": _us},
-                headers={"target": "error target", "m": "m, pyramid", "solve_median_s": "solve median (us)",
+                headers={"target": "error target", "unreferenced": "without a certified optimum", "m": "m, pyramid",
+                         "solve_median_s": "solve median (us)",
                          "solve_p99_s": "solve p99 (us)", "whole_median_s": "whole call median (us)",
                          "whole_p99_s": "whole call p99 (us)", "fits_1000": "fits 1 ms", "fits_100": "fits 100 us",
                          "fits_10": "fits 10 us", "why": "no pick because"}))
@@ -136,15 +145,17 @@ README_END = "<!-- pick:end -->"
 
 def pick_markdown(picks: pd.DataFrame) -> str:
     """The pick table as the README shows it (from a report's ``tables/pick.csv``)."""
-    lines = ["| n | error target | population | method | m, pyramid | solve median (us) | whole call p99 (us) "
-             "| fits 1 ms / 100 us / 10 us |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| n | error target | population | problems | method | m, pyramid | solve median (us) "
+             "| whole call p99 (us) | fits 1 ms / 100 us / 10 us |", "|---|---|---|---|---|---|---|---|---|"]
     for row in picks.itertuples(index=False):
+        left_out = int(getattr(row, "unreferenced", 0) or 0)
+        problems = f"{row.problems}" + (f" (+{left_out} without a certified optimum)" if left_out else "")
         if not isinstance(row.method, str) or not row.method:
             why = row.why if isinstance(row.why, str) else ""
-            lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | none: {why} | | | | |")
+            lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | {problems} | none: {why} | | | | |")
             continue
         fits = " / ".join(str(getattr(row, f"fits_{b}")) for b in ("1000", "100", "10"))
-        lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | {row.method} | {row.m} "
+        lines.append(f"| {row.n} | {row.target:.0e} | {row.population} | {problems} | {row.method} | {row.m} "
                      f"| {row.solve_median_s * 1e6:.3g} | {row.whole_p99_s * 1e6:.3g} | {fits} |")
     return "\n".join(lines)
 
