@@ -146,3 +146,20 @@ def test_methods_live_in_adapters_or_native() -> None:
         assert issubclass(cls, Method) and not cls.__module__.split(".")[-1].startswith("_")
     for path in (ROOT / "methods" / "compiled").glob("*.py"):
         assert not any(isinstance(node, ast.ClassDef) for node in ast.walk(ast.parse(path.read_text()))), path
+
+
+def test_every_code_package_is_in_the_wheel() -> None:
+    """A subpackage missing from pyproject's packages installs editable but not from the wheel
+    (runners/bench was: `graspbench` failed at import outside the checkout)."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    listed = set(config["packages"])
+    folders = {"problems": "graspbench.problems", "methods": "graspbench.methods", "runners": "graspbench.runners",
+               "report": "graspbench.report"}  # fmt: skip
+    for folder, name in folders.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            parts = init.parent.relative_to(ROOT / folder).parts
+            if parts and parts[0] == "_package":
+                continue
+            assert ".".join((name, *parts)) in listed, f"{init.parent} is not in pyproject's packages"
