@@ -198,6 +198,18 @@ def success_vs_faces(success: pd.DataFrame, styles: dict, families: Mapping[str,
     return fig
 
 
+def _error_bands(ax: Any, errors: pd.DataFrame, color: Any, label: str, floor: float) -> None:
+    """|relative error| against m: the median line with IQR and min-max bands (at least ``floor``, for
+    the log scale). The point pyramid's and the soft cone's accuracy figures both draw it."""
+    g = errors.assign(abs_error=np.maximum(errors["relative_error"].abs(), floor)).groupby("faces")["abs_error"]
+    stats = g.agg(median="median", low="min", high="max", q25=lambda s: s.quantile(0.25),
+                  q75=lambda s: s.quantile(0.75))
+    m = stats.index.to_numpy(float)
+    ax.fill_between(m, stats["low"], stats["high"], color=color, alpha=0.12, lw=0)
+    ax.fill_between(m, stats["q25"], stats["q75"], color=color, alpha=0.3, lw=0)
+    ax.plot(m, stats["median"], "o-", ms=3, color=color, label=label)
+
+
 def accuracy_vs_faces(errors: pd.DataFrame, violation: pd.DataFrame, tolerance: float,
                       brackets: pd.DataFrame | None = None) -> Figure:
     fig, (ax, bx) = _figure(10, 4.8, ncols=2)
@@ -211,14 +223,7 @@ def accuracy_vs_faces(errors: pd.DataFrame, violation: pd.DataFrame, tolerance: 
             e = errors[errors["pyramid"] == pyramid]
             if e.empty:
                 continue
-            g = e.assign(abs_error=np.maximum(e["relative_error"].abs(), floor)).groupby("faces")["abs_error"]
-            stats = g.agg(median="median", low="min", high="max",
-                          q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75))
-            m = stats.index.to_numpy(float)
-            ax.fill_between(m, stats["low"], stats["high"], color=colors[pyramid], alpha=0.12, lw=0)
-            ax.fill_between(m, stats["q25"], stats["q75"], color=colors[pyramid], alpha=0.3, lw=0)
-            ax.plot(m, stats["median"], "o-", ms=3, color=colors[pyramid],
-                    label=f"{pyramid}: median (bands: IQR, min-max)")
+            _error_bands(ax, e, colors[pyramid], f"{pyramid}: median (bands: IQR, min-max)", floor)
             curve = "1/cos(π/m) - 1" if pyramid == "outer" else "1 - cos(π/m)"
             ax.plot(grid, tables.friction_coefficient_error(grid, pyramid), ":", color=colors[pyramid],
                     label=f"{pyramid}: single-contact mu error {curve}")
@@ -538,14 +543,8 @@ def soft_accuracy_vs_faces(errors: pd.DataFrame, brackets: pd.DataFrame | None, 
             e = errors[errors["pyramid"] == pyramid]
             if e.empty:
                 continue
-            g = e.assign(abs_error=np.maximum(e["relative_error"].abs(), floor)).groupby("faces")["abs_error"]
-            stats = g.agg(median="median", low="min", high="max",
-                          q25=lambda s: s.quantile(0.25), q75=lambda s: s.quantile(0.75))
-            m = stats.index.to_numpy(float)
-            ax.fill_between(m, stats["low"], stats["high"], color=colors[pyramid], alpha=0.12, lw=0)
-            ax.fill_between(m, stats["q25"], stats["q75"], color=colors[pyramid], alpha=0.3, lw=0)
-            ax.plot(m, stats["median"], "o-", ms=3, color=colors[pyramid],
-                    label=f"{pyramid} (2m faces per soft contact): median (bands: IQR, min-max)")
+            _error_bands(ax, e, colors[pyramid], f"{pyramid} (2m faces per soft contact): median (bands: IQR, min-max)",
+                         floor)
             b = brackets[brackets["pyramid"] == pyramid] if brackets is not None and len(brackets) else None
             if b is not None and len(b) and np.isfinite(b["worst_width"]).any():
                 ax.plot(b["faces"].to_numpy(float), np.maximum(b["worst_width"].to_numpy(float), floor), "--",

@@ -191,29 +191,22 @@ def unsupported_record(
     problem: GraspProblem, method: str, faces: int, pyramid: str, missing: frozenset[str]
 ) -> dict[str, Any]:
     """The record of a solve not made: the method does not support the problem's contact model."""
+    return _unanswered(problem, method, faces, pyramid, str(Status.UNSUPPORTED), unsupported_message(method, missing))
+
+
+def fault_record(problem: GraspProblem, task: SolveTask, status: str, message: str) -> dict[str, Any]:
+    return _unanswered(problem, task.method, task.faces, task.pyramid, status, message)
+
+
+def _unanswered(
+    problem: GraspProblem, method: str, faces: int, pyramid: str, status: str, message: str
+) -> dict[str, Any]:
+    """A record with no answer to show: its status and message, every result field empty."""
     return {
         "problem": problem.name,
         "method": method,
         "faces": faces,
         "pyramid": pyramid,
-        "status": str(Status.UNSUPPORTED),
-        "claimed_status": None,
-        "message": unsupported_message(method, missing),
-        "objective": None,
-        "forces": None,
-        "iterations": None,
-        "solve_time_s": None,
-        "metrics": None,
-        "tolerance": None,
-    }
-
-
-def fault_record(problem: GraspProblem, task: SolveTask, status: str, message: str) -> dict[str, Any]:
-    return {
-        "problem": problem.name,
-        "method": task.method,
-        "faces": task.faces,
-        "pyramid": task.pyramid,
         "status": status,
         "claimed_status": None,
         "message": message,
